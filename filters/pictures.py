@@ -26,9 +26,16 @@ def _structures(blocks) -> list[str]:
     return names or ["section"]
 
 
-def _legend_size(names) -> tuple[float, float]:
-    """Width and height (fractions of the panel) that fit the longest name."""
-    return min(0.45, 0.02 * max(len(n) for n in names) + 0.06), 0.035 * len(names) + 0.02
+def _legend(plotter, names, face: str) -> None:
+    """A legend in the upper right corner of the current panel, as wide as the longest name.
+
+    Placed by hand: pyvista's ``loc="upper right"`` puts the box's left edge at
+    one minus its *height*, so a legend wider than tall runs off the panel.
+    """
+    width = min(0.45, 0.02 * max(len(n) for n in names) + 0.06)
+    height = 0.035 * len(names) + 0.02
+    legend = plotter.add_legend(bcolor="white", face=face, size=(width, height), loc="upper right")
+    legend.SetPosition(1.0 - width - 0.02, 1.0 - height - 0.02)
 
 
 def _sections(blocks):
@@ -104,7 +111,7 @@ def render_stack(panels, filename, *, window_size=(1800, 900)) -> Path:
         _draw_sections(p, blocks, colour)
         p.add_text(title, font_size=14, color="black")
         if k == len(panels) - 1:
-            p.add_legend(bcolor="white", face="line", size=_legend_size(names), loc="upper right")
+            _legend(p, names, "line")
         b = np.asarray(blocks.bounds, dtype=float)
         if bounds is not None:
             b[::2], b[1::2] = np.minimum(bounds[::2], b[::2]), np.maximum(bounds[1::2], b[1::2])
@@ -145,7 +152,7 @@ def render_surface(surface, filename, *, window_size=(1400, 1000)) -> Path:
             lines.append(
                 f"{name}: volume {float(fd['Volume'][sid]):.4g}, area {float(fd['SurfaceArea'][sid]):.4g}"
             )
-    p.add_legend(bcolor="white", face="rectangle", size=_legend_size(names), loc="upper right")
+    _legend(p, names, "rectangle")
     p.add_text("\n".join(lines), font_size=11, color="black")
     p.add_axes(color="black", line_width=2)
     _side_view(p, np.asarray(surface.bounds, dtype=float))

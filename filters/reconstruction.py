@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import re
 from pathlib import Path
 
@@ -124,6 +125,14 @@ def series_to_stack(series):
     return blocks
 
 
+def _usable_cores() -> int:
+    """Cores this process may run on (its CPU affinity where the platform tells)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on every platform
+        return os.cpu_count() or 1
+
+
 def run_reconstruction(
     stack_path,
     out_dir,
@@ -131,11 +140,12 @@ def run_reconstruction(
     reference="middle",
     drift="none",
     loft="implicit",
-    jobs=1,
+    jobs=None,
     pictures=True,
     progress_bar=False,
     demo_truth=False,
     compression=None,
+    references=None,
     **register_options,
 ) -> str:
     """Align and loft a stack; write its files into ``out_dir``; return a summary.
@@ -148,6 +158,11 @@ def run_reconstruction(
     is ``(factor, cutting_direction_deg)``, the measured microtome compression,
     undone in the aligned stack (the direction in the reference section's
     frame; the stack is registered twice, :func:`sectiontps.stack.register_stack`).
+    ``jobs`` processes run the pairwise registrations (default: one per core
+    this process may use, at most one per pair of neighbours; 1 runs them here).
+    ``references`` is the path of the sections' block-face outlines (read like
+    ``stack_path``), each section's registration target instead of its
+    neighbour.
     """
     from concurrent.futures import ProcessPoolExecutor
 
@@ -156,6 +171,9 @@ def run_reconstruction(
 
     out = Path(out_dir)
     sections = read_stack(stack_path)
+    faces = read_stack(references) if references is not None else None
+    if jobs is None:
+        jobs = min(_usable_cores(), max(1, len(sections) - 1))
     executor = ProcessPoolExecutor(jobs) if jobs > 1 else None
     try:
         aligned, surface, table = reconstruct(
@@ -166,6 +184,7 @@ def run_reconstruction(
             executor=executor,
             progress_bar=progress_bar,
             compression=compression,
+            references=faces,
             **register_options,
         )
     finally:
@@ -178,6 +197,7 @@ def run_reconstruction(
     _write_csv(out / "sections.csv", rows)
     summary = _summary(surface, rows)
     summary["compression"] = list(compression) if compression is not None else None
+    summary["references"] = str(references) if references is not None else None
     if demo_truth:
         summary["ground_truth"] = truth_errors(aligned)
         summary["ground_truth"]["volume_ratio"] = demo_volume_ratios(summary["structures"])

@@ -23,6 +23,8 @@ from vtkmodules.vtkCommonDataModel import (
     vtkTable,
 )
 
+from sectiontps.correspondence import check_max_rotation
+from sectiontps.rigid import RigidTransform
 from sectiontps.stack import (
     DRIFT_MODES,
     STACK_METHODS,
@@ -65,7 +67,14 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
     points, or its leaf position times ``Spacing`` when that is set. Input
     array 0 (cells, default ``StructureName``, optional): structure names,
     string or integer; input array 1 (points, default ``LandmarkId``,
-    optional): hand landmark ids, -1 for none.
+    optional): hand landmark ids, -1 for none. Input port 1 (optional): the
+    references, a tree of the same kind with the outlines of the sections in
+    a frame that did not move (block-face photographs), z and arrays read
+    the same way: a section with a reference at its z is then registered
+    onto it instead of onto its neighbour (the others onto their neighbours
+    towards the nearest such section), and output 0 is in the references'
+    frame (``references`` of :func:`sectiontps.stack.register_stack`;
+    ``Drift`` must be ``none``).
 
     Output 0: the aligned stack, same tree and every array kept; each leaf's
     field data gains ``AlignedRigidMatrix`` (16 values, the 4x4 row-major
@@ -89,7 +98,8 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
     spacings), ``Method`` (``default``, ``paper``, ``procrustes``), ``Rigid``,
     ``Linear``, ``Smoothing``, ``Anchor``, ``Robust`` (None: from the method;
     as :func:`sectiontps.register`), ``Samples`` (landmarks on the longest
-    structure), ``Spacing`` (0: z from the points), ``GlyphField``,
+    structure), ``MaxRotation`` (degrees, the largest turn between neighbours
+    the mounting allows; 0: any), ``Spacing`` (0: z from the points), ``GlyphField``,
     ``Compression`` (factor, cutting direction in degrees in the reference
     section's frame; factor 1: none; see :func:`sectiontps.stack.register_stack`).
     ``SetExecutor`` (Python only) runs the pairs on a
@@ -120,7 +130,10 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
 
     def __init__(self):
         super().__init__(
-            inputs=[InputPort("stack", data_type="vtkDataObjectTree")],
+            inputs=[
+                InputPort("stack", data_type="vtkDataObjectTree"),
+                InputPort("references", data_type="vtkDataObjectTree", optional=True),
+            ],
             outputs=["vtkDataObjectTree", "vtkTable", "vtkMultiBlockDataSet"],
         )
         self.SetInputArrayToProcess(0, 0, 0, vtkDataObject.FIELD_ASSOCIATION_CELLS, "StructureName")
@@ -129,6 +142,7 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
         self._drift = "none"
         self._drift_sigma = 0.0
         self._samples = 128
+        self._max_rotation = 0.0
         self._spacing = 0.0
         self._glyph_field = False
         self._compression = (1.0, 0.0)
@@ -160,6 +174,17 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
 
     def GetSamples(self):
         return self._samples
+
+    def SetMaxRotation(self, value):
+        """The largest turn of a section against its neighbour, degrees in (0, 180]; 0: any."""
+        value = check_number("MaxRotation", value, minimum=0)
+        if value > 180:
+            msg = f"MaxRotation must be in [0, 180] degrees (0: any turn), got {value!r}"
+            raise ValueError(msg)
+        self.set_property("_max_rotation", value)
+
+    def GetMaxRotation(self):
+        return self._max_rotation
 
     def SetSpacing(self, value):
         self.set_property("_spacing", check_number("Spacing", value, minimum=0))
@@ -222,7 +247,18 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
             msg = "the stack has no sections (no leaf data sets)"
             raise FilterError(msg)
         sections = [self._section(i, name, data) for i, (name, data) in enumerate(leaves)]
-        options = {"method": self._method, "match_options": {"count": self._samples}}
+        references = None
+        faces = self.input_data(inInfo, 1)
+        if faces is not None:
+            found = composite_leaves(faces)
+            if not found:
+                msg = "the references have no sections (no leaf data sets)"
+                raise FilterError(msg)
+            references = [
+                self._section(i, name, data, "reference") for i, (name, data) in enumerate(found)
+            ]
+        matching = {"count": self._samples, "max_rotation": self._max_rotation or None}
+        options = {"method": self._method, "match_options": matching}
         if self._method != "procrustes":
             chosen = self.registration_options()
             options.update({k: v for k, v in chosen.items() if v is not None})
@@ -236,6 +272,7 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
                 executor=self._executor,
                 progress=self.progress(0.0, 0.95, "registering sections"),
                 compression=self._compression,
+                references=references,
                 **options,
             )
         for w in caught:
@@ -251,8 +288,8 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
         self._result = result
         return 1
 
-    def _section(self, position: int, name: str, data) -> StackSection:
-        what = f"section {position} ({name})"
+    def _section(self, position: int, name: str, data, kind: str = "section") -> StackSection:
+        what = f"{kind} {position} ({name})"
         if data is None or not data.IsA("vtkPolyData") or data.GetNumberOfCells() == 0:
             if data is not None and not data.IsA("vtkPolyData"):
                 msg = f"{what} is a {data.GetClassName()}; sections must be vtkPolyData"
@@ -362,7 +399,7 @@ def _glyph_field(result) -> vtkMultiBlockDataSet:
         reg = step.registration if step is not None else None
         if reg is not None and step.correspondence is not None:
             nb = result.neighbours[k]
-            frame = result.transforms[nb]
+            frame = result.transforms[nb] if nb >= 0 else RigidTransform()  # onto its reference
             fixed = step.correspondence.fixed
             deformation = reg.deformation(fixed) @ frame.rotation.T
             z = np.full((len(fixed), 1), result.sections[k].z)
@@ -390,6 +427,7 @@ def reconstruct(
     landmark_array: str = "LandmarkId",
     spacing: float = 0.0,
     samples: int = 128,
+    max_rotation: float | None = None,
     method: str = "default",
     rigid: str | None = None,
     linear: str | None = None,
@@ -397,6 +435,7 @@ def reconstruct(
     anchor: str | None = None,
     robust: bool | None = None,
     compression=None,
+    references=None,
     loft_options: dict | None = None,
 ):
     """Align a stack of pyvista sections and loft it into a surface.
@@ -423,6 +462,11 @@ def reconstruct(
         Section spacing when the points carry no z (0: z from the points).
     samples : int, default: 128
         Landmarks on the longest structure of a section.
+    max_rotation : float, optional
+        The largest turn, in degrees, of a section against its neighbour
+        that the mounting allows (the slides laid about the same way up);
+        answers turning further are not considered, which settles outlines
+        that fit themselves turned 180 degrees. Default: any turn.
     method : {"default", "paper", "procrustes"}, default: "default"
     rigid, linear, smoothing, anchor, robust : optional
         Passed to :func:`sectiontps.register` (None: from ``method``; ignored
@@ -433,6 +477,13 @@ def reconstruct(
         reference section's frame; the stack is registered twice, see
         :func:`sectiontps.stack.register_stack`); the aligned sections and the
         surface are then the corrected ones.
+    references : list of pyvista.PolyData or pyvista.MultiBlock, optional
+        The sections' outlines in a frame that did not move (block-face
+        photographs), z read as for ``sections``: a section with a reference
+        at its z is registered onto it instead of onto its neighbour (the
+        others onto their neighbours towards the nearest such section), so
+        drift builds up only between them (``drift`` must be ``"none"``);
+        the aligned stack is in the references' frame.
     loft_options : dict, optional
         More keyword arguments of ``loft_sections``.
 
@@ -491,10 +542,13 @@ def reconstruct(
     algorithm.SetAnchor(anchor)
     algorithm.SetRobust(robust)
     algorithm.SetSamples(samples)
+    algorithm.SetMaxRotation(check_max_rotation(max_rotation) or 0.0)
     algorithm.SetSpacing(spacing)
     algorithm.SetExecutor(executor)
     algorithm.SetCompression(*(check_compression(compression) or (1.0, 0.0)))
     algorithm.SetInputDataObject(0, stack)
+    if references is not None:
+        algorithm.SetInputDataObject(1, _as_multiblock(references, "reference"))
     notes = algorithm.run_for_python(progress_bar="registering" if progress_bar else None)
     for note in notes:
         warnings.warn(note, StackRegistrationWarning, stacklevel=2)
@@ -514,7 +568,7 @@ def reconstruct(
     return aligned, surface, table
 
 
-def _as_multiblock(sections):
+def _as_multiblock(sections, item: str = "section"):
     import pyvista as pv
     from vtkmodules.vtkCommonDataModel import vtkDataObjectTree
 
@@ -522,7 +576,7 @@ def _as_multiblock(sections):
         return sections
     if not isinstance(sections, list | tuple):
         msg = (
-            f"sections must be a list of pyvista.PolyData or a pyvista.MultiBlock, "
+            f"{item}s must be a list of pyvista.PolyData or a pyvista.MultiBlock, "
             f"got {type(sections).__name__}"
         )
         raise TypeError(msg)
@@ -530,7 +584,7 @@ def _as_multiblock(sections):
     for i, section in enumerate(sections):
         if not isinstance(section, vtkPolyData):
             msg = (
-                f"section {i} must be a pyvista.PolyData or vtkPolyData, "
+                f"{item} {i} must be a pyvista.PolyData or vtkPolyData, "
                 f"got {type(section).__name__}"
             )
             raise TypeError(msg)

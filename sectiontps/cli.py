@@ -91,15 +91,25 @@ def _parser() -> argparse.ArgumentParser:
                      "section-to-section jitter (default: none)")
     rec.add_argument("--loft", choices=("implicit", "ruled"), default="implicit",
                      help="surface method (default: implicit)")
-    rec.add_argument("--jobs", type=int, default=1,
-                     help="processes for the pairwise registrations (default: 1)")
+    rec.add_argument("--jobs", type=int, default=None,
+                     help="processes for the pairwise registrations (default: one per core "
+                     "this process may use, at most one per pair of neighbours)")
+    rec.add_argument("--max-rotation", type=float, metavar="DEG",
+                     help="the largest turn of a section against its neighbour that the "
+                     "mounting allows, in (0, 180] degrees: answers turning further are not "
+                     "considered (default: any turn)")
     rec.add_argument("--compression", type=float, metavar="FACTOR",
                      help="measured microtome compression, section height / block face height "
                      "in (0, 1] (1: no correction), undone along --cutting-direction in the "
                      "aligned stack (default on the bundled demo: its nominal values)")
     rec.add_argument("--cutting-direction", type=float, metavar="DEG",
                      help="cutting direction in the reference section's frame (the aligned "
-                     "output), degrees from the x axis")
+                     "output; with --references, theirs), degrees from the x axis")
+    rec.add_argument("--references", type=Path, metavar="STACK",
+                     help="the sections' outlines in a frame that did not move (block-face "
+                     "photographs), in any form STACK takes: a section with one at its z is "
+                     "registered onto it instead of onto its neighbour, the others onto their "
+                     "neighbours towards the nearest such section (needs --drift none)")
     rec.set_defaults(run=_run_reconstruct)
     return parser
 
@@ -304,13 +314,21 @@ def _print_registration(params: dict, folder: Path) -> None:
 
 
 def _run_reconstruct(args) -> int:
+    from .correspondence import check_max_rotation
     from .data import DEMO_STACK
 
     stack = args.stack if args.stack is not None else Path(DEMO_STACK)
     if not stack.exists():
         msg = f"stack {stack} does not exist"
         raise UsageError(msg)
-    if args.jobs < 1:
+    if args.references is not None:
+        if not args.references.exists():
+            msg = f"references {args.references} do not exist"
+            raise UsageError(msg)
+        if args.drift != "none":
+            msg = f"--references needs --drift none (they fix the shape), got --drift {args.drift}"
+            raise UsageError(msg)
+    if args.jobs is not None and args.jobs < 1:
         msg = f"--jobs must be >= 1, got {args.jobs}"
         raise UsageError(msg)
     reference = args.reference
@@ -321,8 +339,15 @@ def _run_reconstruct(args) -> int:
             msg = f"--reference must be 'middle' or a section index, got {args.reference!r}"
             raise UsageError(msg) from None
     options = _register_options(args)
+    if args.max_rotation is not None:
+        try:
+            options["max_rotation"] = check_max_rotation(args.max_rotation)
+        except ValueError:
+            msg = f"--max-rotation must be in (0, 180] degrees, got {args.max_rotation!r}"
+            raise UsageError(msg) from None
     demo = args.stack is None
     options["compression"] = _compression(args, demo, reference)
+    options["references"] = args.references
     return _with_output(args.output, lambda out: _reconstruct(args, stack, reference, options, demo, out))
 
 
@@ -342,10 +367,14 @@ def _compression(args, demo: bool, reference) -> tuple[float, float] | None:
             # direction turns with the reference section's mounting
             ref = _demo_reference(sections, reference)
             block = float(ref["cutting_direction_deg"])
-            direction = block + float(ref["rotation_deg"])
-            filled.append(f"cutting direction {direction:.2f} deg (the block's {block:.2f} deg "
-                          f"turned by the {ref['rotation_deg']:.2f} deg mounting of the "
-                          f"reference {ref['name']})")
+            if args.references is not None:  # the references are in the block's frame
+                direction = block
+                filled.append(f"cutting direction {block:.2f} deg (the block's)")
+            else:
+                direction = block + float(ref["rotation_deg"])
+                filled.append(f"cutting direction {direction:.2f} deg (the block's {block:.2f} "
+                              f"deg turned by the {ref['rotation_deg']:.2f} deg mounting of the "
+                              f"reference {ref['name']})")
         if not args.quiet and factor != 1.0:
             print(f"the demo: using its nominal {' and '.join(filled)}, as a user enters their "
                   "measured compression (--compression 1 turns the correction off)")

@@ -32,7 +32,7 @@ def as_contour(points, *, name: str = "points", minimum: int = 3) -> np.ndarray:
         raise ValueError(msg)
     bad = np.flatnonzero(~np.isfinite(arr).all(axis=1))
     if bad.size:
-        msg = f"{name} has NaN or infinite coordinates at rows {_ids(bad)}"
+        msg = f"{name} has NaN or infinite coordinates at rows {listed(bad)}"
         raise ValueError(msg)
     if arr.shape[1] == 3:
         z = arr[:, 2]
@@ -49,9 +49,11 @@ def as_contour(points, *, name: str = "points", minimum: int = 3) -> np.ndarray:
     return np.ascontiguousarray(arr)
 
 
-def _ids(indices, limit: int = 10) -> str:
-    shown = ", ".join(str(int(i)) for i in indices[:limit])
-    return shown + (f" (and {len(indices) - limit} more)" if len(indices) > limit else "")
+def listed(items, limit: int = 10) -> str:
+    """The first ``limit`` items for a message, comma separated, and how many more there are."""
+    items = [str(item) for item in items]
+    shown = ", ".join(items[:limit])
+    return shown + (f" (and {len(items) - limit} more)" if len(items) > limit else "")
 
 
 def signed_area(points) -> float:

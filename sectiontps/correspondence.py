@@ -10,24 +10,38 @@ cross-correlation, using the closed-form best similarity for each offset.
 :func:`match_sections` turns that into landmark pairs between whole
 sections: every structure matched jointly (by name, or by position),
 refined as the paper proposes (register, re-match by proximity along the
-outline, repeat), a reflection tested, and the result scored so that a
-failure is flagged (:attr:`Correspondence.failed`) rather than passed on.
+outline, repeat: :mod:`sectiontps.refinement`), a reflection tested, and
+the result scored so that a failure is flagged
+(:attr:`Correspondence.failed`) rather than passed on.
 :func:`match_contours` is the one-structure case.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
 
 from sectiontps.contours import arc_length, as_contour, resample, signed_area
+from sectiontps.landmarks import DUPLICATE_TOLERANCE
+from sectiontps.refinement import (
+    _MIN_SAMPLES,
+    _along,
+    _Pair,
+    _piece_starts,
+    _refined,
+    _rescore,
+    _spread,
+)
 
 __all__ = [
     "Correspondence",
     "CyclicMatch",
+    "check_match_options",
+    "check_max_rotation",
     "cyclic_correlations",
     "cyclic_similarity_match",
     "match_contours",
@@ -196,21 +210,27 @@ DEFAULT_MAX_RESIDUAL = 0.2
 DEFAULT_MAX_AMBIGUITY = 0.7
 #: Rotations this far apart are different answers (the issue's failure threshold).
 _DISTINCT_DEG = 10.0
-#: Fewest samples on any structure (small outlines still match their shape).
-_MIN_SAMPLES = 16
 #: Refinements started from the best global matches at distinct rotations.
 _STARTS = 8
-#: Unweighted refinement iterations before outliers are down-weighted.
-_PLAIN_ITERATIONS = 3
-#: Iterations each start is refined before the best one is refined to the end.
-_SCOUT_ITERATIONS = 8
-#: Share of the pairs (the closest) that the residual is computed over.
-_TRIM = 0.8
 #: Relative residual above which a structure counts as not fitting (robust scores).
 _CAP = 0.3
-#: Scale of the truncated quadratic that ranks refined answers, relative to
-#: each structure's RMS radius.
-_ROBUST_SCALE = 0.1
+#: Refinements from half-outline matches (:func:`sectiontps.refinement._piece_starts`)
+#: are only tried when the whole-outline starts leave no clean answer: residual
+#: and ambiguity both within this share of their limits.
+_CLEAN = 0.5
+#: Refinements started from half-outline matches at distinct rotations.
+_PIECE_STARTS = 4
+#: A match the other way round overrules a failed one only when its answers agree, or
+#: when its own best answer scores at most this share of any answer 10 degrees away
+#: (twice as good); otherwise the two directions disagree and the pair stays flagged.
+_OVERRULE = 0.5
+#: With ``max_rotation``, refinements also start from this many of the best global matches
+#: beyond the limit; one that scores under this share of the best answer within it means
+#: the outlines contradict the limit (a twin that merely fits about as well does not).
+_BEYOND_STARTS = 2
+_CONTRADICTED = 0.25
+#: ... and by at least this much of the score (a square fits its quarter turns all but exactly).
+_CONTRADICTED_BY = 0.02
 #: Maps the refinement may fit between the sections.
 MODELS = ("similarity", "affine")
 #: Hypotheses taken from each structure's residual curve (its lowest local minima).
@@ -265,6 +285,7 @@ class Correspondence:
         answer rotated more than 10 degrees away from it (refinements start
         from the 8 best distinct global matches), in ``[0, 1]``; near 1 the
         shape does not tell its rotation (a near-circle, a symmetric outline).
+        1 also when matching the other way round found a different answer.
     iterations : int
         Refinement iterations run.
     converged : bool
@@ -297,26 +318,6 @@ class Correspondence:
     converged: bool
     failed: bool
     reasons: tuple[str, ...]
-
-
-@dataclass
-class _Pair:
-    """One structure matched between the sections, in complex coordinates."""
-
-    a: np.ndarray  # (k,) fixed samples
-    dense: np.ndarray  # (r k,) moving contour, densely resampled
-    u: np.ndarray  # (k,) float positions along ``dense`` matched to ``a``
-    pinned: np.ndarray  # (k,) bool: hand landmarks, never re-matched
-    pinned_at: np.ndarray  # (k,) complex: where the pinned samples go
-    cyclic: bool  # u holds all 2k cyclic orderings (no hand landmarks)
-
-
-def _along(dense: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Points at fractional positions ``u`` along a closed dense polyline."""
-    n = len(dense)
-    i = np.floor(u).astype(int) % n
-    f = u - np.floor(u)
-    return dense[i] * (1 - f) + dense[(i + 1) % n] * f
 
 
 def _structures(section, side: str) -> list[tuple[str | None, np.ndarray]]:
@@ -586,17 +587,15 @@ def _similarity(f: np.ndarray, m: np.ndarray) -> tuple[complex, complex]:
     return alpha, m.mean() - alpha * f.mean()
 
 
-def _spread(moving: list[np.ndarray]) -> float:
-    return float(sum(np.sum(np.abs(m - m.mean()) ** 2) for m in moving))
-
-
-def _global_match(pairs: list[_Pair], reflected: bool):
+def _global_match(pairs: list[_Pair], reflected: bool, limit: float | None = None):
     """Jointly best candidate ordering of every structure, and the ambiguity.
 
     Each structure's lowest local minima of its own residual curve propose a
     similarity ``alpha``; under each proposal every structure picks its best
     ordering in closed form, the joint fit is redone on those orderings, and
-    the proposal with the smallest joint residual wins.
+    the proposal with the smallest joint residual wins. With ``limit``
+    (degrees) only minima turning at most that far (plus a margin for the
+    refinement, :func:`_turning`) propose.
     """
     stats = [_candidate_stats(p, reflected) for p in pairs]
     weights = np.array([len(p.a) for p in pairs], dtype=float)
@@ -609,6 +608,8 @@ def _global_match(pairs: list[_Pair], reflected: bool):
             idx = np.flatnonzero(low.reshape(-1))
         else:
             idx = np.arange(len(rel))
+        if limit is not None:
+            idx = idx[_turn_deg(corr[idx]) <= limit + _DISTINCT_DEG]
         idx = idx[np.argsort(rel[idx])][:_HYPOTHESES]
         # the proposing structure's own translation: a structure that changed
         # shape (a body with a limb joining) must not drag the others'
@@ -663,174 +664,6 @@ def _refit(pairs: list[_Pair], choice: list[int], reflected: bool, alpha, t):
     return float(np.sqrt(score)), alpha, t, choice
 
 
-@dataclass(frozen=True)
-class _Curves:
-    """All matched moving contours concatenated, so a refinement step is one array operation."""
-
-    dense: np.ndarray  # (N,) complex: every structure's dense moving contour, one after another
-    off: np.ndarray  # (k,) int: where the sample's structure starts in ``dense``
-    nd: np.ndarray  # (k,) int: that structure's number of dense points
-    half: np.ndarray  # (k,) int: search window along the contour, each side
-    pinned: np.ndarray  # (k,) bool
-    pinned_at: np.ndarray  # (k,) complex
-    sizes: np.ndarray  # (S,) int: samples per structure
-
-    @classmethod
-    def of(cls, pairs: list[_Pair]) -> _Curves:
-        sizes = np.array([len(p.a) for p in pairs])
-        nds = np.array([len(p.dense) for p in pairs])
-        starts = np.concatenate([[0], np.cumsum(nds)[:-1]])
-        return cls(
-            dense=np.concatenate([p.dense for p in pairs]),
-            off=np.repeat(starts, sizes),
-            nd=np.repeat(nds, sizes),
-            half=np.repeat(np.maximum(2, nds // 32), sizes),
-            pinned=np.concatenate([p.pinned for p in pairs]),
-            pinned_at=np.concatenate([p.pinned_at for p in pairs]),
-            sizes=sizes,
-        )
-
-    def at(self, u: np.ndarray) -> np.ndarray:
-        """Matched moving points at positions ``u`` (hand landmarks where pinned)."""
-        i = np.floor(u).astype(int)
-        f = u - i
-        p = (
-            self.dense[self.off + i % self.nd] * (1 - f)
-            + self.dense[self.off + (i + 1) % self.nd] * f
-        )
-        return np.where(self.pinned, self.pinned_at, p)
-
-    def normals(self, u: np.ndarray) -> np.ndarray:
-        """Unit normals (complex) of the moving contours at positions ``u``."""
-        i = np.floor(u).astype(int)
-        tangent = self.dense[self.off + (i + 1) % self.nd] - self.dense[self.off + i % self.nd]
-        return 1j * tangent / np.maximum(np.abs(tangent), 1e-300)
-
-    def split(self, values: np.ndarray) -> list[np.ndarray]:
-        return np.split(values, np.cumsum(self.sizes)[:-1])
-
-    def rematch(self, u: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """Slide each match to the point of its moving contour nearest its prediction.
-
-        The search stays within a window along the contour around the current
-        match (so a match cannot jump across to another part of the outline)
-        and ends with a projection onto the two segments next to the nearest
-        dense point, so positions are not quantised to the dense sampling.
-        """
-        span = np.arange(-int(self.half.max()), int(self.half.max()) + 1)
-        local = (np.round(u).astype(int)[:, None] + span[None, :]) % self.nd[:, None]
-        dist = np.abs(self.dense[self.off[:, None] + local] - target[:, None])
-        dist[np.abs(span)[None, :] > self.half[:, None]] = np.inf
-        nearest = local[np.arange(len(u)), np.argmin(dist, axis=1)]
-        best_u = nearest.astype(float)
-        p0 = self.dense[self.off + nearest]
-        best_d = np.abs(p0 - target)
-        for step in (-1, 1):
-            seg = self.dense[self.off + (nearest + step) % self.nd] - p0
-            f = np.real((target - p0) * np.conj(seg)) / np.maximum(np.abs(seg) ** 2, 1e-300)
-            f = np.clip(f, 0, 1)
-            d = np.abs(p0 + f * seg - target)
-            better = d < best_d
-            best_u = np.where(better, nearest + step * f, best_u)
-            best_d = np.where(better, d, best_d)
-        return np.where(self.pinned, u, np.mod(best_u, self.nd))
-
-
-def _apply(linear: np.ndarray, shift: np.ndarray, z: np.ndarray) -> np.ndarray:
-    x, y = z.real, z.imag
-    return (linear[0, 0] * x + linear[0, 1] * y + shift[0]) + 1j * (
-        linear[1, 0] * x + linear[1, 1] * y + shift[1]
-    )
-
-
-def _design(f: np.ndarray, model: str) -> tuple[np.ndarray, np.ndarray]:
-    """Rows of ``x`` and ``y`` of the prediction as linear functions of the parameters."""
-    fx, fy = f.real, f.imag
-    one, zero = np.ones_like(fx), np.zeros_like(fx)
-    if model == "similarity":  # (p, q, tx, ty): linear part [[p, -q], [q, p]]
-        return (
-            np.column_stack([fx, -fy, one, zero]),
-            np.column_stack([fy, fx, zero, one]),
-        )
-    return (  # (a11, a12, a21, a22, tx, ty)
-        np.column_stack([fx, fy, zero, zero, one, zero]),
-        np.column_stack([zero, zero, fx, fy, zero, one]),
-    )
-
-
-def _unpack(theta: np.ndarray, model: str) -> tuple[np.ndarray, np.ndarray]:
-    if model == "similarity":
-        p, q, tx, ty = theta
-        return np.array([[p, -q], [q, p]]), np.array([tx, ty])
-    return theta[:4].reshape(2, 2), theta[4:]
-
-
-def _fit_pairs(f, m, model: str, w=None) -> tuple[np.ndarray, np.ndarray]:
-    """(Weighted) least-squares ``m ~ L f + t`` with ``L`` a similarity or any linear map."""
-    rx, ry = _design(f, model)
-    root = np.ones(len(f)) if w is None else np.sqrt(w)
-    rows = np.vstack([rx * root[:, None], ry * root[:, None]])
-    rhs = np.concatenate([m.real * root, m.imag * root])
-    return _unpack(np.linalg.lstsq(rows, rhs, rcond=None)[0], model)
-
-
-def _fit_to_curve(f, m, normal, model: str, w, weight: float = 0.05):
-    """Weighted fit minimising normal distances to the contour, plus a little of the pairs.
-
-    Point-to-line distances let pairs slide along the contour, so the fit
-    converges in a few iterations where point-to-point fitting creeps; the
-    small point-to-point term keeps it determined on a circle.
-    """
-    rx, ry = _design(f, model)
-    root = np.sqrt(w)[:, None]
-    nx, ny = normal.real[:, None], normal.imag[:, None]
-    rows = np.vstack(
-        [root * (nx * rx + ny * ry), np.sqrt(weight) * root * rx, np.sqrt(weight) * root * ry]
-    )
-    rhs = np.concatenate(
-        [
-            root[:, 0] * (normal.real * m.real + normal.imag * m.imag),
-            np.sqrt(weight) * root[:, 0] * m.real,
-            np.sqrt(weight) * root[:, 0] * m.imag,
-        ]
-    )
-    return _unpack(np.linalg.lstsq(rows, rhs, rcond=None)[0], model)
-
-
-def _tukey(r: np.ndarray, floor: float) -> np.ndarray:
-    """Tukey biweights of distances, scale from their median absolute size."""
-    c = 4.685 * max(1.4826 * float(np.median(r)), floor)
-    return np.where(r < c, (1 - (r / c) ** 2) ** 2, 0.0)
-
-
-def _refine(curves: _Curves, f, state, model, max_iter, tol):
-    """Register, re-match by proximity along the contours, repeat until stable.
-
-    ``state`` is ``(u, linear, shift, iterations)``; returns the new state
-    and whether it converged. After a few plain iterations the fit is
-    reweighted (Tukey biweight of the distances), so outline that has no
-    counterpart on the other section (a limb that joins, a split organ) stops
-    pulling the transform.
-    """
-    u, linear, shift, done = state
-    floor = 1e-3 * np.sqrt(_spread(curves.split(curves.at(u))) / len(f))
-    w = np.ones(len(f))
-    converged = False
-    while done < max_iter:
-        done += 1
-        new_u = curves.rematch(u, _apply(linear, shift, f))
-        moved = float(np.max(np.abs((new_u - u + curves.nd / 2) % curves.nd - curves.nd / 2)))
-        u = new_u
-        m = curves.at(u)
-        if done > _PLAIN_ITERATIONS:
-            w = _tukey(np.abs(m - _apply(linear, shift, f)), floor)
-        linear, shift = _fit_to_curve(f, m, curves.normals(u), model, w)
-        if moved <= tol and done > _PLAIN_ITERATIONS:
-            converged = True
-            break
-    return (u, linear, shift, done), converged
-
-
 def match_sections(
     fixed,
     moving,
@@ -842,6 +675,7 @@ def match_sections(
     max_residual: float = DEFAULT_MAX_RESIDUAL,
     max_ambiguity: float = DEFAULT_MAX_AMBIGUITY,
     model: str = "similarity",
+    max_rotation: float | None = None,
 ) -> Correspondence:
     """Automatic landmark pairs between all the structures of two sections.
 
@@ -878,6 +712,16 @@ def match_sections(
         direction, but on outlines that change from section to section its
         extra freedom makes the rotation noisier (measured on the demo stack:
         median pairwise error 1.1 against 0.9 degrees).
+    max_rotation : float, optional
+        The largest turn, in degrees, of the moving section against the
+        fixed one: what the user knows of the mounting (sections laid on the
+        slides about the same way up). Answers turning further are not
+        considered, so a shape that fits itself turned 180 degrees (an
+        elongated organ) is no longer ambiguous. The pairs are flagged when
+        no answer turns so little (the best is returned) or when one beyond
+        the limit fits clearly better (under a quarter of the score, and by
+        0.02 of it): the outlines then say the limit is wrong. A mirror
+        image is not limited. Default: any turn.
 
     Returns
     -------
@@ -908,13 +752,29 @@ def match_sections(
     The refinement follows the paper: register, re-match by proximity along
     the contour, repeat until stable. It starts from the 8 best global
     answers at distinct rotations (8 iterations each, then the best one to
-    convergence). The fits are least squares on point-to-line distances
-    (pairs may slide along the outline; the interpolating spline's linear
-    part would amplify landmark noise many times, MATH.md section 2), with
-    Tukey biweights after 3 iterations. Answers are ranked by a truncated
-    quadratic of the distances, on a scale of 3 times the best answer's
-    median distance per structure; ``ambiguity`` is the ratio of the best
-    score to the best score of an answer more than 10 degrees away.
+    convergence). For 3 iterations a sample re-matches within a window
+    along the contour; after that to the nearest moving point whose normal
+    is within 70 degrees of its own (mapped) normal, anywhere on the
+    contour, so it cannot cross a thin limb but is not tied to arc length
+    where outline was inserted or lost. The fits are least squares on
+    point-to-line distances (pairs may slide along the outline; the
+    interpolating spline's linear part would amplify landmark noise many
+    times, MATH.md section 2), with Tukey biweights after 3 iterations.
+    Answers are ranked by a truncated quadratic of the distances, on a scale
+    of 3 times the best answer's median distance per structure;
+    ``ambiguity`` is the ratio of the best score to the best score of an
+    answer more than 10 degrees away.
+
+    The scores are taken on the fixed samples, so outline only the fixed
+    section has (an arm that appears) counts against every answer. A match
+    that fails (not as a mirror image) is therefore tried the other way
+    round, moving onto fixed. When that one passes it is returned, turned
+    round to fixed onto moving, if the two agree (rotations within 10
+    degrees) or if its best answer scores at most half of any other
+    (``ambiguity <= 0.5``). Otherwise the two directions disagree: it is
+    still returned (it passed its own tests, the first did not), but
+    flagged, with the first one's reasons and that one, and an ambiguity of
+    1 (the shape does not tell its rotation).
 
     Examples
     --------
@@ -929,15 +789,56 @@ def match_sections(
     >>> m.names, round(m.rotation_deg, 3), m.failed
     (('liver', 'heart'), 17.189, False)
     """
-    if int(count) != count or count < 8:
-        msg = f"count must be an integer >= 8, got {count!r}"
-        raise ValueError(msg)
-    if model not in MODELS:
-        msg = f"model must be one of {', '.join(map(repr, MODELS))}, got {model!r}"
-        raise ValueError(msg)
-    count = int(count)
-    fs, ms = _structures(fixed, "fixed"), _structures(moving, "moving")
+    options = check_match_options(
+        {
+            "count": count,
+            "refine": refine,
+            "max_iter": max_iter,
+            "max_residual": max_residual,
+            "max_ambiguity": max_ambiguity,
+            "model": model,
+            "max_rotation": max_rotation,
+        }
+    )
     landmarks = dict(landmarks or {})
+    corr = _match_once(fixed, moving, landmarks, **options)
+    if not corr.failed or corr.mirrored:
+        return corr
+    # The scores are taken on the fixed outline, so outline that only the
+    # fixed section has (an arm that appears) counts against every answer;
+    # matched the other way round it is simply left over.
+    index = {f"#{i}": f"#{j}" for i, j in corr.pairs}
+    back_marks = {index.get(k, k): np.asarray(v)[:, ::-1] for k, v in landmarks.items()}
+    back = _match_once(moving, fixed, back_marks, **options)
+    if back.failed:
+        return corr
+    turned = _reversed(back)
+    gap = _angle_gap(np.radians(turned.rotation_deg), np.radians(corr.rotation_deg))
+    if gap <= _DISTINCT_DEG or back.ambiguity <= _OVERRULE:
+        return turned
+    reason = (
+        f"the two directions disagree: fixed onto moving the best answer turns by "
+        f"{corr.rotation_deg:.1f} degrees, the other way round by {turned.rotation_deg:.1f} "
+        f"(ambiguity {back.ambiguity:.3f}, kept as the best guess)"
+    )
+    return replace(turned, ambiguity=1.0, failed=True, reasons=(*corr.reasons, reason))
+
+
+def _match_once(
+    fixed,
+    moving,
+    landmarks,
+    *,
+    count,
+    refine,
+    max_iter,
+    max_residual,
+    max_ambiguity,
+    model,
+    max_rotation,
+) -> Correspondence:
+    """One :func:`match_sections`, fixed onto moving only."""
+    fs, ms = _structures(fixed, "fixed"), _structures(moving, "moving")
     pairing = _pair_structures(fs, ms)
     names = tuple(_label(fs[i], i) for i, _ in pairing)
     unknown = sorted(set(landmarks) - set(names))
@@ -966,20 +867,45 @@ def match_sections(
     best_p, best_r = min(proper, key=lambda r: r[0]), min(reflected, key=lambda r: r[0])
     # A reflection must fit clearly better, or a merely symmetric shape would count.
     mirrored = best_r[0] < 0.6 * best_p[0] and best_p[0] - best_r[0] > 0.03
-    starts = _distinct(reflected if mirrored else proper, _STARTS if refine else 1)
+    # the prior on the turn is the mounting's; a flipped-over section has no such turn
+    limit = None if mirrored else max_rotation
+    pool = reflected if mirrored else proper
+    starts = _distinct(pool, _STARTS if refine else 1)
+    if limit is not None:
+        # the best answers within the limit, and the best beyond it to see whether the
+        # outlines contradict the limit
+        within = _turning(pool, limit) + _turning(_global_match(pairs, False, limit), limit)
+        far = [r for r in starts if _turn_deg(r[1]) > limit + _DISTINCT_DEG][:_BEYOND_STARTS]
+        starts = _distinct(within, _STARTS if refine else 1) + far
     outcomes = _refined(pairs, starts, mirrored, model, refine, max_iter)
-    best = min(outcomes, key=lambda o: o["robust"])
-    _rescore(outcomes, best, pairs, mirrored)
-    best = min(outcomes, key=lambda o: o["robust"])
-    others = [
-        o["robust"]
-        for o in outcomes
-        if _angle_gap(np.radians(o["rotation"]), np.radians(best["rotation"])) > _DISTINCT_DEG
-    ]
-    ambiguity = best["robust"] / min(others) if others and min(others) > 0 else 0.0
+    best, ambiguity = _ranked(_allowed(outcomes, limit), pairs, mirrored)
+    # under a limit, a low ambiguity may only mean that the twins are beyond it
+    clean = (
+        limit is None
+        and best["residual"] <= _CLEAN * max_residual
+        and ambiguity <= _CLEAN * max_ambiguity
+    )
+    pieces = (
+        _distinct(_turning(_piece_starts(pairs, mirrored), limit), _PIECE_STARTS)
+        if refine and not clean and all(p.cyclic for p in pairs)
+        else []
+    )
+    if pieces:
+        outcomes += _refined(pairs, pieces, mirrored, model, refine, max_iter)
+        best, ambiguity = _ranked(_allowed(outcomes, limit), pairs, mirrored)
     residual, rotation, linear, shift = (
         best[k] for k in ("residual", "rotation", "linear", "shift")
     )
+    beyond = []
+    if limit is not None:
+        beyond = [o for o in outcomes if abs(o["rotation"]) > limit]
+        _rescore(beyond, best, pairs, mirrored)  # on the best one's scale, as the others are
+        beyond = [
+            o
+            for o in beyond
+            if o["robust"] < _CONTRADICTED * best["robust"]
+            and best["robust"] - o["robust"] > _CONTRADICTED_BY
+        ]
     f = np.concatenate([p.a for p in pairs])
     m = best["moving"]
     reasons = []
@@ -994,6 +920,18 @@ def match_sections(
         reasons.append(
             f"ambiguous rotation: an answer more than {_DISTINCT_DEG:g} degrees away fits almost "
             f"as well (ambiguity {ambiguity:.3f} > {max_ambiguity:g})"
+        )
+    if limit is not None and abs(rotation) > limit:
+        reasons.append(
+            f"no answer turns by at most max_rotation {limit:g} degrees: the best turns by "
+            f"{rotation:.1f}"
+        )
+    elif beyond:
+        other = min(beyond, key=lambda o: o["robust"])
+        reasons.append(
+            f"an answer turning by {other['rotation']:.1f} degrees, beyond max_rotation "
+            f"{limit:g}, fits clearly better (score {other['robust']:.3f} against "
+            f"{best['robust']:.3f}): is the limit right?"
         )
     iterations, converged, rotation0 = best["iterations"], best["converged"], best["start"]
     return Correspondence(
@@ -1022,29 +960,140 @@ def match_sections(
     )
 
 
-def _rescore(outcomes, best, pairs, reflected) -> None:
-    """Score every refined answer again on the scale of the best one's own misfit.
+def _reversed(corr: Correspondence) -> Correspondence:
+    """The correspondence of the moving section onto the fixed one, turned round.
 
-    When much of an outline changed between the sections, a fixed
-    truncation scale saturates for every answer and all look alike; a scale
-    of three times the best answer's median distance, per structure (never
-    below the fixed one), keeps the right answer apart.
+    Matched points there may repeat (two samples sent to one point); as fixed
+    landmarks they must not, so the first pair of each is kept. Only a match
+    that passed is turned round, so there are pairs.
     """
-    f = np.concatenate([np.conj(p.a) if reflected else p.a for p in pairs])
-    sizes = np.array([len(p.a) for p in pairs])
-    cuts = np.cumsum(sizes)[:-1]
-
-    def distances(o):
-        return np.abs(o["moving"] - _apply(o["linear"], o["shift"], f))
-
-    own = np.split(distances(best), cuts)
-    radius = [np.sqrt(max(_spread([m]), 1e-300) / len(m)) for m in np.split(best["moving"], cuts)]
-    scale = np.repeat(
-        [max(_ROBUST_SCALE * r, 3 * float(np.median(d))) for r, d in zip(radius, own, strict=True)],
-        sizes,
+    extent = max(float(np.ptp(corr.moving, axis=0).max()), 1e-300)
+    repeated = cKDTree(corr.moving).query_pairs(DUPLICATE_TOLERANCE * extent)
+    keep = np.setdiff1d(np.arange(len(corr.moving)), sorted({j for _, j in repeated}))
+    inverse = np.linalg.inv(corr.linear)
+    # unnamed structures are labelled by their index in the fixed section
+    names = tuple(
+        f"#{j}" if name == f"#{i}" else name
+        for name, (i, j) in zip(corr.names, corr.pairs, strict=True)
     )
-    for o in outcomes:
-        o["robust"] = float(np.mean(np.minimum(distances(o) / scale, 1.0) ** 2))
+    angle = np.arctan2(inverse[1, 0] - inverse[0, 1], inverse[0, 0] + inverse[1, 1])
+    return replace(
+        corr,
+        fixed=corr.moving[keep],
+        moving=corr.fixed[keep],
+        structure=corr.structure[keep],
+        inlier=corr.inlier[keep],
+        names=names,
+        pairs=tuple((j, i) for i, j in corr.pairs),
+        unmatched_fixed=corr.unmatched_moving,
+        unmatched_moving=corr.unmatched_fixed,
+        scale=1.0 / corr.scale,
+        rotation_deg=float(np.degrees(angle)),
+        translation=-inverse @ corr.translation,
+        linear=inverse,
+        initial_rotation_deg=-corr.initial_rotation_deg,
+    )
+
+
+def _ranked(outcomes: list[dict], pairs, reflected) -> tuple[dict, float]:
+    """The best refined answer and its ambiguity (its score over the best one > 10 degrees away)."""
+    best = min(outcomes, key=lambda o: o["robust"])
+    _rescore(outcomes, best, pairs, reflected)
+    best = min(outcomes, key=lambda o: o["robust"])
+    others = [
+        o["robust"]
+        for o in outcomes
+        if _angle_gap(np.radians(o["rotation"]), np.radians(best["rotation"])) > _DISTINCT_DEG
+    ]
+    return best, (best["robust"] / min(others) if others and min(others) > 0 else 0.0)
+
+
+def _turn_deg(alpha):
+    """How far a similarity ``alpha`` (complex, or an array of them) turns, in degrees."""
+    return np.abs(np.degrees(np.angle(alpha)))
+
+
+def _turning(results, limit: float | None) -> list:
+    """The global matches that turn at most ``limit`` degrees, with a margin of 10 for the refinement."""
+    if limit is None:
+        return list(results)
+    return [r for r in results if _turn_deg(r[1]) <= limit + _DISTINCT_DEG]
+
+
+def _allowed(outcomes: list[dict], limit: float | None) -> list[dict]:
+    """The refined answers that turn at most ``limit`` degrees (all of them if none does)."""
+    if limit is None:
+        return outcomes
+    return [o for o in outcomes if abs(o["rotation"]) <= limit] or outcomes
+
+
+def check_max_rotation(value) -> float | None:
+    """``max_rotation`` as a float in (0, 180], or None (any turn); a clear error otherwise."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        msg = f"max_rotation must be a number of degrees in (0, 180] or None, got {value!r}"
+        raise TypeError(msg)
+    if not np.isfinite(value) or not 0 < value <= 180:
+        msg = f"max_rotation must be in (0, 180] degrees (or None: any turn), got {value!r}"
+        raise ValueError(msg)
+    return float(value)
+
+
+def check_match_options(options: Mapping | None) -> dict:
+    """Keyword arguments of :func:`match_sections` given as a mapping, checked where they enter.
+
+    Unknown names are a ``TypeError`` naming them; bad values a
+    ``ValueError`` (or ``TypeError``) naming the option and the value.
+    ``landmarks`` is not among them: a stack's come with its sections.
+
+    >>> check_match_options({"count": 64, "max_rotation": 45})
+    {'count': 64, 'max_rotation': 45.0}
+    >>> check_match_options({"max_rotaton": 45})  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    TypeError: unknown match option(s) ['max_rotaton']; known: count, max_ambiguity, ...
+    """
+    known = ("count", "max_ambiguity", "max_iter", "max_residual", "max_rotation", "model", "refine")
+    options = dict(options or {})
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        msg = f"unknown match option(s) {unknown}; known: {', '.join(known)}"
+        raise TypeError(msg)
+    out = {}
+    for name, value in options.items():
+        if name == "max_rotation":
+            value = check_max_rotation(value)
+        elif name == "model":
+            if value not in MODELS:
+                msg = f"model must be one of {', '.join(map(repr, MODELS))}, got {value!r}"
+                raise ValueError(msg)
+        elif name == "refine":
+            if not isinstance(value, bool | np.bool_):
+                msg = f"refine must be True or False, got {value!r}"
+                raise TypeError(msg)
+            value = bool(value)
+        else:
+            value = _checked_number(name, value)
+        out[name] = value
+    return out
+
+
+def _checked_number(name: str, value) -> int | float:
+    """``count`` and ``max_iter`` as integers (at least 8 and 1), the thresholds as positive floats."""
+    lowest = {"count": 8, "max_iter": 1}.get(name)
+    kind = "a positive number" if lowest is None else f"an integer >= {lowest}"
+    number = isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
+    if not number or not np.isfinite(value):
+        ok = False
+    elif lowest is None:
+        ok = value > 0
+    else:
+        ok = int(value) == value and value >= lowest
+    if not ok:
+        msg = f"{name} must be {kind}, got {value!r}"
+        raise ValueError(msg)
+    return float(value) if lowest is None else int(value)
 
 
 def _distinct(results, limit: int) -> list:
@@ -1056,75 +1105,6 @@ def _distinct(results, limit: int) -> list:
         if len(kept) == limit:
             break
     return kept
-
-
-def _score(curves: _Curves, f, state, model, converged) -> dict:
-    """Fit the pairs of a refinement state and score them by their trimmed relative residual."""
-    u = state[0]
-    m = curves.at(u)
-    floor = 1e-3 * np.sqrt(_spread(curves.split(m)) / len(f))
-    w = _tukey(np.abs(m - _apply(state[1], state[2], f)), floor) if state[3] else np.ones(len(f))
-    linear, shift = _fit_pairs(f, m, model, w)
-    d2 = np.abs(m - _apply(linear, shift, f)) ** 2
-    r2 = np.sort(d2)
-    kept = max(1, int(np.ceil(_TRIM * len(r2))))
-    residual = float(np.sqrt(r2[:kept].mean() / (_spread(curves.split(m)) / len(r2))))
-    # truncated quadratic with a scale per structure: any share of outline
-    # without a counterpart costs a bounded amount, whatever its distance
-    radius = np.repeat(
-        [np.sqrt(max(_spread([part]), 1e-300) / len(part)) for part in curves.split(m)],
-        curves.sizes,
-    )
-    cap2 = (_ROBUST_SCALE * radius) ** 2
-    robust = float(np.mean(np.minimum(d2, cap2) / cap2))
-    # the rotation of the nearest similarity (the polar rotation in 2D)
-    angle = np.arctan2(linear[1, 0] - linear[0, 1], linear[0, 0] + linear[1, 1])
-    return {
-        "residual": residual,
-        "robust": robust,
-        "rotation": float(np.degrees(angle)),
-        "linear": linear,
-        "shift": shift,
-        "moving": m,
-        "weights": w,
-        "iterations": state[3],
-        "converged": converged,
-        "state": state,
-    }
-
-
-def _refined(pairs, starts, reflected, model, refine, max_iter) -> list[dict]:
-    """Refine every start a little, then the best of them until it is stable."""
-    curves = _Curves.of(pairs)
-    f = np.concatenate([np.conj(p.a) if reflected else p.a for p in pairs])
-    outcomes = []
-    for _, alpha, t, choice in starts:
-        u = np.concatenate([p.u[c] for p, c in zip(pairs, choice, strict=True)])
-        state = (
-            u,
-            np.array([[alpha.real, -alpha.imag], [alpha.imag, alpha.real]]),
-            np.array([t.real, t.imag]),
-            0,
-        )
-        converged = not refine
-        if refine:
-            state, converged = _refine(
-                curves, f, state, model, min(max_iter, _SCOUT_ITERATIONS), 1e-3
-            )
-        outcomes.append(
-            {
-                **_score(curves, f, state, model, converged),
-                "start": float(np.degrees(np.angle(alpha))),
-            }
-        )
-    best = min(range(len(outcomes)), key=lambda i: outcomes[i]["robust"])
-    if refine and not outcomes[best]["converged"]:
-        state, converged = _refine(curves, f, outcomes[best]["state"], model, max_iter, 1e-3)
-        outcomes[best] = {
-            **_score(curves, f, state, model, converged),
-            "start": outcomes[best]["start"],
-        }
-    return outcomes
 
 
 def _angle_gap(a: float, b: float) -> float:
@@ -1174,6 +1154,7 @@ def match_contours(
     max_residual: float = DEFAULT_MAX_RESIDUAL,
     max_ambiguity: float = DEFAULT_MAX_AMBIGUITY,
     model: str = "similarity",
+    max_rotation: float | None = None,
 ) -> Correspondence:
     """Automatic landmark pairs between two closed contours of one structure.
 
@@ -1204,4 +1185,5 @@ def match_contours(
         max_residual=max_residual,
         max_ambiguity=max_ambiguity,
         model=model,
+        max_rotation=max_rotation,
     )

@@ -35,7 +35,7 @@ from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
-from .contours import as_contour, resample, signed_area
+from .contours import as_contour, listed, resample, signed_area
 from .correspondence import cyclic_correlations
 
 __all__ = [
@@ -95,7 +95,7 @@ def check_stack(sections, z) -> tuple[list[list[np.ndarray]], np.ndarray]:
         raise ValueError(msg)
     if not np.all(np.isfinite(z)):
         bad = np.flatnonzero(~np.isfinite(z))
-        msg = f"section positions z are NaN or infinite at sections {_ids(bad)}"
+        msg = f"section positions z are NaN or infinite at sections {listed(bad)}"
         raise ValueError(msg)
     steps = np.diff(z)
     if np.any(steps <= 0):
@@ -120,11 +120,6 @@ def check_stack(sections, z) -> tuple[list[list[np.ndarray]], np.ndarray]:
         msg = "the stack has no contour at all; there is nothing to loft"
         raise ValueError(msg)
     return out, z
-
-
-def _ids(indices, limit: int = 10) -> str:
-    shown = ", ".join(str(int(i)) for i in indices[:limit])
-    return shown + (f" (and {len(indices) - limit} more)" if len(indices) > limit else "")
 
 
 def _report(progress: Progress, fraction: float) -> None:

@@ -25,11 +25,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .contours import area_centroid, as_contour, self_intersections, signed_area
+from .contours import area_centroid, as_contour, listed, self_intersections, signed_area
 from .correspondence import (
     DEFAULT_MAX_AMBIGUITY,
     DEFAULT_MAX_RESIDUAL,
     Correspondence,
+    check_match_options,
     match_sections,
 )
 from .errors import RegistrationError
@@ -164,6 +165,10 @@ class StackResult:
         ``self-intersecting``, ``dropped-contour``.
     warnings : tuple of str
         Everything that was worked around, in words.
+    drift_shares : tuple of float
+        With ``drift="trend"``: how much of the smooth trend of the rotation
+        and of the x and y translation was taken out (1 all, 0 none; see
+        :func:`register_stack`); empty otherwise.
     """
 
     sections: tuple[StackSection, ...]
@@ -178,6 +183,7 @@ class StackResult:
     options: dict = field(default_factory=dict)
     compression: tuple[float, float] | None = None
     cutting_directions: tuple[float, ...] = ()
+    drift_shares: tuple[float, ...] = ()
 
     @property
     def failed(self) -> tuple[int, ...]:
@@ -610,18 +616,66 @@ def _reference_position(reference, sections: list[StackSection]) -> int:
     return matches[0]
 
 
-def _neighbours(sections: list[StackSection], ref: int) -> list[int]:
-    """Per section, the nearest section with contours on the reference side."""
+def _neighbours(sections: list[StackSection], roots, blocked=frozenset()) -> list[int]:
+    """Per section with contours, the next section with contours towards its root.
+
+    Its root is the nearest one (a tie goes to the lower) whose side towards
+    the section is not ``blocked`` (``(root, +1 or -1)``: a section on that
+    side could not be registered onto it), else the nearest. The roots (the
+    reference section, or the sections placed by their references) get -1,
+    as do sections without contours.
+    """
+    placed = np.sort(np.fromiter(roots, dtype=int))
     out = [-1] * len(sections)
-    for direction in (1, -1):
-        last = ref
-        i = ref + direction
-        while 0 <= i < len(sections):
-            if sections[i].structures:
-                out[i] = last
-                last = i
-            i += direction
+    for i, section in enumerate(sections):
+        if i in roots or not section.structures:
+            continue
+        k = int(np.searchsorted(placed, i))
+        candidates = [int(placed[j]) for j in (k - 1, k) if 0 <= j < len(placed)]
+        open_ = [r for r in candidates if (r, 1 if i > r else -1) not in blocked] or candidates
+        root = min(open_, key=lambda r: (abs(i - r), r))
+        out[i] = _next_with_contours(sections, i, 1 if root > i else -1)  # the root has some
     return out
+
+
+def _next_with_contours(sections, i: int, step: int) -> int:
+    """The first section with contours after ``i`` in direction ``step`` (-1: none)."""
+    j = i + step
+    while 0 <= j < len(sections) and not sections[j].structures:
+        j += step
+    return j if 0 <= j < len(sections) else -1
+
+
+def _other_side(sections, neighbours, roots, i: int) -> int | None:
+    """The section with contours past ``i``, away from its neighbour, if its chain avoids ``i``."""
+    nb = neighbours[i]
+    if nb < 0:
+        return None
+    j = _next_with_contours(sections, i, 1 if i > nb else -1)
+    if j < 0:
+        return None
+    k = j
+    while k >= 0 and k not in roots:
+        if k == i:
+            return None
+        k = neighbours[k]
+    return j if k in roots else None
+
+
+def _chain_order(neighbours, roots) -> list[int]:
+    """All positions, each after the neighbour it is registered onto."""
+    depth = [-1] * len(neighbours)
+    for i in range(len(neighbours)):
+        path, j = [], i
+        while depth[j] < 0 and j not in roots and neighbours[j] >= 0:
+            path.append(j)
+            j = neighbours[j]
+        level = max(depth[j], 0)
+        depth[j] = level
+        for k in reversed(path):
+            level += 1
+            depth[k] = level
+    return sorted(range(len(neighbours)), key=lambda i: depth[i])
 
 
 def _check_choice(name: str, value, choices) -> str:
@@ -642,6 +696,7 @@ def register_stack(
     progress: Callable[[float], object] | None = None,
     match_options: Mapping | None = None,
     compression=None,
+    references=None,
     **register_options,
 ) -> StackResult:
     """Register every section of a stack to its neighbour and compose towards a reference.
@@ -666,7 +721,8 @@ def register_stack(
         large-scale shape: the composed transforms' rotation and translation
         are smoothed along z (Gaussian of width ``drift_sigma``) and only the
         departure from that smooth trend (the section-to-section jitter) is
-        corrected.
+        corrected; each parameter's trend is taken out in proportion to how
+        far it stands above what the jitter alone would make (see Notes).
     drift_sigma : float, optional
         Width of the drift filter in z units; default 5 section spacings.
     method : {"default", "paper", "procrustes"}, default: "default"
@@ -693,6 +749,28 @@ def register_stack(
         reference frame (see Notes). Without it the stack keeps the
         compression: areas and lofted volumes come out ``factor`` times too
         small.
+    references : sequence, optional
+        Outlines of the same sections in one frame that did not move from
+        section to section, in any form ``sections`` takes: block-face
+        photographs (the block's cut face traced before each section is
+        cut), or the sections traced before they were mounted. A section
+        with a reference at its z (to a thousandth of the section spacing)
+        is registered onto it instead of onto its neighbour, and
+        ``transforms`` map into the references' frame. A section without
+        one, or whose reference could not place it (flagged
+        ``reference-failed``), is registered onto its neighbour towards the
+        nearest placed section and composed from there, so drift can only
+        build up between placed sections and a curved object keeps its
+        shape (``drift`` must be ``"none"``; ``reference`` only says which
+        section the table marks, or is the one placed section when the
+        references placed none). At least one section with contours needs
+        a reference at its z. Onto a reference the matching's ``model``
+        defaults to ``"affine"``: a section is compressed against its block
+        face, and a similarity would let its matched points slide along the
+        outline. The rotation is that of the polar decomposition; the
+        translation is exact at the reference's contour centroid (a
+        compression about another point is the same as one about there plus
+        a shift, which is then counted as mounting).
     **register_options
         Passed to :func:`sectiontps.register` (``linear``, ``smoothing``,
         ``anchor``, ``robust``) or :func:`sectiontps.register_procrustes`.
@@ -712,17 +790,31 @@ def register_stack(
 
     A section whose pairs are flagged as failed keeps its best-guess
     registration, is flagged, and is not composed into the sections beyond
-    it: those are registered again past it (at most ``MAX_SKIP`` sections);
+    it: those are registered again past it (at most ``MAX_SKIP`` sections),
+    and it is tried once onto the section on its other side when that one
+    no longer depends on it (the first try stands if that fails too);
     a section without any usable fit gets ``T_k = I`` (carried with its
     neighbour). Drift control (``"trend"``) writes
     ``A_k(x) = R(\\phi_k)(x - c) + c + d_k`` about the stack's centre ``c``,
     smooths ``\\phi`` (unwrapped) and ``d`` along z by local quadratic
     regression with Gaussian weights ``w_{kj} = \\exp(-(z_k - z_j)^2 /
     2\\sigma^2)`` over the sections whose registration did not fail, and keeps
-    ``\\phi_k - \\bar\\phi_k + \\bar\\phi_{ref}`` (likewise ``d``): the
-    reference section stays where it is, the slow part of the composed
-    transforms (drift, and the straightening of a curved object) is not
-    applied.
+    ``\\phi_k - a (\\bar\\phi_k - \\bar\\phi_{ref})`` (likewise each
+    component of ``d``): the reference section stays where it is, the slow
+    part of the composed transforms (drift, and the straightening of a curved
+    object) is not applied. Independent mounting errors have a slow part of
+    their own, which the smooth curve picks up by chance; the share ``a`` in
+    [0, 1] is the positive-part James-Stein factor that weighs the curve
+    against the size such a chance curve has, given the jitter left around
+    it (``_trend_shares``), so a trend that the jitter alone explains is not
+    taken out (on the demo: rotation 0.19, translation 0.91 and 0.66).
+
+    With ``references``, a section placed by its reference outline
+    :math:`B_k` (fixed = :math:`B_k`) has :math:`A_k = T_k^{-1}`: its error is
+    its own, none is passed on; the others compose as above from the
+    nearest placed section. Aligning neighbours cannot tell a slow drift of
+    the mountings from a slow bend of the object (the same sections come
+    from either); a frame that did not move can.
 
     With a compression :math:`(s, \\alpha)`, a first pass of all this on the
     sections as cut gives :math:`A^{(1)}_k`, of rotation :math:`\\phi_k`. In
@@ -771,13 +863,24 @@ def register_stack(
         msg = f"drift_sigma must be a positive number, got {drift_sigma!r}"
         raise ValueError(msg)
     compression = check_compression(compression)
+    match_options = dict(check_match_options(match_options) or {})
+    if references is not None and drift != "none":
+        msg = (
+            f"drift={drift!r} needs drift='none' with references: they fix the stack's "
+            f"large-scale shape, so there is no drift to control"
+        )
+        raise ValueError(msg)
     ordered, notes = as_stack(sections)
+    targets = None
+    if references is not None:
+        targets, reference_notes = _reference_outlines(ordered, references)
+        notes += reference_notes
     for note in notes:
         warnings.warn(note, StackWarning, stacklevel=2)
     ref = _reference_position(reference, ordered)
     kwargs = {
         "method": method,
-        "match_options": dict(match_options or {}),
+        "match_options": match_options,
         "register_options": register_options,
     }
     sigma = drift_sigma if drift_sigma is not None else _default_sigma(ordered)
@@ -785,20 +888,29 @@ def register_stack(
     if compression is not None:
         # the first pass only says how each section is turned into the
         # reference frame, where the knife ran the same way for all of them
-        *_, first = _align(
-            ordered, ref, drift, sigma, notes, kwargs, executor, _share(progress, 0.0, 0.5)
+        *_, first, _, _ = _align(
+            ordered, targets, ref, drift, sigma, notes, kwargs, executor, _share(progress, 0.0, 0.5)
         )
         directions = tuple(_wrapped(compression[1] - t.angle_deg) for t in first)
         ordered = [
             _decompressed(s, compression[0], d) for s, d in zip(ordered, directions, strict=True)
         ]
         progress = _share(progress, 0.5, 1.0)
-    neighbours, steps, composed, transforms = _align(
-        ordered, ref, drift, sigma, notes, kwargs, executor, progress
+    neighbours, steps, composed, transforms, shares, unplaced = _align(
+        ordered, targets, ref, drift, sigma, notes, kwargs, executor, progress
     )
+    for i, error in unplaced.items():
+        instead = (
+            f"registered onto its neighbour {ordered[neighbours[i]].name} instead"
+            if neighbours[i] >= 0
+            else "no section could be placed on its reference: the stack is aligned to this one"
+        )
+        message = f"{ordered[i].name}: registration onto its reference outline failed ({error}); {instead}"
+        notes.append(message)
+        warnings.warn(message, StackWarning, stacklevel=2)
     flags = _flags(ordered, steps, ref, notes)
     for i, step in enumerate(steps):
-        if step is not None and not step.ok:
+        if step is not None and not step.ok and neighbours[i] >= 0:
             fate = (
                 "kept as a best guess"
                 if step.registration is not None
@@ -824,22 +936,32 @@ def register_stack(
             "method": method,
             "drift_sigma": drift_sigma,
             "compression": compression,
+            "references": targets is not None,
             **kwargs,
         },
         compression=compression,
         cutting_directions=directions,
+        drift_shares=shares,
     )
 
 
-def _align(ordered, ref, drift, sigma, notes, kwargs, executor, progress):
-    """``(neighbours, steps, composed, transforms)`` of one registration of the stack."""
-    neighbours, steps = _register_chain(ordered, ref, kwargs, executor, progress)
-    composed = _compose(ordered, neighbours, steps, ref)
+def _align(ordered, targets, ref, drift, sigma, notes, kwargs, executor, progress):
+    """``(neighbours, steps, composed, transforms, shares, unplaced)`` of one registration.
+
+    ``unplaced``: the sections whose registration onto their reference
+    outline failed, with why (they are registered onto a neighbour instead).
+    """
+    if targets is not None:
+        return _align_to_references(ordered, targets, ref, kwargs, executor, progress)
+    roots = {ref: RigidTransform()}
+    neighbours, steps = _register_chain(ordered, roots, kwargs, executor, progress)
+    composed = _compose(ordered, neighbours, steps, roots)
     if drift != "trend":
-        return neighbours, steps, composed, composed
+        return neighbours, steps, composed, composed, (), {}
     flags = _flags(ordered, steps, ref, notes)
     trusted = np.array([not ({"failed", "empty"} & set(f)) for f in flags], dtype=float)
-    return neighbours, steps, composed, _remove_trend(ordered, composed, ref, sigma, trusted)
+    transforms, shares = _remove_trend(ordered, composed, ref, sigma, trusted)
+    return neighbours, steps, composed, transforms, shares, {}
 
 
 def _share(progress, start: float, stop: float):
@@ -859,29 +981,61 @@ def _wrapped(degrees: float) -> float:
 MAX_SKIP = 2
 
 
-def _register_chain(ordered, ref, kwargs, executor, progress):
-    """Register every section to its neighbour; re-register past failed sections.
+def _register_chain(ordered, roots, kwargs, executor, progress, steps=None):
+    """Register every section but the roots to its neighbour; re-register past failed sections.
 
     A failed pair must not be composed into the sections beyond it, so those
     are registered again to the failed section's own neighbour (at most
-    ``MAX_SKIP`` failed sections skipped in a row).
+    ``MAX_SKIP`` failed sections skipped in a row). ``steps`` holds the roots'
+    own registrations, if any.
     """
-    neighbours = _neighbours(ordered, ref)
-    steps: list[PairResult | None] = [None] * len(ordered)
+    neighbours = _neighbours(ordered, roots)
+    steps = list(steps) if steps is not None else [None] * len(ordered)
+    blocked: set[tuple[int, int]] = set()
+    crossed: set[int] = set()
     todo = [i for i, nb in enumerate(neighbours) if nb >= 0]
     report = progress if progress is not None else (lambda fraction: None)
     report(0.0)
     total = len(todo)
     done = 0
+    tried: dict[int, tuple] = {}
     while todo:
-        for i, result in _run_pairs(ordered, neighbours, todo, kwargs, executor):
+        pairs = {i: (ordered[neighbours[i]], ordered[i]) for i in todo}
+        for i, result in _run_pairs(pairs, kwargs, executor):
             steps[i] = result
             done += 1
             report(min(1.0, done / max(total, 1)))
+        for i, first in tried.items():  # failed the other way too: the first try stands
+            if not steps[i].ok:
+                neighbours[i], steps[i] = first
+        tried = {}
         todo = []
-        for i in sorted(range(len(ordered)), key=lambda i: abs(i - ref)):
+        # a root that its neighbour on one side cannot be registered onto does
+        # not seed that side: those sections go to the root beyond them
+        sides = {(nb, 1 if i > nb else -1) for i, nb in enumerate(neighbours)
+                 if nb in roots and not steps[i].ok}
+        if len(roots) > 1 and sides - blocked:
+            before = _neighbours(ordered, roots, blocked)
+            blocked |= sides
+            for i, nb in enumerate(_neighbours(ordered, roots, blocked)):
+                if nb >= 0 and (nb > i) != (before[i] > i):  # its side of the stack changed
+                    neighbours[i], steps[i] = nb, None
+                    todo.append(i)
+        # a section that fails onto one side is tried once onto the other,
+        # where the section there does not depend on it (registered past
+        # it, or chained to another root)
+        for i in range(len(ordered)):
+            if i in crossed or steps[i] is None or steps[i].ok:
+                continue
+            other = _other_side(ordered, neighbours, roots, i)
+            if other is not None:
+                crossed.add(i)
+                tried[i] = (neighbours[i], steps[i])
+                neighbours[i] = other
+                todo.append(i)
+        for i in _chain_order(neighbours, roots):
             parent = neighbours[i]
-            if parent < 0 or parent == ref or steps[parent].ok:
+            if parent < 0 or parent in roots or steps[parent] is None or steps[parent].ok:
                 continue
             further = neighbours[parent]
             # sections with contours strictly between i and its new neighbour
@@ -897,27 +1051,105 @@ def _register_chain(ordered, ref, kwargs, executor, progress):
     return neighbours, steps
 
 
-def _run_pairs(ordered, neighbours, jobs, kwargs, executor):
-    """Yield ``(position, PairResult)`` as the registrations finish."""
+def _run_pairs(pairs: Mapping, kwargs, executor):
+    """Yield ``(position, PairResult)`` as the registrations of ``{position: (fixed, moving)}`` finish."""
     if executor is None:
-        for i in jobs:
-            yield i, register_pair(ordered[neighbours[i]], ordered[i], **kwargs)
+        for i, (fixed, moving) in pairs.items():
+            yield i, register_pair(fixed, moving, **kwargs)
         return
     futures = {
-        executor.submit(register_pair, ordered[neighbours[i]], ordered[i], **kwargs): i
-        for i in jobs
+        executor.submit(register_pair, fixed, moving, **kwargs): i
+        for i, (fixed, moving) in pairs.items()
     }
     for future in as_completed(futures):
         yield futures[future], future.result()
 
 
-def _compose(ordered, neighbours, steps, ref) -> list[RigidTransform]:
-    """``A_k = A_{n(k)} T_k^{-1}``, walking out from the reference."""
+def _reference_outlines(ordered, references) -> tuple[list[StackSection | None], list[str]]:
+    """Per section, the reference outline at its z (None where there is none).
+
+    Raises ValueError when no section with contours has a reference with
+    contours at its z; names the sections without one in a note otherwise.
+    """
+    refs, notes = as_stack(references)
+    notes = [f"references: {note}" for note in notes]
+    zs = np.array([s.z for s in ordered])
+    spacing = float(np.median(np.diff(zs))) if len(zs) > 1 else 1.0
+    tolerance = 1e-3 * spacing
+    usable = [r for r in refs if r.structures]
+    found = np.array([r.z for r in usable])
+    targets, missing = [], []
+    for section in ordered:
+        target = None
+        if section.structures:
+            near = np.flatnonzero(np.abs(found - section.z) <= tolerance)
+            if near.size:
+                target = replace(usable[near[0]], name=f"reference {usable[near[0]].name}")
+            else:
+                missing.append(f"{section.name} (z = {section.z:g})")
+        targets.append(target)
+    if not missing:
+        return targets, notes
+    shown = listed(missing, limit=8)
+    filled = sum(1 for s in ordered if s.structures)
+    if len(missing) == filled:
+        have = listed((f"{z:g}" for z in found), limit=8)
+        msg = (
+            f"no section with contours has a reference outline at its z: {shown} (the "
+            f"references with contours are at z = {have or 'nowhere'})"
+        )
+        raise ValueError(msg)
+    notes.append(
+        f"references: {len(missing)} of {filled} sections with contours have no reference "
+        f"outline at their z ({shown}): registered onto their neighbours towards the nearest "
+        f"section placed by its reference"
+    )
+    return targets, notes
+
+
+def _align_to_references(ordered, targets, ref, kwargs, executor, progress):
+    """Sections onto their reference outlines; the rest chained onto the nearest placed one.
+
+    The roots are the sections whose registration onto their reference
+    passed (``A_k = T_k^{-1}``); every other section with contours is
+    registered onto its neighbour towards the nearest root and composed from
+    there, as without references. Without any root, the reference section
+    is the one root (``A = I``).
+    """
+    pairs = {i: (t, s) for i, (t, s) in enumerate(zip(targets, ordered, strict=True)) if t is not None}
+    steps: list[PairResult | None] = [None] * len(ordered)
+    report = _share(progress, 0.0, len(pairs) / len(ordered)) or (lambda fraction: None)
+    report(0.0)
+    # a section is compressed against its block face: a similarity would let
+    # the matched points slide along the outline (neighbours are compressed alike)
+    onto_faces = {**kwargs, "match_options": {"model": "affine", **kwargs["match_options"]}}
+    for done, (i, result) in enumerate(_run_pairs(pairs, onto_faces, executor), start=1):
+        steps[i] = result
+        report(done / len(pairs))
+    roots = {
+        i: _about(steps[i].registration.rigid.inverse(), _section_centre(ordered[i]))
+        for i in pairs
+        if steps[i].ok
+    }
+    unplaced = {i: steps[i].error or "no fit" for i in pairs if not steps[i].ok}
+    for i in unplaced:
+        steps[i] = None
+    if not roots:
+        roots = {ref: RigidTransform()}
+    neighbours, steps = _register_chain(
+        ordered, roots, kwargs, executor, _share(progress, len(pairs) / len(ordered), 1.0), steps
+    )
+    composed = _compose(ordered, neighbours, steps, roots)
+    return neighbours, steps, composed, composed, (), unplaced
+
+
+def _compose(ordered, neighbours, steps, roots) -> list[RigidTransform]:
+    """``A_k = A_{n(k)} T_k^{-1}``, walking out from the roots (``{position: A}``)."""
     out: list[RigidTransform | None] = [None] * len(ordered)
-    out[ref] = RigidTransform()
-    order = sorted(range(len(ordered)), key=lambda i: abs(i - ref))
-    for i in order:
-        if i == ref:
+    for i, placed in roots.items():
+        out[i] = placed
+    for i in _chain_order(neighbours, roots):
+        if i in roots:
             continue
         nb = neighbours[i]
         if nb < 0:  # no contour: take the nearest composed section's transform
@@ -946,43 +1178,80 @@ def _default_sigma(ordered) -> float:
     return DRIFT_SIGMA_SECTIONS * spacing
 
 
-def _remove_trend(ordered, composed, ref, sigma, trusted) -> list[RigidTransform]:
+def _remove_trend(ordered, composed, ref, sigma, trusted):
     """Keep only the departure of the composed transforms from their smooth trend along z.
 
     The trend is estimated from the ``trusted`` sections only, so one failed
-    section cannot bend it.
+    section cannot bend it, and shrunk towards none by how much of it the
+    jitter alone would make (:func:`_trend_shares`).
     """
     centre = np.mean([_section_centre(s) for s in ordered if s.structures], axis=0)
     zs = np.array([s.z for s in ordered])
     phi = np.unwrap(np.radians([t.angle_deg for t in composed]))
     shift = np.array([t(centre[None])[0] - centre for t in composed])
-    smooth = _local_quadratic(zs, np.column_stack([phi, shift]), sigma, trusted)
-    phi_s, shift_s = smooth[:, 0], smooth[:, 1:]
-    phi_kept = phi - phi_s + phi_s[ref]
-    shift_kept = shift - shift_s + shift_s[ref]
-    return [
-        _about(RigidTransform(float(np.degrees(a)), d, centre), _section_centre(s))
-        for a, d, s in zip(phi_kept, shift_kept, ordered, strict=True)
+    values = np.column_stack([phi, shift])
+    smooth, traces = _local_quadratic(zs, values, sigma, trusted)
+    shares = _trend_shares(values, smooth, trusted > 0, *traces)
+    kept = values - shares * (smooth - smooth[ref])
+    transforms = [
+        _about(RigidTransform(float(np.degrees(row[0])), row[1:], centre), _section_centre(s))
+        for row, s in zip(kept, ordered, strict=True)
     ]
+    return transforms, tuple(float(a) for a in shares)
 
 
-def _local_quadratic(z, values, sigma, trusted) -> np.ndarray:
+def _trend_shares(values, smooth, trusted, rest_trace: float, trend_trace: float) -> np.ndarray:
+    """How much of each column's smooth trend to take out: 1 all of it, 0 none.
+
+    The composed transforms are the mounting errors (independent from section
+    to section, variance ``s2``) plus the slow drift. Smoothing white noise
+    alone (smoother ``S``, trusted rows, ``C`` centring) leaves a trend of
+    expected size ``s2 tr(S^T C S)`` (``trend_trace``); ``s2`` is estimated
+    from what the smoother leaves, ``|(I - S) v|^2 / tr((I - S)^T (I - S))``
+    (``rest_trace``). The share is the positive-part James-Stein factor
+    ``max(0, 1 - s2 tr(S^T C S) / |C S v|^2)``: a trend much larger than the
+    jitter could make is taken out whole, one the jitter alone explains is
+    left (taking it out would only move sections by the jitter's chance slow
+    part).
+    """
+    shares = []
+    for v, sv in zip(values[trusted].T, smooth[trusted].T, strict=True):
+        residual = v - sv
+        noise = float(residual @ residual) / max(rest_trace, 1e-300)
+        trend = sv - sv.mean()
+        size = float(trend @ trend)
+        shares.append(max(0.0, 1.0 - noise * trend_trace / size) if size > 0 else 0.0)
+    return np.array(shares)
+
+
+def _local_quadratic(z, values, sigma, trusted) -> tuple[np.ndarray, tuple[float, float]]:
     """Gaussian-weighted local quadratic regression of ``values`` (rows) along ``z``.
 
     Unlike a plain Gaussian average it follows a bend up to the ends of the
-    stack instead of flattening it there.
+    stack instead of flattening it there. The smooth values are linear in
+    ``values``, ``S values``; also returns, over the trusted rows,
+    ``tr((I - S)^T (I - S))`` and ``tr(S^T C S)`` (``C`` centring), one row of
+    ``S`` at a time, so a long stack needs no ``n x n`` matrix.
     """
     out = np.empty_like(values)
+    rest, squares, total = 0.0, 0.0, np.zeros(len(z))
     for k, zk in enumerate(z):
         d = (z - zk) / sigma
         w = np.exp(-0.5 * d**2) * trusted
         design = np.column_stack([np.ones_like(d), d, d**2])
         gram = design.T @ (w[:, None] * design)
         if np.linalg.cond(gram) > 1e10:  # too few trusted sections nearby: a local mean
-            out[k] = (w @ values) / max(w.sum(), 1e-300)
-            continue
-        out[k] = np.linalg.solve(gram, design.T @ (w[:, None] * values))[0]
-    return out
+            row = w / max(w.sum(), 1e-300)
+        else:
+            row = np.linalg.solve(gram, (w[:, None] * design).T)[0]
+        out[k] = row @ values
+        if trusted[k]:
+            square = float(row @ row)
+            rest += 1.0 - 2.0 * row[k] + square
+            squares += square
+            total += row
+    count = max(float(np.count_nonzero(trusted)), 1.0)
+    return out, (rest, squares - float(total @ total) / count)
 
 
 def _flags(ordered, steps, ref, notes) -> list[tuple[str, ...]]:
@@ -1008,5 +1277,7 @@ def _flags(ordered, steps, ref, notes) -> list[tuple[str, ...]]:
             f.append("self-intersecting")
         if any(n.startswith(section.name + ",") and "dropped" in n for n in notes):
             f.append("dropped-contour")
+        if any(n.startswith(section.name + ": registration onto its reference outline") for n in notes):
+            f.append("reference-failed")
         out.append(tuple(f))
     return out

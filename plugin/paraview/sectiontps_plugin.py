@@ -668,8 +668,10 @@ RIGID_STACK_CHOICES = (FROM_METHOD, *_registration.RIGID_SOURCES)
     "(hand landmark ids anchor them where given). Each section is registered to its neighbour "
     "and the transforms are composed towards the reference section (the middle one by "
     "default); Drift 'trend' keeps the stack's large-scale shape and removes only the "
-    "section-to-section jitter. Out: the aligned stack (same blocks, every array kept), a "
-    "table with one row per section, and optionally the deformation glyphs of every pair.")
+    "section-to-section jitter. With References (block-face outlines), a section with one "
+    "is registered onto it instead, and drift builds up only between them. Out: the aligned stack "
+    "(same blocks, every array kept), a table with one row per section, and optionally the "
+    "deformation glyphs of every pair.")
 @_output_ports(
     ("Aligned Stack", "The stack in the reference frame: same blocks and arrays; field data "
                       "AlignedRigidMatrix, RotationDeg, Translation, StackFlags per section."),
@@ -677,6 +679,15 @@ RIGID_STACK_CHOICES = (FROM_METHOD, *_registration.RIGID_SOURCES)
                  "anisotropy, correspondence quality and flags."),
     ("Deformation", "With GlyphField: per section, the landmarks of its pair with vectors "
                     "Deformation and scalars DeformationMagnitude."))
+@smproperty.input(name="References", port_index=1)
+@smdomain.datatype(dataTypes=["vtkMultiBlockDataSet", "vtkPartitionedDataSetCollection"],
+                   composite_data_supported=True)
+@smhint.xml("<Optional/>")
+@_doc("Optional: the sections' outlines in a frame that did not move (block-face "
+      "photographs), one polydata block per section, read like the stack. A section with one "
+      "at its z is then registered onto it instead of onto its neighbour (the others onto "
+      "their neighbours towards the nearest such section); Drift must be 'none'; the aligned "
+      "stack is in their frame.")
 @smproperty.input(name="Stack", port_index=0)
 @smdomain.datatype(dataTypes=["vtkMultiBlockDataSet", "vtkPartitionedDataSetCollection"],
                    composite_data_supported=True)
@@ -741,6 +752,14 @@ class StackRegistration(_InParaView, _stack.StackRegistration):
     @_doc("Automatic landmarks per pair, placed on the longest structure, >= 8.")
     def SetSamples(self, value):
         self._delegate("Samples", super().SetSamples, value)
+
+    @smproperty.doublevector(name="MaxRotation", default_values=_STACK.GetMaxRotation())
+    @smdomain.doublerange(min=0.0, max=180.0)
+    @_doc("The largest turn, in degrees, of a section against its neighbour that the mounting "
+          "allows (slides laid about the same way up); answers turning further are not "
+          "considered, which settles outlines that fit themselves turned half round. 0: any.")
+    def SetMaxRotation(self, value):
+        self._delegate("MaxRotation", super().SetMaxRotation, value)
 
     @smproperty.doublevector(name="Spacing", default_values=_STACK.GetSpacing())
     @smdomain.doublerange(min=0.0)

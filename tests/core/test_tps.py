@@ -46,8 +46,11 @@ def test_exact_similarity_is_recovered_with_no_bending(p, sim):
     scale, angle, tx, ty = sim
     q = rotate(scale * p, angle, (tx, ty))
     reg = register(p, q, method="paper")
-    assert reg.rotation_deg == pytest.approx(angle, abs=1e-7)
-    assert reg.scale == pytest.approx(scale, rel=1e-9)
+    # a shift far larger than the landmark spread costs input precision (relative, held), which
+    # a thin set of few landmarks amplifies: up to 4000x in hypothesis's worst cases
+    held = 1e4 * np.finfo(float).eps * np.abs(q).max() / np.ptp(q, axis=0).max()
+    assert reg.rotation_deg == pytest.approx(angle, abs=1e-7 + np.degrees(held))
+    assert reg.scale == pytest.approx(scale, rel=1e-9 + held)
     expected = rotate(scale * reg.center[None], angle, (tx, ty))[0] - reg.center
     np.testing.assert_allclose(reg.translation, expected, rtol=1e-9, atol=1e-9 * (1 + np.abs(q).max()))
     assert abs(reg.bending_energy) < 1e-12

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import subprocess
@@ -108,6 +109,10 @@ def test_register_slicer_landmark_lists_matched_by_label(tmp_path):
         (["register", SAMPLE_FIXED, SAMPLE_MOVING, "--smoothing", "-1"], 2, "--smoothing"),
         (["reconstruct", "nowhere.vtm"], 2, "does not exist"),
         (["reconstruct", "--jobs", "0"], 2, "--jobs"),
+        (["reconstruct", "--max-rotation", "270"], 2, "--max-rotation must be in (0, 180]"),
+        (["reconstruct", "--references", "nowhere.vtm"], 2, "references nowhere.vtm do not exist"),
+        (["reconstruct", "--references", SAMPLE_FIXED, "--drift", "trend"], 2,
+         "--references needs --drift none"),
     ],
 )
 def test_usage_mistakes_exit_2_and_write_nothing(tmp_path, args, code, words):
@@ -166,6 +171,53 @@ def test_reconstruct_the_bundled_demo(tmp_path):
         _png_is_a_picture(out / png)
 
 
+def demo_block_faces(path: Path) -> Path:
+    """The demo's sections as their block faces showed them: ``TruePoints`` (undeformed, unmounted)."""
+    blocks = pv.read(Path(SAMPLE_FIXED).parent / "demo_stack.vtm")
+    faces = pv.MultiBlock()
+    for block in blocks:
+        face = block.copy()
+        face.points = np.asarray(block.point_data["TruePoints"], dtype=float)
+        faces.append(face, block.field_data["SectionZ"].astype(str)[0])
+    faces.save(path)
+    return path
+
+
+@pytest.mark.slow
+def test_reconstruct_the_demo_onto_its_block_faces(tmp_path):
+    faces = demo_block_faces(tmp_path / "faces.vtm")
+    out = tmp_path / "out"
+    done = run("reconstruct", "--references", faces, "-o", out, "--no-png")
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "cutting direction 58.72 deg (the block's)" in done.stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["references"] == str(faces)
+    truth = summary["ground_truth"]
+    assert truth["median_rotation_error_deg"] < 0.5
+    assert truth["median_translation_error"] < 1.0
+    assert all(abs(r - 1) < 0.03 for r in truth["volume_ratio"].values())
+
+
+def test_a_missing_block_face_is_bridged_and_references_elsewhere_fail_with_exit_1(tmp_path):
+    faces = pv.read(demo_block_faces(tmp_path / "faces.vtm"))
+    del faces[5]
+    faces.save(tmp_path / "some.vtm")
+    out = tmp_path / "out"
+    done = run("reconstruct", "--references", tmp_path / "some.vtm", "-o", out, "--no-png")
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "1 of 49 sections with contours have no reference outline at their z" in done.stdout
+    truth = json.loads((out / "summary.json").read_text())["ground_truth"]
+    assert truth["median_rotation_error_deg"] < 0.5
+    for face in faces:
+        face.points[:, 2] += 1.0  # between the sections' planes
+    faces.save(tmp_path / "elsewhere.vtm")
+    out = tmp_path / "out2"
+    done = run("reconstruct", "--references", tmp_path / "elsewhere.vtm", "-o", out, "--no-png")
+    assert done.returncode == 1
+    assert "no section with contours has a reference outline at its z" in done.stderr
+    assert list(out.iterdir()) == []
+
+
 def test_reconstruct_a_folder_of_vtp_sections(tmp_path):
     blocks = pv.read(Path(SAMPLE_FIXED).parent / "demo_stack.vtm")
     folder = tmp_path / "sections"
@@ -190,6 +242,26 @@ def test_reconstruct_a_reconstruct_series_and_a_pyreconstruct_file(tmp_path):
         summary = json.loads((out / "summary.json").read_text())
         assert summary["sections"] >= 5
         assert summary["open_or_non_manifold_edges"] == 0
+
+
+def test_max_rotation_settles_the_cubes_quarter_turns(tmp_path):
+    """The RECONSTRUCT cube's square sections fit themselves a quarter turn round: without a
+    limit 6 of its 16 sections are flagged ambiguous; told that neighbours turn by at most 30
+    degrees, one is, for a turn the outlines say is beyond the limit."""
+    cube = DATASETS / "reconstruct-cube" / "Cube_Ideal.ser"
+    if not cube.exists():
+        pytest.skip(f"public datasets not found under {DATASETS}")
+    flagged = {}
+    for limit in (None, "30"):
+        out = tmp_path / f"cube_{limit}"
+        extra = ["--max-rotation", limit] if limit else []
+        done = run("reconstruct", cube, "-o", out, "--no-png", "--quiet", *extra)
+        assert done.returncode == 0, done.stderr[-3000:]
+        rows = list(csv.DictReader((out / "sections.csv").read_text().splitlines()))
+        flagged[limit] = [r["Flags"] for r in rows if r["Failed"] in ("1", "True")]
+    assert len(flagged[None]) == 6
+    assert all("ambiguous" in f for f in flagged[None])
+    assert len(flagged["30"]) == 1
 
 
 def test_a_corrupted_series_names_the_file(tmp_path):

@@ -86,8 +86,11 @@ def describe(proxy, ports):
         enum = prop.GetDomain("enum")
         if enum is not None:
             entries = [enum.GetEntryText(i) for i in range(enum.GetNumberOfEntries())]
+        hints = prop.GetHints()
         properties[name] = {"doc": doc.GetDescription() if doc else "", "domains": domains,
-                            "entries": entries, "class": prop.GetClassName()}
+                            "entries": entries, "class": prop.GetClassName(),
+                            "optional": hints is not None
+                            and hints.FindNestedElementByName("Optional") is not None}
     names = [proxy.SMProxy.GetOutputPortName(i) for i in range(ports)]
     hints = proxy.SMProxy.GetHints()
     menu = hints.FindNestedElementByName("ShowInMenu") if hints is not None else None
@@ -211,6 +214,23 @@ def column(table, name):
     return [array.GetValue(i) for i in range(table.GetNumberOfRows())]
 
 
+def block_faces(stack_path, path):
+    """The demo's sections as their block faces showed them (``TruePoints``), written to `path`."""
+    from vtkmodules.vtkIOXML import vtkXMLMultiBlockDataReader, vtkXMLMultiBlockDataWriter
+
+    reader = vtkXMLMultiBlockDataReader()
+    reader.SetFileName(str(stack_path))
+    reader.Update()
+    faces = reader.GetOutput()
+    for i in range(faces.GetNumberOfBlocks()):
+        block = faces.GetBlock(i)
+        block.GetPoints().SetData(block.GetPointData().GetArray("TruePoints"))
+    writer = vtkXMLMultiBlockDataWriter()
+    writer.SetFileName(str(path))
+    writer.SetInputData(faces)
+    writer.Write()
+
+
 def stack_part(result, filters):
     """The demo stack: StackRegistration, then LoftSections on the aligned stack."""
     stack = XMLMultiBlockDataReader(FileName=str(DATA / "demo_stack.vtm"))
@@ -230,6 +250,15 @@ def stack_part(result, filters):
                                     for i in range(first.GetCellData().GetNumberOfArrays())],
         "first_block_matrix": first.GetFieldData().GetArray("AlignedRigidMatrix") is not None,
     }
+    faces_path = Path(result["result_folder"]) / "block_faces.vtm"
+    block_faces(DATA / "demo_stack.vtm", faces_path)
+    onto = filters.StackRegistration(Stack=stack,
+                                     References=XMLMultiBlockDataReader(FileName=str(faces_path)))
+    onto.UpdatePipeline()
+    faced = sm.Fetch(onto, None, None, 1)
+    result["stack_references"] = {"path": str(faces_path), "rotation": column(faced, "RotationDeg"),
+                                  "neighbour": column(faced, "Neighbour"),
+                                  "failed": column(faced, "Failed")}
     loft = filters.LoftSections(AlignedStack=registration, Resolution=96)
     result["loft_array"] = list(loft.StructureArray)
     loft.UpdatePipeline()
@@ -361,7 +390,8 @@ def main():
                         help="import the plugin file as a module before LoadPlugin (the "
                              "scripted route: its own shim then serves ParaView 5.11)")
     args = parser.parse_args()
-    result = {"done": False, "python": list(sys.version_info[:2])}
+    result = {"done": False, "python": list(sys.version_info[:2]),
+              "result_folder": str(Path(args.result).parent)}
     try:
         if args.import_first:
             spec = importlib.util.spec_from_file_location("sectiontps_plugin", PLUGIN)

@@ -255,6 +255,7 @@ def test_properties_documented_with_domains(run):
     assert stack["Drift"]["entries"] == list(stack_core.DRIFT_MODES)
     assert stack["Method"]["entries"] == list(stack_core.STACK_METHODS)
     assert stack["Rigid"]["entries"] == ["from method", *library.RIGID_SOURCES]
+    assert "vtkSMDoubleRangeDomain" in stack["MaxRotation"]["domains"]
     assert described["StackRegistration"]["ports"] == ["Aligned Stack", "Sections", "Deformation"]
     loft = described["LoftSections"]
     assert loft["properties"]["Method"]["entries"] == ["implicit", "ruled"]
@@ -263,16 +264,17 @@ def test_properties_documented_with_domains(run):
     assert run["result"]["loft_array"] == ["CELLS", "StructureName"]
 
 
-@pytest.fixture(scope="module")
-def stack_answer():
-    """StackRegistration on the demo stack in this Python: rotation per section."""
+def _stack_rotations(*paths) -> list[float]:
+    """StackRegistration in this Python on the stack file (and the references file): rotations."""
     from sectiontps.filters.stack import StackRegistration
     from vtkmodules.vtkIOXML import vtkXMLMultiBlockDataReader
 
-    reader = vtkXMLMultiBlockDataReader()
-    reader.SetFileName(str(ROOT / "data" / "demo_stack.vtm"))
     algorithm = StackRegistration()
-    algorithm.SetInputConnection(reader.GetOutputPort())
+    readers = []
+    for port, path in enumerate(paths):
+        readers.append(vtkXMLMultiBlockDataReader())
+        readers[-1].SetFileName(str(path))
+        algorithm.SetInputConnection(port, readers[-1].GetOutputPort())
     # Its warnings (sections flagged as failed) are the stack's business, not this test's.
     warnings = []
     algorithm.AddObserver("WarningEvent", lambda obj, event: warnings.append(event))
@@ -282,6 +284,12 @@ def stack_answer():
     return [rotation.GetValue(i) for i in range(table.GetNumberOfRows())]
 
 
+@pytest.fixture(scope="module")
+def stack_answer():
+    """StackRegistration on the demo stack in this Python: rotation per section."""
+    return _stack_rotations(ROOT / "data" / "demo_stack.vtm")
+
+
 def test_stack_registration_matches_this_python(run, stack_answer):
     stack = run["result"]["stack"]
     assert stack["blocks"] == 49
@@ -289,6 +297,20 @@ def test_stack_registration_matches_this_python(run, stack_answer):
     assert {"StructureName", "StructureId", "ContourId"} <= set(stack["first_block_cell_arrays"])
     assert stack["first_block_matrix"]
     assert run["result"]["stack_arrays"] == [["CELLS", "StructureName"], ["POINTS", "(none)"]]
+
+
+def test_stack_registration_onto_block_faces_matches_this_python(run):
+    """The optional References input: each section onto its block face, as in this Python."""
+    faced = run["result"]["stack_references"]
+    here = _stack_rotations(ROOT / "data" / "demo_stack.vtm", faced["path"])
+    np.testing.assert_allclose(faced["rotation"], here, atol=1e-6)
+    assert faced["neighbour"] == [-1] * 49
+    assert not any(faced["failed"])
+    described = run["result"]["describe"]["StackRegistration"]["properties"]
+    assert described["References"]["class"] == "vtkSMInputProperty"
+    assert "vtkSMDataTypeDomain" in described["References"]["domains"]
+    assert described["References"]["optional"]  # the GUI applies the filter without it
+    assert not described["Stack"]["optional"]
 
 
 def test_lofted_surface_closed(run):

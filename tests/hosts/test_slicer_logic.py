@@ -20,6 +20,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sectiontps.data import DEMO_STACK, SAMPLE_FIXED, SAMPLE_MOVING
 from vtkmodules.util.numpy_support import vtk_to_numpy
+from vtkmodules.vtkCommonDataModel import vtkPolyData
 from vtkmodules.vtkFiltersCore import vtkFeatureEdges
 from vtkmodules.vtkIOXML import vtkXMLMultiBlockDataReader, vtkXMLPolyDataReader
 
@@ -237,11 +238,42 @@ def test_reconstruct_gives_a_closed_surface():
         _demo_blocks()).GetNumberOfCells()
 
 
+def _block_faces(blocks):
+    """The demo's sections as their block faces showed them: points from ``TruePoints``."""
+    from vtkmodules.vtkCommonDataModel import vtkMultiBlockDataSet
+
+    faces = vtkMultiBlockDataSet()
+    for k in range(blocks.GetNumberOfBlocks()):
+        face = vtkPolyData()
+        face.DeepCopy(blocks.GetBlock(k))
+        face.GetPoints().SetData(face.GetPointData().GetArray("TruePoints"))
+        faces.SetBlock(k, face)
+    return faces
+
+
+def test_reconstruct_onto_a_block_face_model():
+    """Both the stack and its block faces as one model each, as a Slicer user holds them."""
+    demo = _demo_blocks()
+    faces = logic.merge_sections(_block_faces(demo))
+    result = logic.reconstruct(logic.merge_sections(demo), references=faces,
+                               loft_options={"Resolution": 64})
+    table = result.sections
+    neighbour = table.GetColumnByName("Neighbour")
+    assert [neighbour.GetValue(i) for i in range(49)] == [-1] * 49
+    failed = table.GetColumnByName("Failed")
+    assert not any(failed.GetValue(i) for i in range(49))
+    with pytest.raises(ValueError, match="needs drift='none' with references"):
+        logic.reconstruct(logic.merge_sections(demo), references=faces,
+                          stack_options={"Drift": "trend"})
+
+
 def test_reconstruct_bad_option_named():
     with pytest.raises(ValueError, match="Drift"):
         logic.reconstruct(logic.merge_sections(_demo_blocks()), stack_options={"Drift": "wild"})
     with pytest.raises(ValueError, match="has no property 'Wobble'"):
         logic.reconstruct(logic.merge_sections(_demo_blocks()), loft_options={"Wobble": 1})
+    with pytest.raises(ValueError, match=r"MaxRotation must be in \[0, 180\] degrees"):
+        logic.reconstruct(logic.merge_sections(_demo_blocks()), stack_options={"MaxRotation": 270})
 
 
 def test_docstring_examples():

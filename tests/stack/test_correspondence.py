@@ -264,3 +264,138 @@ def test_joint_rotation_is_recovered_for_any_turn(angle, shift):
     m = match_sections(organs(seed=9), organs(angle, shift, seed=10))
     assert not m.failed
     assert abs((m.rotation_deg - angle + 180) % 360 - 180) < 0.3
+
+
+def fingered(finger: float, count: int = 600) -> np.ndarray:
+    """A lobed outline with a thin finger of ``finger`` units growing out of it (0: none)."""
+    t = np.linspace(0, 2 * np.pi, count, endpoint=False)
+    r = 80 * (1 + 0.15 * np.cos(3 * t + 0.4) + 0.08 * np.cos(5 * t + 1.1) + 0.05 * np.sin(2 * t))
+    r = r + finger * np.exp(-(((t - 1.0) / 0.07) ** 2))
+    return np.column_stack([r * np.cos(t), r * np.sin(t)])
+
+
+@pytest.mark.parametrize("finger", [80.0, 240.0, 320.0])
+def test_outline_that_grows_a_limb_is_matched_on_the_part_that_did_not_change(finger):
+    """A limb as long as the outline is wide shifts every sample after it along the perimeter.
+
+    Matched by arc length alone the rest of the outline lands in the wrong
+    place and a wrong turn fits well enough to pass unflagged (-62 degrees
+    for the 240-unit finger); half-outlines matched anywhere along the
+    moving outline find the true one.
+    """
+    plain = fingered(0.0)
+    grown = np.roll(similarity(fingered(finger), 70.0, 1.0, (30, -20)), 57, axis=0)
+    m = match_contours(plain, grown)
+    assert not m.failed, m.reasons
+    assert abs((m.rotation_deg - 70.0 + 180) % 360 - 180) < 0.5
+    # and the other way round (the fixed outline has the limb): found or flagged, never wrong
+    back = match_contours(grown, plain)
+    assert back.failed or abs((back.rotation_deg + 70.0 + 180) % 360 - 180) < 0.5
+
+
+def _frog(tissue: str, z: int):
+    """Outlines of one tissue on frog slices z and z + 1 (bench/outlines.py, pyvista's frog)."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    pytest.importorskip("vtk")  # the outlines are contoured with VTK
+    pytest.importorskip("pyvista")  # frog_tissues.vti ships in the pyvista wheel
+    path = Path(__file__).resolve().parents[2] / "bench" / "outlines.py"
+    spec = importlib.util.spec_from_file_location("bench_outlines", path)
+    outlines = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = outlines
+    spec.loader.exec_module(outlines)
+    return outlines.section_outline(tissue, z), outlines.section_outline(tissue, z + 1)
+
+
+def test_a_match_the_other_way_round_that_disagrees_does_not_overrule_a_flagged_one():
+    """Real frog kidney outlines (slices 30 and 31) that changed shape by half between slices.
+
+    Fixed onto moving, the true turn (151.3 degrees) is found but flagged as
+    ambiguous. Moving onto fixed, the 180-degree twin scores just under the
+    ambiguity limit (0.69), and turned round it used to replace the right
+    answer and pass unflagged, 176 degrees wrong. The two directions
+    disagree, so the pair must stay flagged, whichever answer it keeps.
+    """
+    from sectiontps import RigidTransform
+    from sectiontps.correspondence import match_contours
+
+    fixed, neighbour = _frog("kidney", 30)
+    mount = RigidTransform(151.3200832871422, (29.968635430235707, 19.836986109450933))
+    m = match_contours(fixed, np.roll(mount(neighbour), 57, axis=0))
+    assert m.failed
+    assert m.ambiguity == 1.0
+    assert any("the two directions disagree" in r for r in m.reasons), m.reasons
+    assert any("ambiguous rotation" in r for r in m.reasons), m.reasons  # the first one's
+
+
+@pytest.mark.parametrize(("tissue", "z"), [("liver", 38), ("stomach", 72), ("intestine", 62)])
+def test_max_rotation_settles_an_outline_that_fits_itself_turned_half_round(tissue, z):
+    """Real frog organs whose neighbour fits a 180-degree turn as well as or better than the truth.
+
+    Without a limit the answer is half a turn off (the liver's unflagged: the
+    twin really fits better); told that the slides were laid within 45
+    degrees of each other, the matching finds the true turn, unflagged.
+    """
+    from sectiontps import RigidTransform
+    from sectiontps.correspondence import match_contours
+
+    fixed, neighbour = _frog(tissue, z)
+    mount = RigidTransform(15.0, (12.0, -30.0))
+    moving = np.roll(mount(neighbour), 40, axis=0)
+    free = match_contours(fixed, moving)
+    assert abs((free.rotation_deg - 15.0) % 360 - 180) < 10  # the twin
+    settled = match_contours(fixed, moving, max_rotation=45)
+    assert not settled.failed, settled.reasons
+    assert abs(settled.rotation_deg - 15.0) < 6
+
+
+@settings(max_examples=25, deadline=None)
+@given(angle=st.floats(-179, 179), limit=st.floats(10, 180), offset=st.integers(0, 95))
+def test_max_rotation_is_never_exceeded_by_an_answer_that_passes(angle, limit, offset):
+    """An answer that passes turns by at most max_rotation; a turn within it is recovered."""
+    from sectiontps.correspondence import match_contours
+
+    a = blob()
+    b = np.roll(similarity(a, angle, 1.1, (40, -25)), -offset, axis=0)
+    m = match_contours(a, b, max_rotation=limit)
+    assert m.failed or abs(m.rotation_deg) <= limit + 1e-9
+    if abs(angle) <= limit - 1:
+        assert not m.failed, m.reasons
+        assert abs(m.rotation_deg - angle) < 0.5
+    elif abs(angle) > limit + 10:
+        assert m.failed
+
+
+@pytest.mark.parametrize(
+    ("value", "error", "message"),
+    [
+        (0, ValueError, r"max_rotation must be in \(0, 180\] degrees \(or None: any turn\), got 0"),
+        (-30.0, ValueError, "got -30.0"),
+        (181, ValueError, "got 181"),
+        (float("nan"), ValueError, "got nan"),
+        ("45", TypeError, "max_rotation must be a number of degrees in \\(0, 180\\] or None, got '45'"),
+        (True, TypeError, "got True"),
+    ],
+)
+def test_bad_max_rotation_is_refused_naming_the_value(value, error, message):
+    from sectiontps.correspondence import match_contours
+
+    with pytest.raises(error, match=message):
+        match_contours(blob(), blob(), max_rotation=value)
+
+
+def test_match_options_are_checked_by_name_and_value():
+    from sectiontps.correspondence import check_match_options
+
+    assert check_match_options(None) == {}
+    assert check_match_options({"max_iter": 5.0, "refine": False}) == {"max_iter": 5, "refine": False}
+    with pytest.raises(TypeError, match=r"unknown match option\(s\) \['landmarks', 'size'\]"):
+        check_match_options({"size": 3, "landmarks": {}})
+    with pytest.raises(ValueError, match="model must be one of 'similarity', 'affine', got 'rigid'"):
+        check_match_options({"model": "rigid"})
+    with pytest.raises(ValueError, match=r"max_iter must be an integer >= 1, got 2\.5"):
+        check_match_options({"max_iter": 2.5})
+    with pytest.raises(TypeError, match="refine must be True or False, got 1"):
+        check_match_options({"refine": 1})

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import warnings
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from sectiontps import RigidTransform
+from sectiontps.contours import area_centroid, signed_area
 from sectiontps.stack import StackWarning, as_stack, register_stack
 
 
@@ -88,6 +92,34 @@ def test_trend_mode_keeps_a_curved_object_curved():
     assert np.max(shift_plain) > 20
     assert np.max(shift_trend) < 0.5 * np.max(shift_plain)
     assert trend.transforms[trend.reference].angle_deg == pytest.approx(0, abs=1e-9)
+    # the bend is along x: that trend is taken out whole
+    assert trend.drift_shares[1] > 0.9
+    assert plain.drift_shares == ()
+
+
+def test_trend_mode_leaves_mounting_errors_that_only_look_like_a_trend():
+    """A straight object, mounted with large independent errors: nothing slow to take out.
+
+    Smoothing the errors gives a chance curve, and taking all of it out moved
+    every section by it (a median 0.15-0.5 of the jitter's spread over four of these
+    stacks before the shares). Weighed against the jitter left around it, most
+    of it stays: over 8 stacks the median error averages under a sixth of the
+    spread (measured 0.02 for rotation, 0.11 for translation).
+    """
+    rotation, shift = [], []
+    for seed in range(8):
+        stack, truth = misaligned_stack(25, jitter_deg=20.0, jitter_shift=30.0, seed=seed)
+        plain = register_stack(stack, method="procrustes")
+        trend = register_stack(stack, method="procrustes", drift="trend")
+        rot_plain, shift_plain = errors(plain, truth)
+        assert np.median(rot_plain) < 0.1
+        assert np.median(shift_plain) < 0.5
+        assert all(0.0 <= a <= 1.0 for a in trend.drift_shares)
+        rot, sh = errors(trend, truth)
+        rotation.append(np.median(rot))
+        shift.append(np.median(sh))
+    assert np.mean(rotation) < (20.0 / np.sqrt(3)) / 6
+    assert np.mean(shift) < (30.0 / np.sqrt(3)) / 6
 
 
 def test_pairs_run_on_a_process_pool_and_give_the_same_stack():
@@ -214,12 +246,171 @@ def test_a_failed_correspondence_is_flagged_and_not_composed():
         ({"reference": "first"}, ValueError, "reference must be 'middle' or a section index"),
         ({"drift_sigma": -1.0}, ValueError, "drift_sigma must be a positive number"),
         ({"executor": "pool"}, TypeError, "executor must be a concurrent.futures.Executor"),
+        ({"match_options": {"max_rotaton": 30}}, TypeError, r"unknown match option\(s\) \['max_rotaton'\]"),
+        ({"match_options": {"max_rotation": 200}}, ValueError, r"max_rotation must be in \(0, 180\]"),
+        ({"match_options": {"count": 4}}, ValueError, "count must be an integer >= 8, got 4"),
+        ({"match_options": {"max_residual": -0.1}}, ValueError, "max_residual must be a positive"),
     ],
 )
 def test_bad_options_are_named(kwargs, error, message):
     stack, _ = misaligned_stack(3)
     with pytest.raises(error, match=message):
         register_stack(stack, **kwargs)
+
+
+def block_faces(stack, truth, keep=None):
+    """The sections as their block faces show them (the mountings undone), at ``keep`` or all."""
+    return [
+        (z, {name: truth[k].inverse()(p) for name, p in parts.items()})
+        for k, (z, parts) in enumerate(stack)
+        if keep is None or k in keep
+    ]
+
+
+def made_round(stack, k: int) -> None:
+    """Section ``k`` becomes a circle: any turn fits it, so no registration onto or of it holds."""
+    t = np.linspace(0, 2 * np.pi, 100, endpoint=False)
+    centre = stack[k][1]["body"].mean(axis=0)
+    stack[k] = (stack[k][0], {"body": 50 * np.column_stack([np.cos(t), np.sin(t)]) + centre})
+
+
+def test_references_take_the_place_of_the_neighbours():
+    """Each section registered onto an outline in a frame that did not move: no drift."""
+    stack, truth = misaligned_stack(9, curve=0.4, seed=5)
+    faces = block_faces(stack, truth)
+    result = register_stack(stack, references=faces)
+    assert result.failed == ()
+    assert result.options["references"] is True
+    for k, transform in enumerate(result.transforms):
+        ideal = truth[k].inverse()
+        c = stack[k][1]["body"].mean(axis=0)[None]
+        assert abs((transform.angle_deg - ideal.angle_deg + 180) % 360 - 180) < 0.05
+        assert np.hypot(*(transform(c) - ideal(c))[0]) < 0.1  # the bend is kept: no banana
+    table = result.table()
+    assert (table["Neighbour"] == -1).all()
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    turns=st.lists(st.floats(-179, 179), min_size=3, max_size=3),
+    shift=st.tuples(st.floats(-200, 200), st.floats(-200, 200)),
+    factor=st.floats(0.8, 1.0),
+    direction=st.floats(0, 180),
+)
+def test_any_mounting_of_a_compressed_section_is_recovered_from_its_block_face(
+    turns, shift, factor, direction
+):
+    """Compression is not a similarity: the affine matching onto the block face undoes it."""
+    u = np.array([np.cos(np.radians(direction)), np.sin(np.radians(direction))])
+    squash = np.eye(2) - (1 - factor) * np.outer(u, u)
+    stack, faces, mounts = [], [], []
+    for k, turn in enumerate(turns):
+        z = 3.0 * k
+        mount = RigidTransform(turn, shift)
+        parts = {"body": outline(z), "organ": organ(z)}
+        # about the contours' centroid: where the rigid part is taken (elsewhere a
+        # compression is the same as one about there plus a shift)
+        areas = [abs(signed_area(p)) for p in parts.values()]
+        centre = np.average([area_centroid(p) for p in parts.values()], axis=0, weights=areas)
+        cut = {name: (p - centre) @ squash.T + centre for name, p in parts.items()}
+        stack.append((z, {name: mount(p) for name, p in cut.items()}))
+        faces.append((z, parts))
+        mounts.append(mount)
+    result = register_stack(stack, references=faces)
+    assert result.failed == ()
+    for k, transform in enumerate(result.transforms):
+        ideal = mounts[k].inverse()
+        assert abs((transform.angle_deg - ideal.angle_deg + 180) % 360 - 180) < 0.1
+        c = stack[k][1]["body"].mean(axis=0)[None]
+        assert np.hypot(*(transform(c) - ideal(c))[0]) < 0.2
+
+
+def test_sections_without_a_reference_are_chained_to_the_nearest_placed_one():
+    """Block faces on every 4th section only: the rest are registered onto their neighbours."""
+    stack, truth = misaligned_stack(9, curve=0.4, seed=5)
+    faces = block_faces(stack, truth, keep=range(0, 9, 4))
+    with pytest.warns(StackWarning, match=r"references: 6 of 9 sections with contours have no "
+                      r"reference outline at their z \(section 1 \(z = 3\), section 2"):
+        result = register_stack(stack, references=faces)
+    assert result.neighbours == (-1, 0, 1, 4, -1, 4, 5, 8, -1)  # towards the nearest face
+    roots = (0, 0, 0, 4, 4, 4, 4, 8, 8)  # a tie goes to the lower one
+    for k, transform in enumerate(result.transforms):
+        ideal = truth[k].inverse()
+        c = stack[k][1]["body"].mean(axis=0)[None]
+        assert abs((transform.angle_deg - ideal.angle_deg + 180) % 360 - 180) < 0.1
+        # aligning neighbours straightens the bend, but only from the nearest face on
+        straightened = 0.4 * abs((k - 4) ** 2 - (roots[k] - 4) ** 2)
+        assert np.hypot(*(transform(c) - ideal(c))[0]) == pytest.approx(straightened, abs=0.5)
+
+
+def test_where_two_chains_meet_a_section_failing_onto_one_side_takes_the_other():
+    """Faces at both ends; section 2 cannot be registered onto the round section 1, so onto 3."""
+    stack, truth = misaligned_stack(5, seed=2)
+    made_round(stack, 1)
+    faces = block_faces(stack, truth, keep=(0, 4))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # sections 1-3 have no face; 1 fails both ways
+        result = register_stack(stack, references=faces)
+    assert result.failed == (1,)
+    assert result.neighbours[2] == 3  # the tie went to section 0's side first
+    ideal = truth[2].inverse()
+    assert abs((result.transforms[2].angle_deg - ideal.angle_deg + 180) % 360 - 180) < 0.1
+
+
+def test_a_placed_section_its_neighbour_fails_onto_does_not_seed_that_side():
+    """Section 5 cannot be registered onto the placed section 6: 4 and 5 go to section 0's side."""
+    stack, truth = misaligned_stack(7, seed=4)
+    made_round(stack, 5)
+    faces = block_faces(stack, truth, keep=(0, 6))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = register_stack(stack, references=faces)
+    assert result.neighbours[4] == 3  # was 5, towards section 6
+    assert result.failed == (5,)
+    for k in (1, 2, 3, 4):
+        ideal = truth[k].inverse()
+        assert abs((result.transforms[k].angle_deg - ideal.angle_deg + 180) % 360 - 180) < 0.1
+
+
+def test_references_that_place_no_section_are_refused_naming_them():
+    stack, _ = misaligned_stack(5)
+    moved = [(z + 100.0, parts) for z, parts in stack]
+    named = (
+        r"no section with contours has a reference outline at its z: section 0 \(z = 0\), "
+        r".* \(the references with contours are at z = 100, 103, 106, 109, 112\)"
+    )
+    with pytest.raises(ValueError, match=named):
+        register_stack(stack, references=moved)
+    with pytest.raises(ValueError, match="drift='trend' needs drift='none' with references"):
+        register_stack(stack, references=stack, drift="trend")
+    with pytest.raises(TypeError, match="section 0 must be a"):
+        register_stack(stack, references=[1, 2])
+
+
+def test_a_section_its_reference_cannot_place_is_chained_to_its_neighbour_and_flagged():
+    stack, truth = misaligned_stack(4)
+    faces = block_faces(stack, truth)
+    t = np.linspace(0, 2 * np.pi, 80, endpoint=False)
+    circle = np.column_stack([50 * np.cos(t), 50 * np.sin(t)])  # any turn fits a circle
+    faces[2] = (faces[2][0], {"body": circle})
+    with pytest.warns(StackWarning, match=r"section 2: registration onto its reference outline "
+                      r"failed \(.*\); registered onto its neighbour section [13] instead"):
+        result = register_stack(stack, references=faces)
+    assert result.failed == ()
+    assert "reference-failed" in result.flags[2]
+    assert result.neighbours[2] in (1, 3)
+    ideal = truth[2].inverse()
+    assert abs((result.transforms[2].angle_deg - ideal.angle_deg + 180) % 360 - 180) < 0.1
+    # no reference places anything: aligned neighbour to neighbour, as without references
+    circles = [(z, {"body": circle}) for z, _ in stack]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        alone = register_stack(stack, references=circles)
+    plain = register_stack(stack)
+    assert alone.neighbours == plain.neighbours
+    for a, b in zip(alone.transforms, plain.transforms, strict=True):
+        assert np.allclose(a.matrix, b.matrix)
+    assert all("reference-failed" in f for f in alone.flags)
 
 
 def test_bad_sections_are_named():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -194,6 +195,9 @@ def test_an_empty_section_is_kept_and_reported(expect_vtk_warning):
         ("SetSamples", 3, "Samples"),
         ("SetReference", -2, "Reference"),
         ("SetRigid", "loose", "Rigid must be one of"),
+        ("SetMaxRotation", 200.0, r"MaxRotation must be in \[0, 180\] degrees .* got 200.0"),
+        ("SetMaxRotation", -5.0, "MaxRotation must be >= 0, got -5.0"),
+        ("SetMaxRotation", float("nan"), "MaxRotation must be finite"),
     ],
 )
 def test_bad_properties_are_refused_where_they_enter(setter, value, message):
@@ -233,6 +237,31 @@ def test_reconstruct_refuses_what_is_not_a_stack():
         reconstruct("demo.vtm")
     with pytest.raises(TypeError, match=r"section 1 must be a pyvista\.PolyData"):
         reconstruct([pv.PolyData(), pv.ImageData()])
+
+
+def test_max_rotation_reaches_the_matching_and_refuses_turns_beyond_it(expect_vtk_warning):
+    """A stack whose sections turn 50 degrees each: with MaxRotation 30 no pair can be matched
+    (every one flagged: no answer within the limit, or one beyond it fits clearly better);
+    with 90 all are, as with no limit (0)."""
+    mounts = [RigidTransform(50.0 * k, (0.0, 0.0)) for k in range(5)]
+    sections = [section(3.0 * k, m) for k, m in enumerate(mounts)]
+    algorithm = StackRegistration()
+    algorithm.SetInputDataObject(0, pv.MultiBlock(sections))
+    algorithm.SetMethod("procrustes")
+    for limit, flagged in ((0.0, 0), (90.0, 0), (30.0, 4)):
+        algorithm.SetMaxRotation(limit)
+        expected = expect_vtk_warning("max_rotation 30")
+        with expected if flagged else contextlib.nullcontext():
+            assert algorithm.Update()
+        steps = [s for s in algorithm.result.steps if s is not None]
+        assert sum(not s.ok for s in steps) == flagged
+        if flagged:
+            # no answer within 30 degrees, or one beyond fits clearly better: the limit is wrong
+            assert all("max_rotation 30" in s.error for s in steps), [s.error for s in steps]
+        else:
+            assert recovered_error(pv.wrap(algorithm.GetOutputDataObject(0)), mounts) < 0.5
+    with pytest.raises(ValueError, match=r"max_rotation must be in \(0, 180\] degrees"):
+        reconstruct(sections, max_rotation=0, loft=None)
 
 
 def test_reconstruct_lofts_a_closed_surface():
@@ -279,3 +308,68 @@ def test_a_stack_without_sections_is_refused(expect_vtk_error):
     algorithm.SetInputDataObject(0, blocks)
     with expect_vtk_error("no section of the stack has a contour"):
         assert not algorithm.Update()
+
+
+def block_faces(n=7):
+    """The sections' outlines in the block's frame: unmounted, with a slow bend of the object."""
+    return [section(3.0 * k, RigidTransform(0.0, (2.0 * (k - 3) ** 2, 0.0))) for k in range(n)]
+
+
+
+def test_references_on_port_1_from_a_reader_align_into_their_frame(tmp_path):
+    faces = block_faces()
+    turns, shifts = (9, -12, 4, 0, 14, -6, 3), np.linspace(-20, 20, 7)
+    bends = [RigidTransform(0.0, (2.0 * (k - 3) ** 2, 0.0)) for k in range(7)]
+    sections = [
+        section(3.0 * k, RigidTransform(a, (t, -t)) @ bend)
+        for k, (a, t, bend) in enumerate(zip(turns, shifts, bends, strict=True))
+    ]
+    pv.MultiBlock(faces).save(tmp_path / "faces.vtm")
+    reader = vtkXMLMultiBlockDataReader()
+    reader.SetFileName(str(tmp_path / "faces.vtm"))
+    algorithm = StackRegistration()
+    algorithm.SetInputDataObject(0, pv.MultiBlock(sections))
+    algorithm.SetInputConnection(1, reader.GetOutputPort())
+    assert algorithm.Update()
+    aligned = pv.wrap(algorithm.GetOutputDataObject(0))
+    for got, face in zip(aligned, faces, strict=True):  # the bend kept, the mountings undone
+        assert np.abs(got.points - face.points).max() < 0.2
+    table = algorithm.GetOutputDataObject(1)
+    assert [table.GetColumnByName("Neighbour").GetValue(k) for k in range(7)] == [-1] * 7
+    # and through reconstruct, with a list
+    aligned, _, table = reconstruct(sections, references=faces, loft=None)
+    assert np.abs(aligned[6].points - faces[6].points).max() < 0.2
+
+
+def test_bad_references_fail_cleanly_naming_the_sections(expect_vtk_error, expect_vtk_warning):
+    sections, _ = stack_of(4)
+    algorithm = StackRegistration()
+    algorithm.SetInputDataObject(0, pv.MultiBlock(sections))
+    elsewhere = block_faces(4)
+    for face in elsewhere:
+        face.points[:, 2] += 100.0
+    algorithm.SetInputDataObject(1, pv.MultiBlock(elsewhere))
+    with expect_vtk_error("no section with contours has a reference outline at its z: "
+                          "section 0 (Block-00) (z = 0)"):
+        assert not algorithm.Update()
+    assert algorithm.GetOutputDataObject(0).GetNumberOfBlocks() == 0
+    assert algorithm.GetOutputDataObject(1).GetNumberOfRows() == 0
+    algorithm.SetInputDataObject(1, vtkMultiBlockDataSet())
+    with expect_vtk_error("the references have no sections"):
+        assert not algorithm.Update()
+    faces = block_faces(4)
+    faces[1].points[3, 2] += 1.0
+    algorithm.SetInputDataObject(1, pv.MultiBlock(faces))
+    with expect_vtk_error("reference 1 (Block-01) is not planar"):
+        assert not algorithm.Update()
+    algorithm.SetInputDataObject(1, pv.MultiBlock(block_faces(4)))
+    algorithm.SetDrift("trend")
+    with expect_vtk_error("needs drift='none' with references"):
+        assert not algorithm.Update()
+    algorithm.SetDrift("none")
+    with expect_vtk_warning("references: 2 of 4 sections with contours have no reference outline"):
+        algorithm.SetInputDataObject(1, pv.MultiBlock(block_faces(2)))  # the rest are chained
+        assert algorithm.Update()
+    assert algorithm.GetOutputDataObject(0).GetNumberOfBlocks() == 4
+    with pytest.raises(TypeError, match=r"reference 1 must be a pyvista\.PolyData"):
+        reconstruct(sections, references=[block_faces(1)[0], pv.ImageData()])

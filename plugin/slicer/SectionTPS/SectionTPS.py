@@ -79,8 +79,9 @@ class SectionTPSParameterNode:
     LandmarkId point array, or closed curves), optional ``fixedLandmarks`` /
     ``movingLandmarks`` point lists paired by label, the options of
     ``SectionRegistration`` and the four outputs. Stack: ``stackModel``
-    (all axial contours of a stack in one model), the drift and lofting
-    options and the outputs.
+    (all axial contours of a stack in one model), optional
+    ``referencesModel`` (the sections' block-face outlines, one model), the
+    drift and lofting options and the outputs.
     """
 
     fixedSection: SectionNode
@@ -102,8 +103,10 @@ class SectionTPSParameterNode:
     parameterTable: vtkMRMLTableNode
 
     stackModel: vtkMRMLModelNode
+    referencesModel: vtkMRMLModelNode
     drift: Annotated[str, Choice(list(lib.DRIFT_MODES))] = lib.DEFAULT_DRIFT
     stackMethod: Annotated[str, Choice(list(lib.STACK_METHODS))] = lib.DEFAULT_STACK_METHOD
+    maxRotation: Annotated[float, WithinRange(0.0, 180.0)] = lib.DEFAULT_MAX_ROTATION
     loftMethod: Annotated[str, Choice(list(lib.LOFT_METHODS))] = lib.DEFAULT_LOFT_METHOD
     alignedStack: vtkMRMLModelNode
     surface: vtkMRMLModelNode
@@ -307,8 +310,10 @@ class SectionTPSLogic(ScriptedLoadableModuleLogic):
         if not p.stackModel:
             msg = "choose the model holding the stack's contours"
             raise ValueError(msg)
-        result = lib.reconstruct(self.worldPolyData(p.stackModel),
-                                 stack_options={"Drift": p.drift, "Method": p.stackMethod},
+        references = self.worldPolyData(p.referencesModel) if p.referencesModel else None
+        result = lib.reconstruct(self.worldPolyData(p.stackModel), references=references,
+                                 stack_options={"Drift": p.drift, "Method": p.stackMethod,
+                                                "MaxRotation": p.maxRotation},
                                  loft_options={"Method": p.loftMethod})
         name = p.stackModel.GetName()
         p.alignedStack = self._model(p.alignedStack, f"{name} aligned", result.aligned,

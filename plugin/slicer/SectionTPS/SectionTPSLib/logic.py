@@ -127,6 +127,7 @@ DEFAULT_METHOD = _PAIR.GetMethod()
 DEFAULT_SAMPLING = _PAIR.GetGlyphSampling()
 DEFAULT_DRIFT = _STACK.GetDrift()
 DEFAULT_STACK_METHOD = _STACK.GetMethod()
+DEFAULT_MAX_ROTATION = _STACK.GetMaxRotation()
 DEFAULT_LOFT_METHOD = _LOFT.GetMethod()
 
 
@@ -608,7 +609,7 @@ class StackResult:
     messages: list
 
 
-def reconstruct(stack, *, stack_options=None, loft_options=None) -> StackResult:
+def reconstruct(stack, *, references=None, stack_options=None, loft_options=None) -> StackResult:
     """``StackRegistration`` then ``LoftSections``: a stack of contours to a surface.
 
     Parameters
@@ -616,6 +617,10 @@ def reconstruct(stack, *, stack_options=None, loft_options=None) -> StackResult:
     stack : vtkPolyData or vtkMultiBlockDataSet
         All sections in one model (split with :func:`split_sections`) or one
         block per section.
+    references : vtkPolyData or vtkMultiBlockDataSet, optional
+        The sections' outlines in a frame that did not move (block-face
+        photographs), given the same way: a section with one in its plane
+        is registered onto it instead of onto its neighbour.
     stack_options, loft_options : dict, optional
         Property values of the two filters (``{"Drift": "trend"}``,
         ``{"Method": "ruled"}``).
@@ -635,6 +640,9 @@ def reconstruct(stack, *, stack_options=None, loft_options=None) -> StackResult:
     _apply(loft, loft_options or {})
     blocks = split_sections(stack) if isinstance(stack, vtkPolyData) else stack
     registration.SetInputDataObject(0, blocks)
+    if references is not None:
+        faces = split_sections(references) if isinstance(references, vtkPolyData) else references
+        registration.SetInputDataObject(1, faces)
     messages = _quiet(registration)
     registration.update_or_raise()
     loft.SetInputConnection(registration.GetOutputPort(0))
