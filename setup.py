@@ -2,7 +2,12 @@
 
 ``sectiontps`` is the numerical core (numpy and scipy only) with the command
 line; ``sectiontps.filters`` (the VTK algorithms) lives in ``filters/`` and
-``sectiontps.data`` (the bundled sample sections) in ``data/``.
+``sectiontps.data`` (the bundled sample sections) in ``data/``. The links
+``sectiontps/filters`` and ``sectiontps/data`` point at those folders, so that
+the source tree imports as the installed package does: run from the repository
+root (``python -m pytest``, a script saved there), ``import sectiontps`` finds
+the source folder first, and without the links it would have no ``filters`` or
+``data``.
 """
 
 from pathlib import Path
