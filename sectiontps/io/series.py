@@ -20,15 +20,31 @@ This is PyReconstruct's own convention (traces in image coordinates, a
 ``tform`` per alignment mapping them into the field); RECONSTRUCT files,
 which store each trace under its own transform, are brought into it by
 :func:`sectiontps.io.read_reconstruct_series`.
+
+Alignments
+----------
+A PyReconstruct series stores several named alignments (``tforms``);
+:attr:`Section.alignments` holds every one of them (name -> image ->
+section matrix) and :attr:`Section.transform` is the chosen one
+(:attr:`Series.alignment`). :meth:`Series.with_alignment` switches to another
+named alignment; :meth:`Series.alignment_names` lists them. A RECONSTRUCT
+series stores one alignment (its image transforms), which is
+:attr:`Section.transform`; its ``alignments`` are empty.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from types import MappingProxyType
 
 import numpy as np
 
 __all__ = ["PolynomialTransform", "Section", "Series", "SeriesWarning", "Trace"]
+
+
+#: PyReconstruct's built-in identity alignment (never stored in ``tforms``).
+NO_ALIGNMENT = "no-alignment"
 
 
 class SeriesWarning(UserWarning):
@@ -229,6 +245,12 @@ class Section:
         own direction) when the file stores one; None for affine sections.
     domain : (k, 2) array or None
         Outline of the section's image in the image frame, when stored.
+    alignments : mapping of str to (3, 3) array_like, optional
+        Every named alignment the file stores for this section
+        (PyReconstruct ``tforms``), name -> image -> section matrix; kept as a
+        read-only mapping of read-only arrays. ``transform`` is one of them
+        (or a matrix given by the caller); empty for RECONSTRUCT sections,
+        which store a single alignment.
 
     Examples
     --------
@@ -236,6 +258,10 @@ class Section:
     ...             [[1, 0, 2], [0, 1, 3], [0, 0, 1]], "demo.1")
     >>> s.transformed_traces()[0].points[0].tolist()
     [2.0, 3.0]
+    >>> s = Section(1, 0.05, 0.05, (), np.eye(3), "demo.1",
+    ...             alignments={"default": np.eye(3), "moved": [[1, 0, 5], [0, 1, 0], [0, 0, 1]]})
+    >>> sorted(s.alignments), float(s.with_alignment("moved").transform[0, 2])
+    (['default', 'moved'], 5.0)
     """
 
     index: int
@@ -246,17 +272,57 @@ class Section:
     source: str
     polynomial: PolynomialTransform | None = None
     domain: np.ndarray | None = field(default=None)
+    alignments: Mapping[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self):
         what = f"section {self.index} ({self.source})"
         object.__setattr__(self, "transform", _matrix(self.transform, what))
         object.__setattr__(self, "traces", tuple(self.traces))
+        if not isinstance(self.alignments, Mapping):
+            msg = f"{what}: alignments must map alignment names to matrices, got {self.alignments!r}"
+            raise ValueError(msg)
+        named = {}
+        for name, matrix in self.alignments.items():
+            if not isinstance(name, str):
+                msg = f"{what}: alignment names must be strings, got {name!r}"
+                raise ValueError(msg)
+            named[name] = _matrix(matrix, f"{what} alignment {name!r}")
+        object.__setattr__(self, "alignments", MappingProxyType(named))
         if self.domain is not None:
             object.__setattr__(self, "domain", _points(self.domain, f"{what} domain"))
         for value, name in ((self.z, "z"), (self.thickness, "thickness")):
             if not np.isfinite(value):
                 msg = f"{what}: {name} must be finite, got {value!r}"
                 raise ValueError(msg)
+
+    def with_alignment(self, name: str) -> Section:
+        """This section with ``transform`` set to its alignment ``name``.
+
+        ``"no-alignment"`` (PyReconstruct's built-in identity, never stored)
+        is the identity unless the file stores an alignment of that name.
+
+        Raises
+        ------
+        ValueError
+            ``name`` is not a string, or the section has no such alignment
+            (naming the ones it has).
+        """
+        if not isinstance(name, str):
+            msg = f"section {self.index} ({self.source}): an alignment name must be a string, got {name!r}"
+            raise ValueError(msg)
+        if name in self.alignments:
+            matrix = self.alignments[name]
+        elif name == NO_ALIGNMENT:
+            matrix = np.eye(3)
+        else:
+            msg = (
+                f"section {self.index} ({self.source}): no alignment {name!r}; "
+                f"this section has {sorted(self.alignments)}"
+            )
+            raise ValueError(msg)
+        if self.polynomial is not None:
+            return replace(self, transform=matrix, polynomial=None)
+        return replace(self, transform=matrix)
 
     def to_section(self, points) -> np.ndarray:
         """Map ``(m, 2)`` image-frame points into the section frame (exact)."""
@@ -293,19 +359,75 @@ class Series:
         Sorted by index.
     source : str
         The series file.
+    alignment : str or None, optional
+        The name of the alignment that is each section's ``transform``
+        (PyReconstruct: the series' current ``alignment`` unless another was
+        asked for); None when the transforms are not a named alignment
+        (RECONSTRUCT series, or matrices given by the caller).
 
     Examples
     --------
     >>> Series("empty", (), "empty.ser").trace_names()
     []
+    >>> moved = [[1, 0, 5], [0, 1, 0], [0, 0, 1]]
+    >>> sec = Section(0, 0.05, 0.05, (), np.eye(3), "d.jser",
+    ...               alignments={"default": np.eye(3), "moved": moved})
+    >>> series = Series("d", (sec,), "d.jser", alignment="default")
+    >>> series.alignment_names(), float(series.with_alignment("moved").sections[0].transform[0, 2])
+    (['default', 'moved'], 5.0)
     """
 
     name: str
     sections: tuple[Section, ...]
     source: str
+    alignment: str | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "sections", tuple(self.sections))
+        if self.alignment is not None and not isinstance(self.alignment, str):
+            msg = f"series {self.name!r} ({self.source}): alignment must be a name, got {self.alignment!r}"
+            raise ValueError(msg)
+
+    def alignment_names(self) -> list[str]:
+        """Sorted names of the alignments stored in any section (empty for RECONSTRUCT)."""
+        return sorted({name for s in self.sections for name in s.alignments})
+
+    def with_alignment(self, name: str) -> Series:
+        """A copy whose sections' ``transform`` is their alignment ``name``.
+
+        Parameters
+        ----------
+        name : str
+            A stored alignment name (see :meth:`alignment_names`), or
+            ``"no-alignment"`` (PyReconstruct's identity).
+
+        Returns
+        -------
+        Series
+            New sections (traces shared), ``alignment`` set to ``name``.
+
+        Raises
+        ------
+        ValueError
+            ``name`` is not a string; no section has it (naming the
+            alignments there are); some sections lack it (naming them).
+        """
+        where = f"series {self.name!r} ({self.source})"
+        if not isinstance(name, str):
+            msg = f"{where}: an alignment name must be a string, got {name!r}"
+            raise ValueError(msg)
+        names = self.alignment_names()
+        if name not in names and name != NO_ALIGNMENT:
+            there = f"the alignments there are {names}" if names else "it stores no named alignments"
+            msg = f"{where}: no section has alignment {name!r}; {there}"
+            raise ValueError(msg)
+        lacking = [s.index for s in self.sections if name not in s.alignments]
+        if lacking and name != NO_ALIGNMENT:
+            shown = ", ".join(str(i) for i in lacking[:10]) + (", ..." if len(lacking) > 10 else "")
+            msg = f"{where}: alignment {name!r} is missing from {len(lacking)} section(s): {shown}"
+            raise ValueError(msg)
+        sections = tuple(s.with_alignment(name) for s in self.sections)
+        return replace(self, sections=sections, alignment=name)
 
     def __len__(self) -> int:
         return len(self.sections)
