@@ -11,10 +11,11 @@ from __future__ import annotations
 import itertools
 import warnings
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 from vtkmodules.util import numpy_support
-from vtkmodules.vtkCommonCore import VTK_STRING
+from vtkmodules.vtkCommonCore import VTK_STRING, vtkStringArray
 from vtkmodules.vtkCommonDataModel import (
     vtkCellArray,
     vtkDataObject,
@@ -28,6 +29,7 @@ from vtkmodules.vtkFiltersSources import vtkGlyphSource2D
 
 import sectiontps
 from sectiontps.contours import area_centroid, signed_area
+from sectiontps.correspondence import match_sections
 
 from .base import (
     FilterError,
@@ -42,6 +44,7 @@ from .base import (
 from .convert import (
     array_from_numpy,
     array_to_numpy,
+    contour_cells,
     points_from_numpy,
     points_to_numpy,
     table_from_dict,
@@ -152,9 +155,13 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
     port 1 : vtkPolyData
         The moving section, its ids chosen with
         ``SetInputArrayToProcess(1, 1, 0, FIELD_ASSOCIATION_POINTS, name)``.
-        Landmarks pair by equal id, never by order. If neither input has the
-        array and both have the same number of points, points pair by order
-        (with a warning).
+        Landmarks pair by equal id, never by order. When neither input has
+        the default array ``LandmarkId`` (and no other array was chosen),
+        landmark pairs are found by matching the contours
+        (:func:`sectiontps.correspondence.match_sections`, as a stack does),
+        with a warning that says so; a chosen array that an input lacks is
+        an error naming the arrays it has. Points pair by their order only
+        with ``PairByOrder`` on.
 
     Outputs
     -------
@@ -180,7 +187,8 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
         ``NumberOfLandmarks``, ``SuspectLandmarkIds``, ``DroppedLandmarkIds``
         (space-separated ids), ``Method``, ``Linear``, ``LinearUsed``,
         ``Smoothing``, ``SmoothingUsed``, ``Anchor``, ``Robust``, ``Rigid``,
-        ``CenterSource``, ``Pairing``, ``Warnings``.
+        ``CenterSource``, ``Pairing`` (the landmark array's name,
+        ``"contours"`` or ``"point order"``), ``Warnings``.
 
     Properties (``SetX`` / ``GetX``; validated, ``Modified()`` only on change)
     ----------------------------------------------------------------------------
@@ -202,6 +210,9 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
         bounding box when the fixed section has no closed loop).
     GlyphGeometry : bool
     ScaleFactor : float > 0
+    PairByOrder : bool, default: False
+        Ignore the landmark arrays and pair point ``i`` of the fixed section
+        with point ``i`` of the moving one (both must have as many points).
 
     Notes
     -----
@@ -242,6 +253,7 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
         self._grid_spacing = 0.0
         self._glyph_geometry = False
         self._scale_factor = 1.0
+        self._pair_by_order = False
         self._registration = None
         self._landmark_pairs = None
 
@@ -291,6 +303,19 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
     def GetScaleFactor(self):
         return self._scale_factor
 
+    def SetPairByOrder(self, value):
+        """True: pair points by their order (equal point counts), ignoring landmark arrays."""
+        self.set_property("_pair_by_order", check_bool("PairByOrder", value))
+
+    def GetPairByOrder(self):
+        return self._pair_by_order
+
+    def PairByOrderOn(self):
+        self.SetPairByOrder(True)
+
+    def PairByOrderOff(self):
+        self.SetPairByOrder(False)
+
     # ---- execution ------------------------------------------------------------
 
     @property
@@ -302,7 +327,8 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
     def landmark_pairs(self):
         """``(ids (k,), fixed (k, 2), moving (k, 2))`` paired in the last successful run, else None.
 
-        With point-order pairing the "ids" are the point indices.
+        With point-order pairing the "ids" are the point indices; with pairs
+        found from the contours they number the matched samples.
         """
         return self._landmark_pairs
 
@@ -314,53 +340,51 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
         fixed_points = _section_points(fixed, "fixed section", 0)
         moving_points = _section_points(moving, "moving section", 1)
         self.UpdateProgress(0.05)
-        rows_fixed, rows_moving, ids, pairing, name = self._pair(fixed, moving)
+        pairs = self._pair(fixed, moving, fixed_points, moving_points)
         center, center_source = self._center_of(fixed, fixed_points)
         registration = sectiontps.register(
-            fixed_points[rows_fixed, :2], moving_points[rows_moving, :2],
-            center=center, labels=ids, progress=self.progress(0.05, 0.8),
+            pairs.fixed, pairs.moving,
+            center=center, labels=pairs.ids, progress=self.progress(0.05, 0.8),
             **self.registration_options(),
         )
         notes = list(registration.warnings)
-        if pairing == "point order":
-            notes.insert(0, f"neither input has the point array {name!r}: "
-                            f"landmarks paired by point order ({len(ids)} points)")
-        aligned = self._aligned(moving, moving_points, registration)
-        glyphs = self._glyphs(fixed, fixed_points, rows_fixed, ids, registration)
+        if pairs.note:
+            notes.insert(0, pairs.note)
+        aligned = self._aligned(moving, moving_points, registration, pairs.pairing)
+        glyphs = self._glyphs(fixed, fixed_points, pairs, registration)
         self.UpdateProgress(0.95)
-        table = table_from_dict(_parameters(registration, ids, center_source, pairing, notes))
+        table = table_from_dict(_parameters(registration, pairs.ids, center_source, pairs.pairing,
+                                            notes))
         self.output_data(outInfo, 0).ShallowCopy(aligned)
         self.output_data(outInfo, 1).ShallowCopy(glyphs)
         self.output_data(outInfo, 2).ShallowCopy(table)
         self._registration = registration
-        self._landmark_pairs = (ids.copy(), fixed_points[rows_fixed, :2],
-                                moving_points[rows_moving, :2])
+        self._landmark_pairs = (pairs.ids.copy(), pairs.fixed.copy(), pairs.moving.copy())
         for note in notes:
             self.warning(note)
         self.UpdateProgress(1.0)
         return 1
 
-    def _pair(self, fixed, moving):
-        """Rows of fixed and moving points that pair up, sorted by landmark id.
-
-        Returns ``(rows_fixed, rows_moving, ids, pairing, fixed_array_name)``.
-        """
-        name_f, ids_f = self.input_array(0, fixed, required=False, integer=True)
-        name_m, ids_m = self.input_array(1, moving, required=False, integer=True)
-        if ids_f is None and ids_m is None:
-            n_f, n_m = fixed.GetNumberOfPoints(), moving.GetNumberOfPoints()
+    def _pair(self, fixed, moving, fixed_points, moving_points) -> _Pairs:
+        """The landmark pairs: by equal id, from the contours, or (asked for) by point order."""
+        if self._pair_by_order:
+            n_f, n_m = len(fixed_points), len(moving_points)
             if n_f != n_m:
-                msg = (f"neither input has the landmark point array {name_f!r}, and the fixed "
-                       f"and moving sections have different point counts ({n_f} and {n_m}), "
-                       "so points cannot be paired by order; add landmark id arrays or choose "
-                       "them with SetInputArrayToProcess")
+                msg = (f"PairByOrder is on, but the fixed and moving sections have different "
+                       f"point counts ({n_f} and {n_m}), so their points cannot be paired by order")
                 raise FilterError(msg)
             rows = np.arange(n_f)
-            return rows, rows, rows, "point order", name_f
+            return _Pairs(fixed_points[:, :2], moving_points[:, :2], rows, rows, "point order", None)
+        name_f, ids_f = self.input_array(0, fixed, required=False, integer=True)
+        name_m, ids_m = self.input_array(1, moving, required=False, integer=True)
+        chosen = {name_f, name_m} != {DEFAULT_LANDMARKS}
         if ids_f is None or ids_m is None:
-            # Let the one helper produce the standard "no such array" message.
-            self.input_array(0, fixed, integer=True)
-            self.input_array(1, moving, integer=True)
+            if chosen or ids_f is not None or ids_m is not None:
+                # A chosen array that is missing is a mistake, never a reason to guess:
+                # the one helper produces the standard message naming the arrays there are.
+                self.input_array(0, fixed, integer=True)
+                self.input_array(1, moving, integer=True)
+            return _pairs_from_contours(fixed, moving, fixed_points, moving_points, name_f)
         table_f = _landmark_rows(ids_f, "fixed section", name_f)
         table_m = _landmark_rows(ids_m, "moving section", name_m)
         only_f = sorted(set(table_f) - set(table_m))
@@ -383,7 +407,7 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
         rows_f = np.array([table_f[i] for i in ids])
         rows_m = np.array([table_m[i] for i in ids])
         pairing = f"{name_f} / {name_m}" if name_f != name_m else name_f
-        return rows_f, rows_m, ids, pairing, name_f
+        return _Pairs(fixed_points[rows_f, :2], moving_points[rows_m, :2], ids, rows_f, pairing, None)
 
     def _center_of(self, fixed, fixed_points):
         if self._center is not None:
@@ -393,7 +417,7 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
             return None, "mean of the fixed landmarks"
         return area_centroid(loop), "area centroid of the fixed contour"
 
-    def _aligned(self, moving, moving_points, registration):
+    def _aligned(self, moving, moving_points, registration, pairing):
         aligned = vtkPolyData()
         aligned.ShallowCopy(moving)
         # ShallowCopy shares the vtkFieldData object itself: give the output
@@ -419,17 +443,23 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
         for name, value in values.items():
             field.RemoveArray(name)
             field.AddArray(array_from_numpy(np.asarray(value, dtype=float), name))
+        field.RemoveArray("Pairing")
+        text = vtkStringArray()
+        text.SetName("Pairing")
+        text.InsertNextValue(pairing)
+        field.AddArray(text)
         return aligned
 
-    def _glyphs(self, fixed, fixed_points, rows_fixed, ids, registration):
+    def _glyphs(self, fixed, fixed_points, pairs, registration):
         z = fixed_points[0, 2]
         labels = None
         if self._glyph_sampling == "landmarks":
-            samples, labels = fixed_points[rows_fixed, :2], ids
+            samples, labels = pairs.fixed, pairs.ids
         elif self._glyph_sampling == "contour":
             samples = fixed_points[:, :2]
             labels = np.full(len(samples), -1, dtype=np.int64)
-            labels[rows_fixed] = ids
+            if pairs.rows_fixed is not None:  # pairs from the contours are not input points
+                labels[pairs.rows_fixed] = pairs.ids
         else:
             samples = self._grid(fixed, fixed_points)
         deformation = registration.deformation(samples)
@@ -475,6 +505,43 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
 
 
 # ---- helpers (conversion and bookkeeping only) ---------------------------------
+
+
+class _Pairs(NamedTuple):
+    """Paired landmarks: ``fixed``, ``moving`` (k, 2), ``ids`` (k,), their fixed point rows."""
+
+    fixed: np.ndarray
+    moving: np.ndarray
+    ids: np.ndarray
+    rows_fixed: np.ndarray | None
+    pairing: str
+    note: str | None
+
+
+def _pairs_from_contours(fixed, moving, fixed_points, moving_points, name: str) -> _Pairs:
+    """Landmark pairs found by matching the contours, as the stack registration finds them."""
+    sections = []
+    for what, section, points in (("fixed", fixed, fixed_points), ("moving", moving, moving_points)):
+        loops = [points[ids, :2] for _, ids in contour_cells(section) if len(ids) >= 3]
+        if not loops:
+            msg = (f"neither section has the landmark point array {name!r}, and the {what} "
+                   "section has no contour (polyline or polygon cells) to find landmark pairs "
+                   "from; add landmark ids, choose their array with SetInputArrayToProcess, or "
+                   "turn PairByOrder on to pair the points by their order")
+            raise FilterError(msg)
+        sections.append(loops)
+    corr = match_sections(sections[0], sections[1])
+    if corr.failed or corr.mirrored or len(corr.fixed) < 3:
+        reasons = "; ".join(corr.reasons) or "too few pairs"
+        msg = (f"neither section has the landmark point array {name!r}, and matching the "
+               f"contours found no landmark pairs to trust: {reasons}; add landmark ids")
+        raise FilterError(msg)
+    keep = corr.inlier if corr.inlier.sum() >= 3 else np.ones(len(corr.fixed), dtype=bool)
+    count = int(keep.sum())
+    note = (f"neither section has the landmark point array {name!r}: {count} landmark pairs "
+            f"were found by matching the contours (turn {corr.rotation_deg:.1f} deg, residual "
+            f"{corr.residual:.3f}, ambiguity {corr.ambiguity:.2f})")
+    return _Pairs(corr.fixed[keep], corr.moving[keep], np.arange(count), None, "contours", note)
 
 
 def arrow_glyphs(field, scale_factor: float = 1.0) -> vtkPolyData:
@@ -656,13 +723,16 @@ def register_sections(fixed, moving, *, method: str = "default", linear=None, sm
                       landmarks: str = DEFAULT_LANDMARKS,
                       moving_landmarks: str | None = None, glyph_sampling: str = "landmarks",
                       grid_spacing: float = 0.0, glyph_geometry: bool = False,
-                      scale_factor: float = 1.0, progress_bar: bool = False):
+                      scale_factor: float = 1.0, pair_by_order: bool = False,
+                      progress_bar: bool = False):
     """Register `moving` onto `fixed` through :class:`SectionRegistration`.
 
     Parameters
     ----------
     fixed, moving : pyvista.PolyData or vtkPolyData
-        Section contours with integer landmark-id point arrays.
+        Section contours with integer landmark-id point arrays. Without
+        them (neither has ``LandmarkId``) the landmark pairs are found by
+        matching the contours, with a warning.
     method : {"default", "paper"}, default: "default"
     linear, smoothing, anchor, robust, rigid : optional
         As in :func:`sectiontps.register`; None takes them from `method`.
@@ -670,7 +740,8 @@ def register_sections(fixed, moving, *, method: str = "default", linear=None, sm
         ``C``; default the area centroid of the fixed contour.
     landmarks : str, default: "LandmarkId"
         Landmark-id point array of `fixed` (and of `moving`, unless
-        `moving_landmarks` is given).
+        `moving_landmarks` is given). A name that an input lacks is an error
+        naming the arrays it has.
     moving_landmarks : str, optional
     glyph_sampling : {"landmarks", "contour", "grid"}, default: "landmarks"
     grid_spacing : float, default: 0.0
@@ -679,6 +750,9 @@ def register_sections(fixed, moving, *, method: str = "default", linear=None, sm
         Arrows instead of bare points with vectors.
     scale_factor : float, default: 1.0
         Arrow length per unit of deformation.
+    pair_by_order : bool, default: False
+        Pair point ``i`` of `fixed` with point ``i`` of `moving`, ignoring
+        landmark arrays (both must have as many points).
     progress_bar : bool, default: False
         Show a tqdm bar driven by the filter's ``ProgressEvent``.
 
@@ -699,8 +773,8 @@ def register_sections(fixed, moving, *, method: str = "default", linear=None, sm
     Warns
     -----
     SectionRegistrationWarning
-        For every warning of the filter (point-order pairing, suspect
-        landmarks, anisotropy).
+        For every warning of the filter (pairs found from the contours,
+        suspect landmarks, anisotropy).
 
     Examples
     --------
@@ -721,7 +795,8 @@ def register_sections(fixed, moving, *, method: str = "default", linear=None, sm
                           ("Anchor", anchor), ("Robust", robust), ("Rigid", rigid),
                           ("Center", center),
                           ("GlyphSampling", glyph_sampling), ("GridSpacing", grid_spacing),
-                          ("GlyphGeometry", glyph_geometry), ("ScaleFactor", scale_factor)):
+                          ("GlyphGeometry", glyph_geometry), ("ScaleFactor", scale_factor),
+                          ("PairByOrder", pair_by_order)):
         getattr(algorithm, f"Set{setter}")(value)
     for port, data in enumerate((fixed, moving)):
         if not isinstance(data, vtkPolyData):

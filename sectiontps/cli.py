@@ -26,6 +26,7 @@ from .registration import METHODS
 
 USAGE, FAILED = 2, 1
 LANDMARK_SUFFIXES = (".mrk.json", ".fcsv")
+DEFAULT_LANDMARKS = "LandmarkId"
 
 
 class UsageError(Exception):
@@ -68,7 +69,11 @@ def _parser() -> argparse.ArgumentParser:
     reg.add_argument("fixed", type=Path, help="the fixed (reference) section")
     reg.add_argument("moving", type=Path, help="the moving section")
     _registration_options(reg)
-    reg.add_argument("--landmarks", default="LandmarkId", help="landmark-id point array name")
+    reg.add_argument("--landmarks", metavar="ARRAY",
+                     help="landmark-id point array name (default: LandmarkId; when neither "
+                     "section has it, landmark pairs are found by matching the contours)")
+    reg.add_argument("--pair-by-order", action="store_true",
+                     help="pair point i of FIXED with point i of MOVING, ignoring landmark arrays")
     reg.add_argument("--glyphs", choices=("landmarks", "contour", "grid"), default="grid",
                      help="where to sample the deformation field (default: grid)")
     reg.add_argument("--field-spacing", type=float, default=0.0,
@@ -105,6 +110,13 @@ def _parser() -> argparse.ArgumentParser:
     rec.add_argument("--cutting-direction", type=float, metavar="DEG",
                      help="cutting direction in the reference section's frame (the aligned "
                      "output; with --references, theirs), degrees from the x axis")
+    rec.add_argument("--alignment", metavar="stored|auto|refine|NAME",
+                     help="where the alignment comes from: 'stored' (the default for a series: "
+                     "as its authors aligned it, nothing registered; a NAME picks one of a "
+                     "PyReconstruct series' named alignments), 'auto' (registered from the "
+                     "traces; the default for .vtm and .vtp stacks) or 'refine' (the stored "
+                     "alignment corrected where the traces determine it); with auto and "
+                     "refine a series is also written back with the result as a new alignment")
     rec.add_argument("--references", type=Path, metavar="STACK",
                      help="the sections' outlines in a frame that did not move (block-face "
                      "photographs), in any form STACK takes: a section with one at its z is "
@@ -216,6 +228,8 @@ def _register(args, options, out: _Output) -> int:
     from .io import write_registration
 
     fixed, moving, from_ras, landmarks = _read_pair(args.fixed, args.moving, args.landmarks)
+    if not args.pair_by_order:
+        _check_landmarks(fixed, moving, landmarks, args.landmarks is not None)
     algorithm = SectionRegistration()
     points = vtkDataObject.FIELD_ASSOCIATION_POINTS
     algorithm.SetInputArrayToProcess(0, 0, 0, points, landmarks)
@@ -224,6 +238,7 @@ def _register(args, options, out: _Output) -> int:
         if value is not None:
             getattr(algorithm, f"Set{name.capitalize()}")(value)
     algorithm.SetGlyphSampling(args.glyphs)
+    algorithm.SetPairByOrder(args.pair_by_order)
     algorithm.SetInputDataObject(0, fixed)
     algorithm.SetInputDataObject(1, moving)
     _silence(algorithm)
@@ -260,7 +275,19 @@ def _read_pair(fixed_path: Path, moving_path: Path, landmarks: str):
     from .filters.reconstruction import read_polydata
 
     sections = [read_polydata(path) for path in (fixed_path, moving_path)]
-    return sections[0], sections[1], False, landmarks
+    return sections[0], sections[1], False, landmarks or DEFAULT_LANDMARKS
+
+
+def _check_landmarks(fixed, moving, name: str, named: bool) -> None:
+    """A landmark array named on the command line, or on one section only, must be on both."""
+    present = [name in section.point_data for section in (fixed, moving)]
+    if all(present) or not (named or any(present)):
+        return  # on both, or on neither: the filter matches the contours
+    which, section = ("FIXED", fixed) if not present[0] else ("MOVING", moving)
+    arrays = ", ".join(repr(a) for a in section.point_data) or "none"
+    msg = (f"{which} has no landmark point array {name!r} (its point arrays: {arrays}); "
+           "name one with --landmarks, or pass --pair-by-order to pair points by their order")
+    raise UsageError(msg)
 
 
 def _landmark_sections(fixed_path: Path, moving_path: Path):
@@ -303,6 +330,10 @@ def _print_registration(params: dict, folder: Path) -> None:
     print(f"rotation {params['RotationDeg']:.3f} deg, translation ({t[0]:.2f}, {t[1]:.2f}), "
           f"scale {params['Scale']:.4f}")
     print(f"bending energy {params['BendingEnergy']:.4g}, anisotropy {params['Anisotropy']:.3f}")
+    pairs = {"contours": "found by matching the contours", "point order": "paired by point order"}
+    pairing = params.get("Pairing", "")
+    print(f"landmarks: {params['NumberOfLandmarks']} pairs, "
+          + pairs.get(pairing, f"paired by equal ids in {pairing}"))
     for note in str(params.get("Warnings", "")).split("\n"):
         if note:
             print(f"warning: {note}")
@@ -348,7 +379,41 @@ def _run_reconstruct(args) -> int:
     demo = args.stack is None
     options["compression"] = _compression(args, demo, reference)
     options["references"] = args.references
+    options["alignment"], options["alignment_name"] = _alignment(args, stack)
     return _with_output(args.output, lambda out: _reconstruct(args, stack, reference, options, demo, out))
+
+
+def _alignment(args, stack: Path) -> tuple[str, str | None]:
+    """``(alignment, PyReconstruct alignment name or None)`` for the stack from the command line."""
+    from .filters.reconstruction import is_series
+    from .stack import ALIGNMENTS
+
+    series = args.stack is not None and is_series(stack)
+    chosen = args.alignment if args.alignment is not None else ("stored" if series else "auto")
+    name = None
+    if chosen not in ALIGNMENTS:
+        if not (series and stack.suffix.lower() == ".jser"):
+            msg = (
+                f"--alignment must be one of {', '.join(ALIGNMENTS)} (a named alignment only for a "
+                f"PyReconstruct .jser series), got {chosen!r}"
+            )
+            raise UsageError(msg)
+        chosen, name = "stored", chosen
+    if chosen != "auto" and not series:
+        msg = (
+            f"--alignment {chosen} needs a series with stored alignments (a RECONSTRUCT .ser or a "
+            f"PyReconstruct .jser); {stack} has none: use --alignment auto"
+        )
+        raise UsageError(msg)
+    if chosen != "auto":
+        given = [flag for flag, value in (("--references", args.references),
+                                          ("--compression", args.compression)) if value is not None]
+        if args.drift != "none":
+            given.append(f"--drift {args.drift}")
+        if given:
+            msg = f"--alignment {chosen} keeps the series' own alignment: it takes no {', '.join(given)}"
+            raise UsageError(msg)
+    return chosen, name
 
 
 def _compression(args, demo: bool, reference) -> tuple[float, float] | None:

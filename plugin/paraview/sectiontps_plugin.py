@@ -563,6 +563,14 @@ class SectionRegistration(_InParaView, _filters.SectionRegistration):
     def SetScaleFactor(self, value):
         self._delegate("ScaleFactor", super().SetScaleFactor, value)
 
+    @smproperty.intvector(name="PairByOrder", default_values=int(_REGISTRATION.GetPairByOrder()))
+    @smdomain.xml('<BooleanDomain name="bool"/>')
+    @_doc("Pair point i of the fixed section with point i of the moving one, ignoring the "
+          "landmark arrays (equal point counts). Off: pairs by equal landmark id, or, when "
+          "neither section has LandmarkId, found by matching the contours.")
+    def SetPairByOrder(self, value):
+        self._delegate("PairByOrder", super().SetPairByOrder, value)
+
 
 # ---- LoftSections ------------------------------------------------------------------------
 

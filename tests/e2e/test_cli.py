@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -21,9 +22,13 @@ DATASETS = Path(
 )
 
 
+#: The installed console script, as a user runs it (beside this interpreter in a venv).
+SECTIONTPS = shutil.which("sectiontps", path=str(Path(sys.executable).parent)) or "sectiontps"
+
+
 def run(*args, cwd=None):
     return subprocess.run(
-        [sys.executable, "-m", "sectiontps.cli", *map(str, args)],
+        [SECTIONTPS, *map(str, args)],
         capture_output=True,
         text=True,
         check=False,
@@ -61,6 +66,27 @@ def test_register_the_bundled_pair_writes_every_output(tmp_path):
     aligned = pv.read(out / "aligned.vtp")
     assert "LandmarkId" in aligned.point_data
     _png_is_a_picture(out / "registration.png")
+
+
+def test_contours_without_landmark_ids_are_matched_not_paired_by_order(tmp_path):
+    bare = []
+    for path in (SAMPLE_FIXED, SAMPLE_MOVING):
+        section = pv.read(path)
+        section.point_data.remove("LandmarkId")
+        bare.append(tmp_path / Path(path).name)
+        section.save(bare[-1])
+    done = run("register", *bare, "-o", tmp_path / "matched", "--no-png")
+    assert done.returncode == 0, done.stderr
+    assert "pairs, found by matching the contours" in done.stdout
+    params = json.loads((tmp_path / "matched" / "parameters.json").read_text())
+    assert params["Pairing"] == "contours"
+    assert params["RotationDeg"] == pytest.approx(60, abs=2)
+    done = run("register", *bare, "-o", tmp_path / "ordered", "--no-png", "--pair-by-order")
+    assert done.returncode == 0, done.stderr
+    assert "248 pairs, paired by point order" in done.stdout
+    params = json.loads((tmp_path / "ordered" / "parameters.json").read_text())
+    assert params["Pairing"] == "point order"
+    assert abs(params["RotationDeg"] - 60) > 30  # why it is never done unasked
 
 
 def test_the_itk_rigid_transform_maps_fixed_landmarks_as_ours(tmp_path):

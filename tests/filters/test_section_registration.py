@@ -9,6 +9,12 @@ import pytest
 import pyvista as pv
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from vtkmodules.vtkCommonCore import vtkStringArray
+from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkDataObject, vtkPolyData
+from vtkmodules.vtkIOXML import vtkXMLPolyDataReader, vtkXMLPolyDataWriter
+
+import sectiontps
+from sectiontps.contours import area_centroid
 from sectiontps.data import SAMPLE_FIXED, SAMPLE_MOVING
 from sectiontps.filters import (
     FilterError,
@@ -18,12 +24,6 @@ from sectiontps.filters import (
 )
 from sectiontps.filters.convert import array_from_numpy, array_to_numpy, points_to_numpy
 from sectiontps.filters.registration import table_to_dict
-from vtkmodules.vtkCommonCore import vtkStringArray
-from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkDataObject, vtkPolyData
-from vtkmodules.vtkIOXML import vtkXMLPolyDataReader, vtkXMLPolyDataWriter
-
-import sectiontps
-from sectiontps.contours import area_centroid
 
 POINTS = vtkDataObject.FIELD_ASSOCIATION_POINTS
 
@@ -315,35 +315,80 @@ def test_shuffled_point_order_gives_the_same_result(random):
                                   points_to_numpy(outputs(reference)[0])[order])
 
 
-def test_point_order_fallback_warns(fixed, moving, expect_vtk_warning):
+def test_points_pair_by_order_only_when_asked(fixed, moving):
     # The paper's simulated case: no landmark arrays, the same points in the same order.
     _, fixed_landmarks = landmarks(fixed)
     _, moving_landmarks = landmarks(moving)
-    bare = []
-    for points in (fixed_landmarks, moving_landmarks):
-        section = pv.PolyData(points)
-        bare.append(section)
-    registration = connect(bare[0], bare[1], Method="paper")
-    with expect_vtk_warning("neither input has the point array 'LandmarkId'", "point order"):
-        assert registration.Update()
+    bare = [pv.PolyData(points) for points in (fixed_landmarks, moving_landmarks)]
+    registration = connect(bare[0], bare[1], Method="paper", PairByOrder=True)
+    assert registration.Update()
     params = params_of(registration)
     assert params["Pairing"] == "point order"
+    assert params["Warnings"] == ""
     # Bare points: no closed contour, so C is the landmarks' mean.
     assert params["CenterSource"] == "mean of the fixed landmarks"
     core = sectiontps.register(fixed_landmarks[:, :2], moving_landmarks[:, :2], method="paper")
     assert params["RotationDeg"] == core.rotation_deg
     assert params["Translation"] == tuple(core.translation)
-    with pytest.warns(SectionRegistrationWarning, match="paired by point order"):
-        register_sections(bare[0], bare[1])
+    _, _, direct = register_sections(bare[0], bare[1], method="paper", pair_by_order=True)
+    assert direct["RotationDeg"] == core.rotation_deg
 
 
-def test_point_order_fallback_needs_equal_counts(expect_vtk_error):
+def test_bare_points_without_landmark_ids_are_never_paired_by_order(fixed, moving,
+                                                                     expect_vtk_error):
+    _, fixed_landmarks = landmarks(fixed)
+    _, moving_landmarks = landmarks(moving)
+    registration = connect(pv.PolyData(fixed_landmarks), pv.PolyData(moving_landmarks))
+    with expect_vtk_error("neither section has the landmark point array 'LandmarkId'",
+                          "PairByOrder"):
+        assert not registration.Update()
+    assert_failed_cleanly(registration)
+
+
+def test_pair_by_order_needs_equal_counts(expect_vtk_error):
     square = pv.PolyData(np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0.0]]))
     five = pv.PolyData(np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 2, 0.0]]))
-    registration = connect(square, five)
+    registration = connect(square, five, PairByOrder=True)
     with expect_vtk_error("different point counts (4 and 5)"):
         assert not registration.Update()
     assert_failed_cleanly(registration)
+
+
+def test_contours_without_landmark_ids_are_matched_by_shape(expect_vtk_warning):
+    """The sample pair (truth: 60 degrees) with its landmark ids removed: pairs come from the
+    outlines, as in a stack, and the result says so; pairing the 248 points by their order
+    (they start 37 points apart) would give 114 degrees."""
+    bare = []
+    for path in (SAMPLE_FIXED, SAMPLE_MOVING):
+        section = pv.read(path)
+        section.point_data.remove("LandmarkId")
+        bare.append(section)
+    registration = connect(bare[0], bare[1])
+    with expect_vtk_warning("neither section has the landmark point array 'LandmarkId'",
+                            "found by matching the contours"):
+        assert registration.Update()
+    params = params_of(registration)
+    assert params["Pairing"] == "contours"
+    assert params["RotationDeg"] == pytest.approx(60, abs=2)
+    aligned = outputs(registration)[0]
+    assert aligned.GetFieldData().GetAbstractArray("Pairing").GetValue(0) == "contours"
+    with pytest.warns(SectionRegistrationWarning, match="found by matching the contours"):
+        _, glyphs, direct = register_sections(*bare, glyph_sampling="contour")
+    assert direct["RotationDeg"] == params["RotationDeg"]
+    assert glyphs.n_points == bare[0].n_points
+    _, _, by_order = register_sections(*bare, pair_by_order=True)
+    assert abs(by_order["RotationDeg"] - 60) > 30
+
+
+def test_a_named_landmark_array_that_is_missing_is_an_error(fixed, moving, expect_vtk_error):
+    registration = connect(fixed, moving)
+    registration.SetInputArrayToProcess(0, 0, 0, POINTS, "Nope")
+    registration.SetInputArrayToProcess(1, 1, 0, POINTS, "Nope")
+    with expect_vtk_error("has no point array 'Nope'", "'LandmarkId', 'ArcLength'"):
+        assert not registration.Update()
+    assert_failed_cleanly(registration)
+    with pytest.raises(FilterError, match=r"no point array 'Nope' \(its point arrays: 'LandmarkId'"):
+        register_sections(fixed, moving, landmarks="Nope")
 
 
 def test_options_reach_the_core(fixed, moving):
