@@ -21,7 +21,7 @@ and :attr:`Section.transform` (image -> section) is ``P_img^-1``.
 
 from __future__ import annotations
 
-import re
+import itertools
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,16 +45,17 @@ class _Node:
     attrs: dict
     line: int
     children: list
+    offset: int = -1  # byte offset of the start tag's "<" in the file
 
 
-def _parse_xml(path: Path) -> _Node:
-    """Parse an XML file into a small tree that remembers element lines."""
+def _parse_xml(path: Path, data: bytes | None = None) -> _Node:
+    """Parse an XML file into a small tree that remembers element lines and offsets."""
     parser = expat.ParserCreate()
     root: list[_Node] = []
     stack: list[_Node] = []
 
     def start(tag, attrs):
-        node = _Node(tag, attrs, parser.CurrentLineNumber, [])
+        node = _Node(tag, attrs, parser.CurrentLineNumber, [], parser.CurrentByteIndex)
         if stack:
             stack[-1].children.append(node)
         else:
@@ -66,17 +67,17 @@ def _parse_xml(path: Path) -> _Node:
 
     parser.StartElementHandler = start
     parser.EndElementHandler = end
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        msg = f"{path}: cannot read file ({exc.strerror})"
-        raise ValueError(msg) from exc
+    if data is None:
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            msg = f"{path}: cannot read file ({exc.strerror})"
+            raise ValueError(msg) from exc
     try:
         parser.Parse(data, True)
     except expat.ExpatError as exc:
         msg = (
-            f"{path}: malformed XML at line {exc.lineno}, column {exc.offset}: "
-            f"{expat.ErrorString(exc.code)}"
+            f"{path}: malformed XML at line {exc.lineno}, column {exc.offset}: {expat.ErrorString(exc.code)}"
         )
         raise ValueError(msg) from None
     return root[0]
@@ -191,13 +192,67 @@ def _transform(path: Path, node: _Node) -> PolynomialTransform:
 
 
 def _section_files(ser: Path) -> dict[int, Path]:
-    pattern = re.compile(re.escape(ser.stem) + r"\.(\d+)$")
-    found = {}
-    for p in ser.parent.iterdir():
-        m = pattern.fullmatch(p.name)
-        if m and p.is_file():
-            found[int(m.group(1))] = p
+    """Section number -> file for ``NAME.N`` beside ``NAME.ser``, sorted by number.
+
+    Other ``NAME.*`` entries (``NAME.1x``, ``NAME.one``, ``NAME.x.123``, a
+    folder ``NAME.5``) are skipped with a :class:`SeriesWarning` naming them.
+    Two files giving the same number (``NAME.3`` and ``NAME.03``, or digits
+    of another script) and section files that are symbolic links out of the
+    series folder are errors.
+    """
+    prefix = ser.stem + "."
+    folder = ser.parent.resolve()
+    found: dict[int, Path] = {}
+    skipped = []
+    for p in sorted(ser.parent.iterdir(), key=lambda q: q.name):
+        if not p.name.startswith(prefix) or p.name == ser.name:
+            continue
+        suffix = p.name[len(prefix) :]
+        if not suffix.isdecimal():
+            skipped.append(p.name)
+            continue
+        if p.is_symlink():
+            target = p.resolve()
+            if target.parent != folder and folder not in target.parents:
+                msg = (
+                    f"{p}: section file is a symbolic link to {target}, outside the series folder "
+                    f"{folder}; refusing to read it (copy the file into the folder instead)"
+                )
+                raise ValueError(msg)
+        if not p.is_file():
+            skipped.append(p.name)
+            continue
+        number = int(suffix)
+        if number in found:
+            msg = (
+                f"{ser}: section files {found[number].name!r} and {p.name!r} both give section "
+                f"{number}; remove or rename one of them"
+            )
+            raise ValueError(msg)
+        found[number] = p
+    if skipped:
+        shown = ", ".join(skipped[:20]) + (f", ... ({len(skipped)} in all)" if len(skipped) > 20 else "")
+        warnings.warn(
+            f"{ser}: skipped {len(skipped)} file(s) beside the series that are not section files "
+            f"({ser.stem}.N): {shown}",
+            SeriesWarning,
+            stacklevel=3,
+        )
     return dict(sorted(found.items()))
+
+
+def _gaps(numbers: list[int], limit: int = 10) -> tuple[int, list[int]]:
+    """How many numbers are missing between the first and last of sorted ``numbers``, and the first few."""
+    count = numbers[-1] - numbers[0] + 1 - len(numbers)
+    first: list[int] = []
+    for a, b in itertools.pairwise(numbers):
+        n = a + 1
+        while n < b and len(first) < limit:
+            first.append(n)
+            n += 1
+        if len(first) >= limit:
+            break
+    return count, first
 
 
 def _fit_affine(source: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -256,8 +311,7 @@ def _read_section(path: Path, index: int) -> tuple[Section, list[str]]:
     for name, section_pts, closed, node in raw:
         if len(section_pts) < 3:
             skipped.append(
-                f"section {index}: trace {name!r} (line {node.line}) has "
-                f"{len(section_pts)} point(s)"
+                f"section {index}: trace {name!r} (line {node.line}) has {len(section_pts)} point(s)"
             )
             continue
         traces.append(Trace(name, image_poly(section_pts), closed))
@@ -266,11 +320,7 @@ def _read_section(path: Path, index: int) -> tuple[Section, list[str]]:
         transform, polynomial = np.linalg.inv(image_poly.affine), None
     else:
         polynomial = image_poly
-        extent = (
-            domain
-            if domain is not None
-            else (np.vstack([t.points for t in traces]) if traces else None)
-        )
+        extent = domain if domain is not None else (np.vstack([t.points for t in traces]) if traces else None)
         if extent is None:
             transform = np.linalg.inv(image_poly.affine)
         else:
@@ -377,16 +427,15 @@ def read_reconstruct_series(path) -> Series:
 
     files = _section_files(ser)
     if not files:
-        msg = (
-            f"{ser}: no section files found: expected {ser.stem}.1, {ser.stem}.2, ... "
-            f"in {ser.parent}"
-        )
+        msg = f"{ser}: no section files found: expected {ser.stem}.1, {ser.stem}.2, ... in {ser.parent}"
         raise ValueError(msg)
     numbers = [n for n in files if n > 0]
     if numbers:
-        gaps = sorted(set(range(numbers[0], numbers[-1] + 1)) - set(numbers))
-        if gaps:
-            names = ", ".join(f"{ser.stem}.{n}" for n in gaps)
+        count, first = _gaps(numbers)
+        if count:
+            names = ", ".join(f"{ser.stem}.{n}" for n in first)
+            if count > len(first):
+                names += f", ... ({count} in all)"
             warnings.warn(
                 f"{ser}: section files missing from the numbering: {names}",
                 SeriesWarning,
@@ -415,8 +464,7 @@ def read_reconstruct_series(path) -> Series:
         )
     if skipped:
         warnings.warn(
-            f"{ser}: dropped {len(skipped)} trace(s) with fewer than 3 points: "
-            + "; ".join(skipped),
+            f"{ser}: dropped {len(skipped)} trace(s) with fewer than 3 points: " + "; ".join(skipped),
             SeriesWarning,
             stacklevel=2,
         )
