@@ -55,12 +55,19 @@ from .convert import (
     points_to_numpy,
 )
 
-__all__ = ["METHODS", "LoftSections", "LoftSectionsWarning", "loft_sections"]
+__all__ = ["FLAGS", "METHODS", "LoftSections", "LoftSectionsWarning", "loft_sections"]
 
 #: Lofting methods: ``implicit`` (signed distance + flying edges), ``ruled``.
 METHODS = ("implicit", "ruled")
 #: Name used for the one structure when contours are not told apart.
 ALL = "all"
+#: Values of the ``StructureFlags`` field data, one structure's joined by commas:
+#: ``few-sections`` (traced on fewer than 3 sections: a slab, not a shape),
+#: ``no-surface`` (nothing lofted), ``grid-coarsened`` (the implicit grid was
+#: coarsened to fit the memory budget, or given fewer z planes than asked).
+FLAGS = ("few-sections", "no-surface", "grid-coarsened")
+#: Fewest sections a structure needs for a lofted shape rather than slabs.
+MIN_SECTIONS = 3
 
 
 class LoftSectionsWarning(UserWarning):
@@ -86,24 +93,35 @@ class LoftSections(SectionAlgorithm):
     the table); field data ``StructureName`` (indexed by ``StructureId``),
     ``Volume``, ``CavalieriVolume`` (section areas x their slabs, see
     :func:`sectiontps.loft.cavalieri_volume`), ``SurfaceArea``,
-    ``MaxContourDistance``, ``MeanContourDistance`` (one value per
-    structure), ``Method`` and ``Warnings``. Output 1 (``vtkTable``): one
-    row per structure with those columns plus ``Sections``, ``Contours``,
-    ``Triangles``.
+    ``MaxContourDistance``, ``MeanContourDistance``, ``VolumeRatio``
+    (``Volume / CavalieriVolume``), ``GridSpacing`` and ``GridZSpacing``
+    (the implicit grid's steps; 0 for ruled), ``Sections`` (how many
+    sections hold the structure), ``StructureFlags`` (comma-separated
+    reasons, see :data:`FLAGS`; empty when none), one value per
+    structure, then ``Method`` and ``Warnings``. Output 1 (``vtkTable``): one
+    row per structure with those columns plus ``Contours``, ``Triangles``.
 
     Properties: ``Method`` ("implicit" | "ruled"), ``PerStructure`` (bool),
-    ``Spacing`` (implicit grid step in-plane; 0: the stack's larger side /
-    ``Resolution``), ``Resolution`` (256), ``ZSpacing`` (implicit grid step
-    along z; 0: the section spacing), ``SectionSpacing`` (0: z from the
-    points), ``RingPoints`` (ruled points per ring; 0: the most any contour
-    of the tube has).
+    ``Spacing`` (implicit grid step in-plane, one for every structure; 0:
+    each structure its own, :func:`sectiontps.loft.grid_spacing`),
+    ``Resolution`` (256 cells along each structure's larger side),
+    ``CellsAcross`` (12 cells at least across the median width of its
+    contours), ``ZSpacing`` (implicit grid step along z; 0: automatic, the
+    section spacing or a fraction of it where shapes change between
+    sections), ``SectionSpacing`` (0: z from the points), ``RingPoints``
+    (ruled points per ring; 0: the most any contour of the tube has).
 
     Notes
     -----
     The mathematics is in :mod:`sectiontps.loft`. ``implicit``: per-section
-    signed distance, linear along z, ``vtkFlyingEdges3D`` at level 0, then
-    ``vtkPolyDataNormals`` (consistent, auto-oriented outwards). Its caps lie
-    half a section spacing beyond the end contours (each section is a slab).
+    signed distance on a grid sized to each structure, linear along z with
+    the areas kept (:func:`sectiontps.loft.signed_distance_stack`),
+    ``vtkFlyingEdges3D`` at level 0, then ``vtkPolyDataNormals``
+    (consistent, auto-oriented outwards). Its caps lie half a section
+    spacing beyond the end contours (each section is a slab), so its volume
+    is comparable with ``CavalieriVolume``: on a structure traced on 3
+    sections or more it comes within 3 % of it. A structure on 1 or 2
+    sections is flagged ``few-sections``: its surface is a slab per section.
     ``ruled``: triangle bands between paired contours, ends triangulated on
     the end contours; use ``implicit`` where structures branch.
     ``MaxContourDistance`` is the largest distance from an input contour
@@ -136,7 +154,8 @@ class LoftSections(SectionAlgorithm):
         self._method = "implicit"
         self._per_structure = True
         self._spacing = 0.0
-        self._resolution = 256
+        self._resolution = loft.RESOLUTION
+        self._cells_across = float(loft.CELLS_ACROSS)
         self._z_spacing = 0.0
         self._section_spacing = 0.0
         self._ring_points = 0
@@ -166,6 +185,16 @@ class LoftSections(SectionAlgorithm):
 
     def GetResolution(self):
         return self._resolution
+
+    def SetCellsAcross(self, value):
+        value = check_number("CellsAcross", value, minimum=0)
+        if value == 0:
+            msg = "CellsAcross must be a positive number, got 0"
+            raise ValueError(msg)
+        self.set_property("_cells_across", float(value))
+
+    def GetCellsAcross(self):
+        return self._cells_across
 
     def SetZSpacing(self, value):
         self.set_property("_z_spacing", check_number("ZSpacing", value, minimum=0))
@@ -199,7 +228,6 @@ class LoftSections(SectionAlgorithm):
         notes: list[str] = []
         sections = self._read_sections(stack, notes)
         names, per_structure = self._structures(sections)
-        spacing = self._grid_spacing(sections)
         surfaces, rows = [], []
         for sid, name in enumerate(names):
             stages = (sid / len(names), (sid + 1) / len(names))
@@ -207,9 +235,9 @@ class LoftSections(SectionAlgorithm):
                 [c for c, n in zip(s.contours, s.names, strict=True) if n == name] for s in sections
             ]
             z = np.array([s.z for s in sections])
-            surface, structure_notes = self._loft(contours, z, spacing, stages)
+            surface, structure_notes, grid = self._loft(contours, z, stages)
             notes.extend(f"{name}: {note}" if per_structure else note for note in structure_notes)
-            rows.append(_measure(surface, contours, z, name))
+            rows.append(_measure(surface, contours, z, name, grid))
             _label_cells(surface, sid)
             surfaces.append(surface)
         for note in notes:
@@ -272,13 +300,8 @@ class LoftSections(SectionAlgorithm):
         names = list(dict.fromkeys(n for s in sections for n in s.names))
         return names, names != [ALL]
 
-    def _grid_spacing(self, sections) -> float:
-        if self._spacing > 0:
-            return float(self._spacing)
-        every = np.vstack([c for s in sections for c in s.contours])
-        return float(np.ptp(every, axis=0).max()) / self._resolution
-
-    def _loft(self, contours, z, spacing, stages) -> tuple[vtkPolyData, list[str]]:
+    def _loft(self, contours, z, stages) -> tuple[vtkPolyData, list[str], tuple]:
+        """One structure's surface, its notes and its grid ``(in-plane step, z step, coarsened)``."""
         start, stop = stages
         present = [i for i, c in enumerate(contours) if c]
         if self._method == "ruled":
@@ -289,16 +312,18 @@ class LoftSections(SectionAlgorithm):
                 progress=self.progress(start, stop, "Ruled lofting"),
             )
             if len(result.mesh.triangles) == 0:
-                return vtkPolyData(), list(result.warnings)
+                return vtkPolyData(), list(result.warnings), (0.0, 0.0, False)
             mesh = _polydata(result.mesh.points, result.mesh.triangles)
-            return _normals(mesh, auto_orient=False), list(result.warnings)
+            return _normals(mesh, auto_orient=False), list(result.warnings), (0.0, 0.0, False)
         # The grid spans only the sections holding the structure (and their
         # neighbours, where the surface closes).
         first, last = max(present[0] - 1, 0), min(present[-1] + 1, len(z) - 1)
         field = loft.signed_distance_stack(
             contours[first : last + 1],
             z[first : last + 1],
-            spacing=spacing,
+            spacing=self._spacing or None,
+            resolution=self._resolution,
+            cells_across=self._cells_across,
             z_spacing=self._z_spacing or None,
             progress=self.progress(start, start + 0.8 * (stop - start), "Signed distance"),
         )
@@ -315,12 +340,13 @@ class LoftSections(SectionAlgorithm):
         contour.ComputeScalarsOff()
         contour.Update()
         surface = contour.GetOutput()
-        notes = []
+        notes = list(field.notes)
+        grid = (float(field.spacing[0]), float(field.spacing[2]), bool(field.notes))
         if surface.GetNumberOfCells() == 0:
-            notes.append(f"its contours are smaller than the grid spacing {spacing:g}; no surface")
-            return surface, notes
+            notes.append(f"its contours are smaller than the grid spacing {grid[0]:g}; no surface")
+            return surface, notes, grid
         self.progress(start, stop)(1.0)
-        return _normals(surface, auto_orient=True), notes
+        return _normals(surface, auto_orient=True), notes, grid
 
 
 @dataclass(frozen=True)
@@ -403,7 +429,7 @@ def _normals(surface, *, auto_orient: bool) -> vtkPolyData:
     return out
 
 
-def _measure(surface, contours, z, name) -> dict:
+def _measure(surface, contours, z, name, grid) -> dict:
     points = np.vstack(
         [
             np.column_stack([c, np.full(len(c), zi)])
@@ -411,9 +437,19 @@ def _measure(surface, contours, z, name) -> dict:
             for c in section
         ]
     )
+    sections = sum(1 for c in contours if c)
+    flags = [
+        flag
+        for flag, on in zip(
+            FLAGS,
+            (sections < MIN_SECTIONS, surface.GetNumberOfCells() == 0, grid[2]),
+            strict=True,
+        )
+        if on
+    ]
     row = {
         "StructureName": name,
-        "Sections": sum(1 for c in contours if c),
+        "Sections": sections,
         "Contours": sum(len(c) for c in contours),
         "Triangles": surface.GetNumberOfCells(),
         "Volume": 0.0,
@@ -421,6 +457,10 @@ def _measure(surface, contours, z, name) -> dict:
         "SurfaceArea": 0.0,
         "MaxContourDistance": 0.0,
         "MeanContourDistance": 0.0,
+        "VolumeRatio": 0.0,
+        "GridSpacing": grid[0],
+        "GridZSpacing": grid[1],
+        "StructureFlags": ",".join(flags),
     }
     if surface.GetNumberOfCells() == 0:
         return row
@@ -432,8 +472,10 @@ def _measure(surface, contours, z, name) -> dict:
     values = numpy_support.numpy_to_vtk(np.zeros(len(points)), deep=True)
     distance.FunctionValue(numpy_support.numpy_to_vtk(points, deep=True), values)
     gaps = np.abs(numpy_support.vtk_to_numpy(values))
+    volume = float(mass.GetVolume())
     row.update(
-        Volume=float(mass.GetVolume()),
+        Volume=volume,
+        VolumeRatio=volume / row["CavalieriVolume"] if row["CavalieriVolume"] > 0 else 0.0,
         SurfaceArea=float(mass.GetSurfaceArea()),
         MaxContourDistance=float(gaps.max()),
         MeanContourDistance=float(gaps.mean()),
@@ -468,6 +510,9 @@ _NUMBERS = (
     "SurfaceArea",
     "MaxContourDistance",
     "MeanContourDistance",
+    "VolumeRatio",
+    "GridSpacing",
+    "GridZSpacing",
 )
 _COUNTS = ("Sections", "Contours", "Triangles")
 
@@ -485,6 +530,8 @@ def _attach_field_data(output, rows, method, notes) -> None:
     field.AddArray(_strings("StructureName", [r["StructureName"] for r in rows]))
     for key in _NUMBERS:
         field.AddArray(array_from_numpy(np.array([r[key] for r in rows], dtype=float), key))
+    field.AddArray(array_from_numpy(np.array([r["Sections"] for r in rows], dtype=np.int64), "Sections"))
+    field.AddArray(_strings("StructureFlags", [r["StructureFlags"] for r in rows]))
     field.AddArray(_strings("Method", [method]))
     field.AddArray(_strings("Warnings", notes))
 
@@ -496,6 +543,7 @@ def _table(rows, method) -> vtkTable:
         table.AddColumn(array_from_numpy(np.array([r[key] for r in rows], dtype=float), key))
     for key in _COUNTS:
         table.AddColumn(array_from_numpy(np.array([r[key] for r in rows], dtype=np.int64), key))
+    table.AddColumn(_strings("StructureFlags", [r["StructureFlags"] for r in rows]))
     table.AddColumn(_strings("Method", [method] * len(rows)))
     return table
 
@@ -511,6 +559,7 @@ def loft_sections(
     structure_array: str = "StructureName",
     spacing: float = 0.0,
     resolution: int = 256,
+    cells_across: float = 12.0,
     z_spacing: float = 0.0,
     section_spacing: float = 0.0,
     ring_points: int = 0,
@@ -527,7 +576,7 @@ def loft_sections(
         One surface per value of `structure_array`.
     structure_array : str, default: "StructureName"
         Cell array (string or integer) naming each contour's structure.
-    spacing, resolution, z_spacing, section_spacing, ring_points : optional
+    spacing, resolution, cells_across, z_spacing, section_spacing, ring_points : optional
         As the filter's properties; 0 means automatic.
     progress_bar : bool, default: False
         Show a tqdm bar driven by the filter's ``ProgressEvent``.
@@ -536,7 +585,10 @@ def loft_sections(
     -------
     pyvista.PolyData
         The surface; ``field_data`` holds ``StructureName``, ``Volume``,
-        ``SurfaceArea``, ``MaxContourDistance``, ``MeanContourDistance``.
+        ``CavalieriVolume``, ``VolumeRatio``, ``SurfaceArea``,
+        ``MaxContourDistance``, ``MeanContourDistance``, ``GridSpacing``,
+        ``GridZSpacing``, ``Sections``, ``StructureFlags`` (one per
+        structure, as in :class:`LoftSections`), ``Method``, ``Warnings``.
 
     Raises
     ------
@@ -595,6 +647,7 @@ def loft_sections(
         ("PerStructure", per_structure),
         ("Spacing", spacing),
         ("Resolution", resolution),
+        ("CellsAcross", cells_across),
         ("ZSpacing", z_spacing),
         ("SectionSpacing", section_spacing),
         ("RingPoints", ring_points),

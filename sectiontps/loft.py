@@ -45,6 +45,7 @@ __all__ = [
     "cavalieri_volume",
     "check_stack",
     "ear_clip",
+    "grid_spacing",
     "loft_ruled",
     "ring_offset",
     "section_signed_distance",
@@ -569,11 +570,19 @@ class SignedDistanceStack:
         ``(3,)`` position of ``values[0, 0, 0]`` (x, y, z).
     spacing : numpy.ndarray
         ``(3,)`` grid steps (x, y, z).
+    z_steps : int
+        Grid planes per gap between the closest sections (1: the planes are
+        the sections).
+    notes : tuple of str
+        What the caller should know about the grid: coarsened to fit the
+        memory budget, fewer z planes than the shape change asks for.
     """
 
     values: np.ndarray
     origin: np.ndarray
     spacing: np.ndarray
+    z_steps: int = 1
+    notes: tuple = ()
 
     @property
     def dimensions(self) -> tuple[int, int, int]:
@@ -698,13 +707,92 @@ def _segment_distance(x, a, b) -> np.ndarray:
     return np.linalg.norm(x - (a + t[:, None] * ab), axis=1)
 
 
+#: Grid cells along a structure's larger side, by default.
+RESOLUTION = 256
+#: Grid cells across the median width of a structure's contours, by default.
+CELLS_ACROSS = 12
+#: The width rule refines the grid at most this much beyond ``extent / resolution``.
+MAX_REFINEMENT = 4
+#: Largest signed-distance grid (float64 values) built: 800 MB.
+MAX_GRID_VALUES = 100_000_000
+#: Most grid planes per section gap that the automatic z step uses.
+MAX_Z_STEPS = 8
+#: Volume fraction that the automatic z step lets the blending between sections lose.
+BLEND_TOLERANCE = 0.002
+
+
+def grid_spacing(sections, *, resolution: int = RESOLUTION, cells_across: float = CELLS_ACROSS) -> float:
+    """Automatic in-plane grid step for one structure: a fraction of its own size.
+
+    Parameters
+    ----------
+    sections : sequence of sequence of array_like
+        ``sections[i]``: the ``(m, 2)`` contours of section ``i`` (may be empty).
+    resolution : int, default: 256
+        Grid cells along the larger side of the structure's bounding box.
+    cells_across : float, default: 12
+        Grid cells at least across the median width of its contours.
+
+    Returns
+    -------
+    float
+        :math:`h = \\max(\\min(L / r, w / c), L / (4 r))`, with :math:`L` the
+        larger side of the bounding box of every contour of the structure,
+        :math:`r` = ``resolution``, :math:`w` the median over its contours of
+        :math:`4 A / P` (area and perimeter: the diameter of a disk, twice
+        the width of a long strip) and :math:`c` = ``cells_across``.
+
+    Notes
+    -----
+    A grid sized to the whole stack makes a structure a few cells wide, and
+    a fixed fraction of the structure's own extent is not enough for a thin
+    one that runs obliquely through many sections (its bounding box is long,
+    its contours small): the width rule refines the grid there, at most four
+    times beyond ``L / r`` (the floor), so that a stray sliver of a contour
+    cannot ask for a huge grid. The memory budget is applied afterwards, by
+    :func:`signed_distance_stack`.
+
+    Examples
+    --------
+    >>> square = [[0, 0], [10, 0], [10, 10], [0, 10]]
+    >>> grid_spacing([[square]], resolution=100)   # 10 / 100
+    0.1
+    >>> strip = [[0, 0], [100, 0], [100, 2], [0, 2]]   # 2 wide: width rule, 4 A / P / 12
+    >>> round(grid_spacing([[strip]], resolution=100), 4)
+    0.3268
+    """
+    contours, _ = check_stack(sections, np.arange(len(sections), dtype=float))
+    _check_resolution(resolution, cells_across)
+    every = np.vstack([c for section in contours for c in section])
+    extent = float(np.ptp(every, axis=0).max())
+    widths = [4.0 * abs(signed_area(c)) / _perimeter(c) for section in contours for c in section]
+    fine = min(extent / resolution, float(np.median(widths)) / cells_across)
+    return max(fine, extent / (MAX_REFINEMENT * resolution))
+
+
+def _perimeter(contour) -> float:
+    return float(np.linalg.norm(contour - np.roll(contour, -1, axis=0), axis=1).sum())
+
+
+def _check_resolution(resolution, cells_across) -> None:
+    if int(resolution) != resolution or resolution < 2:
+        msg = f"resolution must be an integer >= 2, got {resolution!r}"
+        raise ValueError(msg)
+    if not np.isfinite(cells_across) or cells_across <= 0:
+        msg = f"cells_across must be a positive number, got {cells_across!r}"
+        raise ValueError(msg)
+
+
 def signed_distance_stack(
     sections,
     z,
     *,
     spacing: float | None = None,
-    resolution: int = 256,
+    resolution: int = RESOLUTION,
+    cells_across: float = CELLS_ACROSS,
     z_spacing: float | None = None,
+    preserve_area: bool = True,
+    max_values: int = MAX_GRID_VALUES,
     progress: Progress = None,
 ) -> SignedDistanceStack:
     """Signed distance of one structure's stack, for an isosurface at level 0.
@@ -717,35 +805,65 @@ def signed_distance_stack(
     z : array_like
         ``(n,)`` strictly increasing section positions.
     spacing : float, optional
-        In-plane grid step. Default: the larger side of the contours'
-        bounding box divided by ``resolution``.
+        In-plane grid step. Default: :func:`grid_spacing` of this structure
+        (a fraction of its own size), coarsened if needed to fit ``max_values``.
     resolution : int, default: 256
-        Grid cells along the larger side when ``spacing`` is not given.
+        Grid cells along the structure's larger side when ``spacing`` is not given.
+    cells_across : float, default: 12
+        Grid cells across the median width of its contours when ``spacing``
+        is not given.
     z_spacing : float, optional
-        Grid step along z. Default: the section spacing when it is uniform
-        (grid planes are the sections), else half the smallest gap.
+        Grid step along z. Default: the gap between the closest sections
+        divided by 1, 2, 4 or 8, the fewest planes for which the blending
+        between sections loses less than 0.2 % of the volume (evenly spaced
+        identical sections: the grid planes are the sections); at least 2
+        when the sections are not evenly spaced.
+    preserve_area : bool, default: True
+        Offset the level of every grid plane between two sections so that its
+        area is the linear interpolation of theirs (see Notes).
+    max_values : int, default: 100_000_000
+        Memory budget: the most grid values (float64) to build.
     progress : callable, optional
         ``progress(fraction)`` called per section.
 
     Returns
     -------
     SignedDistanceStack
-        Grid values, origin and spacing.
+        Grid values, origin, spacing, planes per gap and notes.
+
+    Raises
+    ------
+    ValueError
+        Bad sections (see :func:`check_stack`), a bad parameter, or a grid
+        over ``max_values`` with a ``spacing`` or ``z_spacing`` given (the
+        message gives the size it would need).
 
     Notes
     -----
     Each section's field :math:`s_i(x, y)` comes from
     :func:`section_signed_distance`. Between sections, linear interpolation
-    along z: :math:`s(x, y, z) = (1 - t) s_i + t s_{i+1}`,
-    :math:`t = (z - z_i)/(z_{i+1} - z_i)`. A section without the structure,
-    and a padding plane one gap beyond each end section, gets
-    :math:`s = |s_{i}|` where a neighbour is inside (the larger such value
-    if both are) and the smaller neighbour distance elsewhere, so the
-    surface closes with a flat cap half way to it: each section stands for
-    a slab one spacing thick, and the volume tends to :math:`\\sum_i A_i
-    \\Delta z_i` (Cavalieri). An isosurface cuts the sharp edge where a cap
-    meets the side by about one grid cell, so the volume comes out low by
-    roughly perimeter x ``spacing`` x gap / 4 per cap.
+    along z: :math:`s(x, y, z) = (1 - t) s_i + t s_{i+1} - c(t)`,
+    :math:`t = (z - z_i)/(z_{i+1} - z_i)`. Interpolated distances shrink a
+    shape that moves or changes size between sections (two equal disks a
+    shift :math:`d` apart blend into an ellipse of area
+    :math:`\\pi r \\sqrt{r^2 - d^2/4}` half way), so ``preserve_area`` sets
+    the offset :math:`c(t)` of each grid plane (:math:`c = 0` on the
+    sections) to give it the area :math:`(1 - t) A_i + t A_{i+1}` (areas of
+    the planes' zero levels, measured alike); the volume between two sections
+    is then the trapezoid :math:`\\Delta z (A_i + A_{i+1}) / 2`, up to what
+    is lost between grid planes, which the automatic z step keeps small.
+
+    A section without the structure, and a padding plane one gap beyond each
+    end section, gets :math:`s = |s_{i}|` where a neighbour is inside (the
+    larger such value if both are) and the smaller neighbour distance
+    elsewhere, so the surface closes with a flat cap half way to it: each
+    end section stands for a slab reaching half a gap beyond it, and the
+    volume tends to the Cavalieri sum :math:`\\sum_i A_i w_i` of
+    :func:`cavalieri_volume`, :math:`w_i` half the gap to each neighbour
+    (the full gap at the ends; the section thickness for evenly cut series).
+    An isosurface cuts the sharp edge where a cap meets the side by about
+    one grid cell, so the volume comes out low by roughly perimeter x
+    ``spacing`` x gap / 4 per cap.
 
     Examples
     --------
@@ -756,35 +874,57 @@ def signed_distance_stack(
     ((25, 25, 4), [1.0, 1.0, 2.0])
     >>> bool((field.values[0] > 0).all() and (field.values[-1] > 0).all())
     True
+
+    A disk that grows from radius 2 to 6 between two sections: the planes
+    in between follow the areas, not the radii.
+
+    >>> field = signed_distance_stack([[0.2 * disk], [0.6 * disk]], [0.0, 2.0])
+    >>> field.z_steps, field.spacing[2]
+    (8, np.float64(0.25))
     """
     contours, z = check_stack(sections, z)
-    if int(resolution) != resolution or resolution < 2:
-        msg = f"resolution must be an integer >= 2, got {resolution!r}"
+    _check_resolution(resolution, cells_across)
+    if int(max_values) != max_values or max_values < 8:
+        msg = f"max_values must be an integer >= 8, got {max_values!r}"
         raise ValueError(msg)
     every = np.vstack([c for section in contours for c in section])
     low, high = every.min(axis=0), every.max(axis=0)
-    if spacing is None:
-        spacing = float(max(high - low)) / int(resolution)
+    notes: list[str] = []
+    given = spacing is not None
+    if not given:
+        spacing = grid_spacing(contours, resolution=resolution, cells_across=cells_across)
     if not np.isfinite(spacing) or spacing <= 0:
         msg = f"spacing must be a positive number, got {spacing!r}"
         raise ValueError(msg)
-    # Two empty pixels around the contours keep the outer faces outside.
-    origin = low - 2.0 * spacing
-    shape = tuple(int(v) for v in np.ceil((high + 2.0 * spacing - origin) / spacing)[::-1] + 1)
     gaps = np.diff(z)
-    end_gap_low = gaps[0] if len(gaps) else spacing
-    end_gap_high = gaps[-1] if len(gaps) else spacing
-    planes_z = np.concatenate([[z[0] - end_gap_low], z, [z[-1] + end_gap_high]])
-    _check_grid_size(shape, planes_z, z_spacing, spacing)
+    end_low, end_high = (gaps[0], gaps[-1]) if len(gaps) else (spacing, spacing)
+    planes_z = np.concatenate([[z[0] - end_low], z, [z[-1] + end_high]])
+    if z_spacing is not None and (not np.isfinite(z_spacing) or z_spacing <= 0):
+        msg = f"z_spacing must be a positive number, got {z_spacing!r}"
+        raise ValueError(msg)
+    uniform = _uniform(planes_z)
+    least = 1 if uniform else 2
+    step = z_spacing if z_spacing is not None else float(np.diff(planes_z).min()) / least
+    if given or z_spacing is not None:
+        _check_grid_size(_shape(low, high, spacing), planes_z, step, spacing, max_values)
+    else:
+        spacing = _fit_budget(low, high, spacing, _plane_count(planes_z, step), max_values, notes)
+    shape = _shape(low, high, spacing)
+    origin = low - 2.0 * spacing
     fields: list[np.ndarray | None] = [None]
     for done, section in enumerate(contours):
         fields.append(section_signed_distance(section, origin, spacing, shape) if section else None)
         _report(progress, 0.8 * (done + 1) / len(contours))
     fields.append(None)
+    present = [f is not None for f in fields]
     filled = [f if f is not None else _absent(fields, i) for i, f in enumerate(fields)]
-    values = _along_z(filled, planes_z, z_spacing)
-    grid_z, dz = values[1], values[2]
-    values = values[0]
+    areas = [_level_area(f, spacing) for f in filled]
+    steps = least
+    if z_spacing is None and preserve_area:
+        loss = _blend_loss(filled, present, areas, planes_z, spacing)
+        steps = _z_steps(loss, least, planes_z, shape, max_values, notes)
+        step = float(np.diff(planes_z).min()) / steps
+    values, grid_z, dz = _along_z(filled, planes_z, step, present if preserve_area else None, areas, spacing)
     # An exact zero on a grid node makes degenerate isosurface triangles.
     tiny = 1e-6 * spacing
     values[np.abs(values) < tiny] = tiny
@@ -793,28 +933,108 @@ def signed_distance_stack(
         values=values,
         origin=np.array([origin[0], origin[1], grid_z]),
         spacing=np.array([spacing, spacing, dz]),
+        z_steps=int(steps) if z_spacing is None else max(1, round(float(np.diff(planes_z).min()) / dz)),
+        notes=tuple(notes),
     )
 
 
-#: Largest signed-distance grid (float64 values) built before refusing: 800 MB.
-MAX_GRID_VALUES = 100_000_000
-
-
-def _check_grid_size(shape, planes_z, z_spacing, spacing) -> None:
+def _uniform(planes_z) -> bool:
     gaps = np.diff(planes_z)
-    if z_spacing is None and not np.allclose(gaps, gaps[0], rtol=1e-6, atol=0):
-        z_spacing = 0.5 * float(gaps.min())
-    planes = len(planes_z)
-    if z_spacing is not None and np.isfinite(z_spacing) and z_spacing > 0:
-        planes = int(np.ceil((planes_z[-1] - planes_z[0]) / z_spacing - 1e-9)) + 1
+    return bool(np.allclose(gaps, gaps[0], rtol=1e-6, atol=0))
+
+
+def _shape(low, high, spacing) -> tuple[int, int]:
+    # Two empty pixels around the contours keep the outer faces outside.
+    origin = low - 2.0 * spacing
+    return tuple(int(v) for v in np.ceil((high + 2.0 * spacing - origin) / spacing)[::-1] + 1)
+
+
+def _plane_count(planes_z, step) -> int:
+    if _uniform(planes_z) and np.isclose(step, planes_z[1] - planes_z[0], rtol=1e-6, atol=0):
+        return len(planes_z)
+    return int(np.ceil((planes_z[-1] - planes_z[0]) / step - 1e-9)) + 1
+
+
+def _check_grid_size(shape, planes_z, step, spacing, max_values) -> None:
+    planes = _plane_count(planes_z, step)
     size = planes * shape[0] * shape[1]
-    if size > MAX_GRID_VALUES:
+    if size > max_values:
         msg = (
             f"the signed-distance grid would hold {size:,} values ({shape[1]} x {shape[0]} x "
-            f"{planes}), more than {MAX_GRID_VALUES:,}; use a larger spacing (now {spacing:g}) "
-            "or a smaller resolution"
+            f"{planes}, {8 * size / 1e9:.3g} GB), more than {max_values:,}; use a larger spacing "
+            f"(now {spacing:g}) or z spacing (now {step:g}), or a smaller resolution"
         )
         raise ValueError(msg)
+
+
+def _fit_budget(low, high, spacing, planes, max_values, notes) -> float:
+    """The automatic spacing, or the finest coarser one whose grid fits ``max_values``."""
+    shape = _shape(low, high, spacing)
+    if planes * shape[0] * shape[1] <= max_values:
+        return spacing
+    pixels = max_values / planes
+    if pixels < 36:  # not even 6 x 6 pixels per plane: a grid cannot hold the sections
+        msg = (
+            f"the signed-distance grid needs {planes:,} planes along z, so even a 6 x 6 grid "
+            f"per plane exceeds {max_values:,} values; raise max_values or loft fewer sections"
+        )
+        raise ValueError(msg)
+    wanted = spacing
+    # (ex / h + 5)(ey / h + 5) = pixels, solved for h.
+    ex, ey = high - low
+    a, b, c = pixels - 25.0, -5.0 * (ex + ey), -ex * ey
+    spacing = float((-b + np.sqrt(b * b - 4 * a * c)) / (2 * a)) if a > 0 else float(max(ex, ey))
+    while True:
+        shape = _shape(low, high, spacing)
+        if planes * shape[0] * shape[1] <= max_values:
+            break
+        spacing *= 1.01
+    notes.append(
+        f"grid step {spacing:.4g} instead of {wanted:.4g} to stay within {max_values:,} grid values "
+        f"({shape[1]} x {shape[0]} x {planes}); small features may lose volume"
+    )
+    return spacing
+
+
+def _level_area(values, spacing) -> float:
+    """Area of ``values < 0`` on one plane, each pixel counted by its sub-pixel share."""
+    return float(np.clip(0.5 - values / spacing, 0.0, 1.0).sum() * spacing * spacing)
+
+
+def _blend_loss(fields, present, areas, planes_z, spacing) -> float:
+    """Volume fraction that plain linear blending loses between sections.
+
+    Half way between two sections the blended field's area falls short of
+    the mean of theirs by ``d``; the loss over the gap is about 2/3 of
+    ``d`` times the gap (a parabola through 0, d, 0).
+    """
+    gaps = np.diff(planes_z)
+    lost = total = 0.0
+    for i in range(len(fields) - 1):
+        total += 0.5 * (areas[i] + areas[i + 1]) * gaps[i]
+        if present[i] and present[i + 1]:
+            mid = _level_area(0.5 * (fields[i] + fields[i + 1]), spacing)
+            lost += abs(0.5 * (areas[i] + areas[i + 1]) - mid) * gaps[i] * 2.0 / 3.0
+    return lost / total if total > 0 else 0.0
+
+
+def _z_steps(loss, least, planes_z, shape, max_values, notes) -> int:
+    """Planes per smallest gap: the fewest whose left-over blending loss (``loss / k^2``) is small."""
+    span, smallest = planes_z[-1] - planes_z[0], float(np.diff(planes_z).min())
+
+    def fits(k):
+        return (int(np.ceil(span / (smallest / k) - 1e-9)) + 1) * shape[0] * shape[1] <= max_values
+
+    wanted = next((k for k in (1, 2, 4, 8) if k >= least and loss / k**2 <= BLEND_TOLERANCE), MAX_Z_STEPS)
+    steps = wanted
+    while steps > least and not fits(steps):
+        steps //= 2
+    if steps < wanted:
+        notes.append(
+            f"{steps} grid planes per section gap instead of {wanted} to stay within {max_values:,} "
+            f"grid values; the volume may come out up to {100 * loss / steps**2:.2g} % low"
+        )
+    return steps
 
 
 def _absent(fields, i) -> np.ndarray:
@@ -831,22 +1051,53 @@ def _absent(fields, i) -> np.ndarray:
     return np.where(depth > 0, depth, near)
 
 
-def _along_z(fields, planes_z, z_spacing):
+def _along_z(fields, planes_z, step, present, areas, spacing):
+    """Grid planes from the section planes; with ``present``, area-preserving between sections."""
     gaps = np.diff(planes_z)
-    uniform = np.allclose(gaps, gaps[0], rtol=1e-6, atol=0)
-    if z_spacing is None and uniform:
+    if _uniform(planes_z) and np.isclose(step, gaps[0], rtol=1e-6, atol=0):
         return np.stack(fields), planes_z[0], float(gaps[0])
-    if z_spacing is None:
-        z_spacing = 0.5 * float(gaps.min())
-    if not np.isfinite(z_spacing) or z_spacing <= 0:
-        msg = f"z_spacing must be a positive number, got {z_spacing!r}"
-        raise ValueError(msg)
     span = planes_z[-1] - planes_z[0]
-    count = int(np.ceil(span / z_spacing - 1e-9)) + 1
-    step = span / (count - 1)  # at most z_spacing, ends on the padding planes
+    count = int(np.ceil(span / step - 1e-9)) + 1
+    step = span / (count - 1)  # at most the step asked for, ends on the padding planes
     grid_z = planes_z[0] + step * np.arange(count)
     below = np.clip(np.searchsorted(planes_z, grid_z, side="right") - 1, 0, len(planes_z) - 2)
     t = np.clip((grid_z - planes_z[below]) / gaps[below], 0.0, 1.0)
-    stacked = np.stack(fields)
-    values = (1 - t)[:, None, None] * stacked[below] + t[:, None, None] * stacked[below + 1]
+    values = np.empty((count, *fields[0].shape))
+    for j, (i, tj) in enumerate(zip(below, t, strict=True)):
+        plane = values[j]
+        np.multiply(fields[i], 1.0 - tj, out=plane)
+        plane += tj * fields[i + 1]
+        if present is not None and present[i] and present[i + 1] and 1e-9 < tj < 1 - 1e-9:
+            target = (1.0 - tj) * areas[i] + tj * areas[i + 1]
+            plane -= _level_for_area(plane, target, spacing)
     return values, planes_z[0], float(step)
+
+
+def _level_for_area(values, target, spacing) -> float:
+    """Offset ``c`` with ``_level_area(values - c) == target``, kept inside the grid's faces.
+
+    The area is piecewise linear and increasing in ``c``: Newton steps,
+    bisection where they leave the bracket.
+    """
+    border = min(values[0].min(), values[-1].min(), values[:, 0].min(), values[:, -1].min())
+    flat = values.ravel()
+    pixel = spacing * spacing
+    lo, hi = float(flat.min()) - spacing, float(border) - 0.01 * spacing
+    if hi <= lo:
+        return 0.0
+    c = min(max(0.0, lo), hi)
+    for _ in range(60):
+        shifted = (flat - c) / spacing
+        err = np.clip(0.5 - shifted, 0.0, 1.0).sum() * pixel - target
+        if abs(err) <= 1e-6 * max(target, pixel):
+            break
+        if err > 0:
+            hi = c
+        else:
+            lo = c
+        slope = np.count_nonzero(np.abs(shifted) < 0.5) * spacing
+        newton = c - err / slope if slope > 0 else np.nan
+        c = newton if lo < newton < hi else 0.5 * (lo + hi)
+        if hi - lo < 1e-9 * spacing:
+            break
+    return float(c)
