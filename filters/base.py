@@ -34,15 +34,23 @@ failure. :meth:`SectionAlgorithm.update_or_raise` therefore raises whenever
 
 from __future__ import annotations
 
+import contextlib
 import math
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from vtkmodules.util.vtkAlgorithm import VTKPythonAlgorithmBase
-from vtkmodules.vtkCommonCore import VTK_STRING, vtkCommand, vtkObject, vtkOutputWindow
+from vtkmodules.vtkCommonCore import (
+    VTK_STRING,
+    vtkCommand,
+    vtkLogger,
+    vtkObject,
+    vtkOutputWindow,
+    vtkStringOutputWindow,
+)
 from vtkmodules.vtkCommonDataModel import vtkDataObject, vtkDataSet
 from vtkmodules.vtkCommonExecutionModel import vtkAlgorithm, vtkDemandDrivenPipeline
 
@@ -53,6 +61,8 @@ __all__ = [
     "FilterError",
     "InputPort",
     "SectionAlgorithm",
+    "VtkMessages",
+    "captured_vtk_messages",
     "check_bool",
     "check_choice",
     "check_number",
@@ -537,6 +547,58 @@ class _Messages:
             lines = [line for line in str(text).splitlines() if line.strip()]
             message = lines[1] if len(lines) > 1 else lines[0]
             self.warnings.append(message.split("): ", 1)[-1])
+
+
+@dataclass
+class VtkMessages:
+    """VTK's errors and warnings caught by :func:`captured_vtk_messages`: the message lines."""
+
+    errors: list[str]
+    warnings: list[str]
+
+
+@contextlib.contextmanager
+def captured_vtk_messages() -> Iterator[VtkMessages]:
+    """Catch what VTK would print (``vtkOutputWindow`` and its logger) while the block runs.
+
+    Readers fail by printing, not raising: this keeps their output off the
+    terminal so the caller can raise one message that names the file. The
+    previous output window and logger verbosity come back afterwards.
+
+    Examples
+    --------
+    >>> from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
+    >>> reader = vtkXMLPolyDataReader()
+    >>> reader.SetFileName("no/such/file.vtp")
+    >>> with captured_vtk_messages() as caught:
+    ...     reader.Update()
+    False
+    >>> caught.errors[0]
+    'Error opening file no/such/file.vtp'
+    """
+    caught = VtkMessages([], [])
+
+    def keep(window, event, text):
+        # vtkErrorMacro's text: "ERROR: In file, line n\nClass (address): message\n\n"
+        lines = [line for line in str(text).splitlines() if line.strip()]
+        message = (lines[1] if len(lines) > 1 else lines[0]).split("): ", 1)[-1] if lines else ""
+        (caught.errors if event == "ErrorEvent" else caught.warnings).append(message.strip())
+
+    keep.CallDataType = VTK_STRING
+    window = vtkStringOutputWindow()
+    window.AddObserver(vtkCommand.ErrorEvent, keep)
+    window.AddObserver(vtkCommand.WarningEvent, keep)
+    previous = vtkOutputWindow.GetInstance()
+    previous.Register(None)  # keep it alive while it is not the instance
+    verbosity = vtkLogger.GetCurrentVerbosityCutoff()
+    vtkOutputWindow.SetInstance(window)
+    vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_OFF)
+    try:
+        yield caught
+    finally:
+        vtkOutputWindow.SetInstance(previous)
+        previous.UnRegister(None)
+        vtkLogger.SetStderrVerbosity(vtkLogger.ConvertToVerbosity(verbosity))
 
 
 def _progress_bar(algorithm, label: str):

@@ -16,12 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["read_polydata", "read_stack", "run_reconstruction", "series_to_stack"]
+from .readers import read_multiblock_file, read_polydata_file
+
+__all__ = ["is_series", "read_polydata", "read_series", "read_stack", "run_reconstruction", "series_to_stack"]
 
 STACK_SUFFIXES = (".vtm", ".ser", ".jser")
 
 
-def read_stack(path):
+def read_stack(path, *, alignment_name=None):
     """Read a stack of sections as a ``pyvista.MultiBlock``, one block per section.
 
     Parameters
@@ -30,14 +32,18 @@ def read_stack(path):
         A ``.vtm`` multiblock, a folder of ``.vtp`` sections (in natural name
         order), a RECONSTRUCT series (``.ser`` beside its numbered section
         files) or a PyReconstruct ``.jser``.
+    alignment_name : str, optional
+        Which named alignment of a PyReconstruct series is the stored one
+        (default: the series' current ``alignment``); see :func:`read_series`.
 
     Returns
     -------
     pyvista.MultiBlock
         Sections as polydata in their own (unaligned) frames: one polyline
         cell per trace, the cell array ``StructureName``, points at the
-        section's z. Series files keep each section's stored alignment as
-        field data ``StoredTransform`` (9 values, row-major 3x3).
+        section's z. Series keep each section's stored alignment
+        (:func:`series_to_stack`: the point array ``StoredPoints``, the field
+        data ``StoredTransform``).
 
     Raises
     ------
@@ -46,15 +52,12 @@ def read_stack(path):
     """
     import pyvista as pv
 
-    from sectiontps.io import read_pyreconstruct, read_reconstruct_series
-
     p = Path(path)
+    if is_series(p):
+        return series_to_stack(read_series(p, alignment_name=alignment_name))
     if p.is_dir():
         files = sorted(p.glob("*.vtp"), key=_natural)
         if not files:
-            serfiles = sorted(p.glob("*.ser"))
-            if len(serfiles) == 1:
-                return series_to_stack(read_reconstruct_series(serfiles[0]))
             msg = f"folder {p} holds no .vtp sections and no single .ser series"
             raise ValueError(msg)
         blocks = pv.MultiBlock()
@@ -63,21 +66,40 @@ def read_stack(path):
         return blocks
     suffix = p.suffix.lower()
     if suffix == ".vtm":
-        try:
-            blocks = pv.read(p)
-        except Exception as exc:  # pyvista raises several types for unreadable files
-            msg = f"cannot read {p}: {exc}"
-            raise ValueError(msg) from exc
+        blocks = read_multiblock_file(p)
         if not isinstance(blocks, pv.MultiBlock) or blocks.n_blocks == 0:
             msg = f"{p} holds no sections"
             raise ValueError(msg)
         return blocks
-    if suffix == ".ser":
-        return series_to_stack(read_reconstruct_series(p))
-    if suffix == ".jser":
-        return series_to_stack(read_pyreconstruct(p))
     msg = f"{p}: unknown stack format {suffix!r} (expected a folder of .vtp, {', '.join(STACK_SUFFIXES)})"
     raise ValueError(msg)
+
+
+def read_series(path, *, alignment_name=None):
+    """The :class:`sectiontps.io.Series` of a ``.ser``, a ``.jser`` or a folder holding one ``.ser``.
+
+    ``alignment_name`` picks a PyReconstruct series' named alignment as each
+    section's stored one (an error naming the ones there are when a section
+    lacks it); a RECONSTRUCT series has one alignment, and no names.
+    """
+    from sectiontps.io import read_pyreconstruct, read_reconstruct_series
+
+    p = Path(path)
+    if p.suffix.lower() == ".jser":
+        return read_pyreconstruct(p, alignment=alignment_name)
+    if alignment_name is not None:
+        msg = f"{p}: a RECONSTRUCT series has one stored alignment, no named ones ({alignment_name!r})"
+        raise ValueError(msg)
+    return read_reconstruct_series(p)
+
+
+def is_series(path) -> bool:
+    """True for a RECONSTRUCT or PyReconstruct series: a ``.ser``, a ``.jser``, or a folder
+    with one ``.ser`` and no ``.vtp`` sections (what :func:`read_stack` reads as a series)."""
+    p = Path(path)
+    if p.is_dir():
+        return not any(p.glob("*.vtp")) and len(list(p.glob("*.ser"))) == 1
+    return p.suffix.lower() in (".ser", ".jser")
 
 
 def _natural(path: Path):
@@ -85,31 +107,35 @@ def _natural(path: Path):
 
 
 def read_polydata(path: Path):
-    """Read one section file; ``ValueError`` naming it when unreadable or not polydata."""
-    import pyvista as pv
+    """Read one section file; ``ValueError`` "cannot read FILE: ..." when unreadable or not polydata.
 
-    try:
-        data = pv.read(path)
-    except Exception as exc:  # pyvista raises several types for unreadable files
-        msg = f"cannot read {path}: {exc}"
-        raise ValueError(msg) from exc
-    if not isinstance(data, pv.PolyData):
-        msg = f"{path} holds a {type(data).__name__}, not polydata contours"
-        raise ValueError(msg)
-    return data
+    VTK's own error output is captured, not printed (:mod:`sectiontps.filters.readers`).
+    """
+    return read_polydata_file(path)
 
 
 def series_to_stack(series):
-    """A :class:`sectiontps.io.Series` as a MultiBlock of section polydata (image frames)."""
+    """A :class:`sectiontps.io.Series` as a MultiBlock of section polydata.
+
+    Points are in each section's image frame (what ``Alignment`` auto
+    registers); the point array ``StoredPoints`` holds the same points in the
+    series' aligned frame, mapped exactly by the stored alignment (also a
+    RECONSTRUCT polynomial), and the field data ``StoredTransform`` its 3x3
+    matrix (row-major, image -> aligned; a polynomial's affine fit),
+    ``SectionZ`` and ``SectionIndex`` the section's z and number. A section
+    without traces is one point at the origin of its image frame and no
+    cells (VTK's ``.vtm`` writer drops a block without points).
+    """
     import pyvista as pv
 
     blocks = pv.MultiBlock()
     for section in series.sections:
-        points, lines, names = [], [], []
+        points, stored, lines, names = [], [], [], []
         start = 0
         for trace in section.traces:
             m = len(trace.points)
             points.append(np.column_stack([trace.points, np.full(m, section.z)]))
+            stored.append(section.to_section(trace.points))
             ids = list(range(start, start + m)) + ([start] if trace.closed else [])
             lines.append([len(ids), *ids])
             names.append(trace.name)
@@ -117,9 +143,13 @@ def series_to_stack(series):
         if points:
             poly = pv.PolyData(np.vstack(points), lines=np.concatenate(lines))
             poly.cell_data["StructureName"] = np.asarray(names, dtype=str)
+            poly.point_data["StoredPoints"] = np.vstack(stored)
         else:
-            poly = pv.PolyData()
+            poly = pv.PolyData()  # points only, no vertex cells: still a section without contours
+            poly.points = np.array([[0.0, 0.0, section.z]])
+            poly.point_data["StoredPoints"] = section.to_section(np.zeros((1, 2)))
         poly.field_data["SectionZ"] = np.array([section.z])
+        poly.field_data["SectionIndex"] = np.array([section.index])
         poly.field_data["StoredTransform"] = np.asarray(section.transform, float).reshape(-1)
         blocks.append(poly, f"section_{section.index:03d}")
     return blocks
@@ -146,6 +176,8 @@ def run_reconstruction(
     demo_truth=False,
     compression=None,
     references=None,
+    alignment="auto",
+    alignment_name=None,
     **register_options,
 ) -> str:
     """Align and loft a stack; write its files into ``out_dir``; return a summary.
@@ -162,7 +194,10 @@ def run_reconstruction(
     this process may use, at most one per pair of neighbours; 1 runs them here).
     ``references`` is the path of the sections' block-face outlines (read like
     ``stack_path``), each section's registration target instead of its
-    neighbour.
+    neighbour. ``alignment`` (``auto``, ``stored``, ``refine``) says where the
+    alignment comes from (:func:`sectiontps.stack.register_stack`), and
+    ``alignment_name`` which named alignment of a PyReconstruct series is the
+    stored one.
     """
     from concurrent.futures import ProcessPoolExecutor
 
@@ -170,7 +205,7 @@ def run_reconstruction(
     from .stack import reconstruct
 
     out = Path(out_dir)
-    sections = read_stack(stack_path)
+    sections = read_stack(stack_path, alignment_name=alignment_name)
     faces = read_stack(references) if references is not None else None
     if jobs is None:
         jobs = min(_usable_cores(), max(1, len(sections) - 1))
@@ -185,6 +220,7 @@ def run_reconstruction(
             progress_bar=progress_bar,
             compression=compression,
             references=faces,
+            alignment=alignment,
             **register_options,
         )
     finally:
@@ -198,6 +234,7 @@ def run_reconstruction(
     summary = _summary(surface, rows)
     summary["compression"] = list(compression) if compression is not None else None
     summary["references"] = str(references) if references is not None else None
+    summary["alignment"] = alignment if alignment_name is None else f"stored ({alignment_name})"
     if demo_truth:
         summary["ground_truth"] = truth_errors(aligned)
         summary["ground_truth"]["volume_ratio"] = demo_volume_ratios(summary["structures"])
@@ -217,6 +254,13 @@ def _table_rows(table) -> list[dict]:
     return [dict(row) for row in table]
 
 
+#: Columns a section without contours has no value for: left empty in ``sections.csv``.
+_TRANSFORM_COLUMNS = (
+    "RotationDeg", "TranslationX", "TranslationY", "StepRotationDeg", "StepTranslationX",
+    "StepTranslationY", "Scale", "BendingEnergy", "Anisotropy", "CorrespondenceResidual", "Ambiguity",
+)
+
+
 def _write_csv(path: Path, rows: list[dict]) -> None:
     if not rows:
         path.write_text("")
@@ -226,7 +270,8 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
         writer = csv.writer(f)
         writer.writerow(keys)
         for row in rows:
-            writer.writerow([_cell(row[k]) for k in keys])
+            empty = "no-contour" in str(row.get("Flags", "")).split(",")
+            writer.writerow(["" if empty and k in _TRANSFORM_COLUMNS else _cell(row[k]) for k in keys])
 
 
 def _cell(value):

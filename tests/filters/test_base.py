@@ -6,6 +6,9 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from vtkmodules.vtkCommonDataModel import vtkDataObject, vtkPolyData
+from vtkmodules.vtkFiltersSources import vtkRegularPolygonSource
+
 from sectiontps.filters.base import (
     FilterAborted,
     FilterError,
@@ -23,8 +26,6 @@ from sectiontps.filters.convert import (
     points_to_numpy,
     table_from_dict,
 )
-from vtkmodules.vtkCommonDataModel import vtkDataObject, vtkPolyData
-from vtkmodules.vtkFiltersSources import vtkRegularPolygonSource
 
 
 class ShiftContour(SectionAlgorithm):
@@ -266,3 +267,44 @@ def test_a_string_array_is_read_as_str_unless_ids_are_wanted(expect_vtk_error):
     with expect_vtk_error("cell array 'StructureName' is a vtkStringArray",
                           "must be an integer array"):
         assert not strict.Update()
+
+
+def test_captured_vtk_messages_keep_a_readers_errors_off_the_output_window(tmp_path,
+                                                                          expect_vtk_error):
+    from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
+
+    from sectiontps.filters.base import captured_vtk_messages
+
+    truncated = tmp_path / "truncated.vtp"
+    truncated.write_text('<?xml version="1.0"?>\n<VTKFile type="PolyData" version="0.1">\n<Poly')
+    reader = vtkXMLPolyDataReader()
+    reader.SetFileName(str(truncated))
+    # the suite's output window fails the test on any message that reaches it
+    with captured_vtk_messages() as caught:
+        reader.Update()
+    assert caught.errors[0].startswith("Error parsing XML in stream at line 3")
+    # afterwards the previous window is back and receives messages again
+    broken = ShiftContour()
+    broken.SetInputDataObject(0, vtkPolyData())
+    broken.SetInputDataObject(1, vtkPolyData())
+    with expect_vtk_error("ShiftContour"):
+        broken.Update()
+
+
+def test_read_polydata_names_the_file_and_what_is_wrong(tmp_path):
+    from sectiontps.filters.reconstruction import read_polydata
+
+    cases = {
+        "garbage.vtp": (b"\x00\x01 not a VTK file", "not a VTK XML PolyData file"),
+        "empty.vtp": (b"", "the file is empty"),
+        "grid.vtp": (b'<?xml version="1.0"?><VTKFile type="UnstructuredGrid">',
+                     "a VTK XML UnstructuredGrid file, not PolyData"),
+        "cut.vtp": (b'<?xml version="1.0"?><VTKFile type="PolyData"><PolyData><Piece',
+                    "not a valid VTK XML PolyData file, it may be truncated"),
+        "cut.vtk": (b"# vtk DataFile Version 3.0\n", "not a valid legacy VTK file"),
+    }
+    for name, (content, words) in cases.items():
+        (tmp_path / name).write_bytes(content)
+        with pytest.raises(ValueError, match="cannot read .*" + name) as raised:
+            read_polydata(tmp_path / name)
+        assert words in str(raised.value)
