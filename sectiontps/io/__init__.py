@@ -3,10 +3,14 @@
 Core layer: standard library and numpy only (no VTK, no SimpleITK).
 
 - :func:`read_reconstruct_series`: RECONSTRUCT XML (``.ser`` + ``NAME.N``).
-- :func:`read_pyreconstruct`, :func:`read_transform_list`: PyReconstruct.
+- :func:`read_pyreconstruct`, :func:`read_transform_list`: PyReconstruct
+  (both ``.jser`` layouts, every named alignment).
 - :class:`Series`, :class:`Section`, :class:`Trace`: what they return
   (traces in each section's image frame, ``Section.transform`` the stored
-  alignment image -> section).
+  alignment image -> section, ``Section.alignments`` all named ones,
+  ``Series.with_alignment(name)`` to switch).
+- :func:`write_pyreconstruct`, :func:`write_reconstruct_series`: the
+  alignment written back into a copy of the user's series.
 - :func:`read_landmarks`, :func:`write_landmarks`, :func:`pair_landmarks`:
   Slicer ``.mrk.json`` / ``.fcsv`` point lists (RAS).
 - :func:`write_itk_transform`, :func:`write_displacement_field`,
@@ -25,6 +29,7 @@ from .markups import pair_landmarks, read_landmarks, write_landmarks
 from .pyreconstruct import read_pyreconstruct, read_transform_list
 from .reconstruct import read_reconstruct_series
 from .series import PolynomialTransform, Section, Series, SeriesWarning, Trace
+from .writers import write_pyreconstruct, write_reconstruct_series
 
 __all__ = [
     "PolynomialTransform",
@@ -43,5 +48,7 @@ __all__ = [
     "write_displacement_field",
     "write_itk_transform",
     "write_landmarks",
+    "write_pyreconstruct",
+    "write_reconstruct_series",
     "write_registration",
 ]

@@ -69,8 +69,13 @@ def _parse_int(text: str):
     return int(text)
 
 
-def _load_json(path: Path):
-    """The JSON value of ``path``; every failure is a ``ValueError`` naming the file."""
+def _load_json(path: Path, *, keep_integers: bool = False):
+    """The JSON value of ``path``; every failure is a ``ValueError`` naming the file.
+
+    Integers longer than ``_MAX_DIGITS`` become ``_LongInteger`` (reported
+    where a number is needed) unless ``keep_integers`` (a writer copying
+    them through), where only Python's own limit applies.
+    """
     try:
         raw = path.read_bytes()
     except OSError as exc:
@@ -82,9 +87,12 @@ def _load_json(path: Path):
         msg = f"{path}: not UTF-8 text: byte 0x{raw[exc.start]:02x} at offset {exc.start}"
         raise ValueError(msg) from None
     try:
-        return json.loads(text, parse_int=_parse_int)
+        return json.loads(text, parse_int=int if keep_integers else _parse_int)
     except json.JSONDecodeError as exc:
         msg = f"{path}: malformed JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
+        raise ValueError(msg) from None
+    except ValueError as exc:  # an integer beyond Python's digit limit
+        msg = f"{path}: cannot read a number: {exc}"
         raise ValueError(msg) from None
     except RecursionError:
         msg = f"{path}: JSON nested too deeply to be a series file"
