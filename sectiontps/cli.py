@@ -6,15 +6,22 @@ pictures. VTK and pyvista are imported only when a command runs, so
 ``import sectiontps`` stays free of them.
 
 Exit codes: 0 success, 1 the work failed (bad file content, a registration
-that cannot be done), 2 usage (bad arguments, missing input files, an
-output folder that cannot be written).
+that cannot be done), 2 usage (bad arguments, missing or wrong input paths,
+an output folder that cannot be written, is not empty or is in use), 130
+interrupted (Ctrl-C), 143 terminated (SIGTERM); docs/errors.md lists every
+bad input tried. Outputs are all-or-nothing (:class:`_Output`).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import errno
 import json
+import multiprocessing
+import os
 import shutil
+import signal
 import sys
 import tempfile
 import warnings
@@ -24,7 +31,7 @@ import numpy as np
 
 from .registration import METHODS
 
-USAGE, FAILED = 2, 1
+USAGE, FAILED, INTERRUPTED = 2, 1, 130
 LANDMARK_SUFFIXES = (".mrk.json", ".fcsv")
 DEFAULT_LANDMARKS = "LandmarkId"
 
@@ -42,6 +49,9 @@ def main(argv=None) -> int:
         return USAGE
     try:
         return args.run(args)
+    except KeyboardInterrupt:
+        print(f"\nsectiontps {args.command}: interrupted", file=sys.stderr)
+        return INTERRUPTED
     except UsageError as exc:
         print(f"sectiontps {args.command}: error: {exc}", file=sys.stderr)
         return USAGE
@@ -127,7 +137,10 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _registration_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("-o", "--output", type=Path, required=True, help="output folder")
+    p.add_argument("-o", "--output", type=Path, required=True,
+                   help="output folder (new or empty; written all at once, on success only)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing output folder as a whole")
     p.add_argument("--method", choices=tuple(METHODS), default="default",
                    help="option preset; 'paper' is Castanho & Tozzi as published")
     p.add_argument("--linear", choices=("similarity", "affine", "auto"), help="linear part")
@@ -161,45 +174,209 @@ def _register_options(args) -> dict:
 
 
 class _Output:
-    """Files are written to a hidden folder beside OUT and moved in on success."""
+    """An output folder filled all at once, or not at all.
 
-    def __init__(self, folder: Path):
+    Files are written into a hidden staging folder beside OUT, which is
+    renamed to OUT when the work succeeded (replacing an empty OUT, or, with
+    ``overwrite``, the old OUT as a whole) and removed otherwise. A lock file
+    beside OUT keeps a second run off it meanwhile; staging folders that a
+    killed run left behind are removed, and said so, by the next run.
+    """
+
+    def __init__(self, folder: Path, *, overwrite: bool = False, inputs=()):
         self.folder = folder
+        self.target = folder.resolve()
+        self._lock = None
+        self._created: list[Path] = []
+        self.staging = None
+        self._check(overwrite, inputs)
         try:
-            folder.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryFile(dir=folder):
-                pass  # os.access says yes for root even where writing fails
-            self.staging = Path(tempfile.mkdtemp(prefix=".sectiontps-", dir=folder))
+            parent = self.target.parent
+            missing = [p for p in (parent, *parent.parents) if not p.exists()]
+            parent.mkdir(parents=True, exist_ok=True)
+            self._created = missing  # deepest first, to be removed again if nothing is written
+            self._take_lock()
+            self._remove_leftovers()
+            self.staging = Path(tempfile.mkdtemp(prefix=self._hidden("staging-"), dir=parent))
+            mask = os.umask(0)
+            os.umask(mask)
+            self.staging.chmod(0o777 & ~mask)  # mkdtemp's 0o700 would become OUT's mode
         except OSError as exc:
+            self.discard()
             msg = f"output folder {folder} cannot be written ({exc.strerror or exc})"
             raise UsageError(msg) from exc
+        except BaseException:
+            self.discard()
+            raise
+
+    def _hidden(self, kind: str) -> str:
+        return f".{self.target.name}.sectiontps-{kind}"
+
+    def _check(self, overwrite: bool, inputs) -> None:
+        target, folder = self.target, self.folder
+        if target.exists() and not target.is_dir():
+            msg = f"output folder {folder} is a file, not a folder"
+            raise UsageError(msg)
+        entries = sorted(p.name for p in target.iterdir()) if target.is_dir() else []
+        if entries and not overwrite:
+            listed = ", ".join(entries[:5]) + (", ..." if len(entries) > 5 else "")
+            msg = (f"output folder {folder} is not empty ({len(entries)} entries: {listed}); "
+                   "choose a new folder, or pass --overwrite to replace it as a whole")
+            raise UsageError(msg)
+        if not entries:
+            return
+        guarded = [Path.home(), Path.cwd(), *(Path(p).resolve() for p in inputs if p is not None)]
+        for path in guarded:
+            path = path.resolve()
+            if path == target or target in path.parents:
+                msg = (f"--overwrite would delete {path}, which is inside the output folder "
+                       f"{folder}; choose another output folder")
+                raise UsageError(msg)
+
+    def _take_lock(self) -> None:
+        import fcntl
+
+        path = self.target.parent / self._hidden("lock")
+        while True:
+            handle = path.open("a+")
+            try:
+                # a POSIX lock, not flock: forked workers do not inherit it, so it ends
+                # with this process even if they outlive it
+                fcntl.lockf(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as exc:
+                if exc.errno not in (errno.EACCES, errno.EAGAIN):
+                    raise
+                handle.seek(0)
+                owner = handle.read().strip() or "unknown"
+                handle.close()
+                msg = (f"output folder {self.folder} is in use by another sectiontps run "
+                       f"(process {owner}); wait for it to end or choose another folder")
+                raise UsageError(msg) from None
+            # a run that just ended may have removed the file we opened: lock the one on disk
+            if path.exists() and os.stat(path).st_ino == os.fstat(handle.fileno()).st_ino:
+                break
+            handle.close()
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"{os.getpid()}\n")
+        handle.flush()
+        self._lock = (path, handle)
+
+    def _remove_leftovers(self) -> None:
+        # only a run holding the lock writes staging folders: these are of runs that were killed
+        parent = self.target.parent
+        for kind in ("staging-", "old-"):
+            for left in sorted(parent.glob(self._hidden(kind) + "*")):
+                shutil.rmtree(left, ignore_errors=True)
+                print(f"sectiontps: removed {left}, left by an earlier run on {self.folder} that "
+                      "was killed", file=sys.stderr)
 
     def path(self, name: str) -> Path:
         return self.staging / name
 
-    def commit(self) -> list[Path]:
-        written = []
-        for item in sorted(self.staging.iterdir()):
-            target = self.folder / item.name
-            if target.is_dir() and not target.is_symlink():
-                shutil.rmtree(target)
-            item.replace(target)
-            written.append(target)
-        self.staging.rmdir()
-        return written
+    def commit(self) -> None:
+        target = self.target
+        if target.is_dir() and any(target.iterdir()):
+            old = Path(tempfile.mkdtemp(prefix=self._hidden("old-"), dir=target.parent))
+            old.rmdir()
+            target.rename(old)  # then the new folder takes its place at once
+            self.staging.rename(target)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            self.staging.rename(target)  # replaces an empty folder
+        self.staging = None
+        self._created = []
+        self._release()
 
     def discard(self) -> None:
-        shutil.rmtree(self.staging, ignore_errors=True)
+        if self.staging is not None:
+            shutil.rmtree(self.staging, ignore_errors=True)
+            self.staging = None
+        self._release()
+        for path in self._created:
+            with contextlib.suppress(OSError):  # not empty: not only ours
+                path.rmdir()
+        self._created = []
+
+    def _release(self) -> None:
+        if self._lock is not None:
+            path, handle = self._lock
+            with contextlib.suppress(OSError):
+                path.unlink()
+            handle.close()
+            self._lock = None
 
 
-def _with_output(folder: Path, work) -> int:
-    out = _Output(folder)
+_STOPPING = {signal.SIGINT: ("interrupted", 130), signal.SIGTERM: ("terminated", 143)}
+
+
+_FORK_HOOK: list[int] = []  # the process that registered it: os.register_at_fork cannot unregister
+
+
+def _workers_die_with_this_process() -> None:
+    """Make worker processes forked from here die when this process dies (Linux).
+
+    Killed outright (SIGKILL, the out-of-memory killer), this process leaves
+    its process-pool workers orphaned, computing on; they get SIGKILL instead.
+    """
+    if not sys.platform.startswith("linux") or os.getpid() in _FORK_HOOK:
+        return
+    import ctypes
+
+    prctl = ctypes.CDLL(None, use_errno=True).prctl
+    parent = os.getpid()
+    pr_set_pdeathsig = 1
+
+    def in_child() -> None:
+        prctl(pr_set_pdeathsig, signal.SIGKILL)
+        if os.getppid() != parent:  # died before the call
+            os._exit(1)
+
+    os.register_at_fork(after_in_child=in_child)
+    _FORK_HOOK.append(parent)
+
+
+def _with_output(args, work) -> int:
+    """Run ``work(out)`` on an :class:`_Output` for ``args.output``; all-or-nothing.
+
+    Ctrl-C (SIGINT) and SIGTERM while it runs remove the staging folder and
+    end the process at once with 130 or 143: the work may be deep in a VTK
+    pipeline or waiting for worker processes, where an exception would be
+    turned into a filter error or wait for them.
+    """
+    inputs = [getattr(args, name, None) for name in ("fixed", "moving", "stack", "references")]
+    out = _Output(args.output, overwrite=args.overwrite, inputs=inputs)
+    _workers_die_with_this_process()
+    owner = os.getpid()
+
+    def stop(signum, frame):
+        if os.getpid() != owner:  # a forked worker: the main process cleans up and ends it
+            os._exit(128 + signum)
+        word, code = _STOPPING[signum]
+        out.discard()
+        for child in multiprocessing.active_children():
+            child.kill()
+        print(f"\nsectiontps {args.command}: {word}; nothing written to {args.output}",
+              file=sys.stderr)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+
+    previous = {signum: signal.signal(signum, stop) for signum in _STOPPING}
+    blocked = None
     try:
         code = work(out)
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, set(_STOPPING))  # the renames finish
+        out.commit()
     except BaseException:
         out.discard()
         raise
-    out.commit()
+    finally:
+        # a signal held back during the commit arrives after the old handlers are back
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        if blocked is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
     return code
 
 
@@ -216,7 +393,7 @@ def _run_register(args) -> int:
     if args.field_spacing < 0 or not np.isfinite(args.field_spacing):
         msg = f"--field-spacing must be >= 0, got {args.field_spacing}"
         raise UsageError(msg)
-    return _with_output(args.output, lambda out: _register(args, options, out))
+    return _with_output(args, lambda out: _register(args, options, out))
 
 
 def _register(args, options, out: _Output) -> int:
@@ -380,7 +557,7 @@ def _run_reconstruct(args) -> int:
     options["compression"] = _compression(args, demo, reference)
     options["references"] = args.references
     options["alignment"], options["alignment_name"] = _alignment(args, stack)
-    return _with_output(args.output, lambda out: _reconstruct(args, stack, reference, options, demo, out))
+    return _with_output(args, lambda out: _reconstruct(args, stack, reference, options, demo, out))
 
 
 def _alignment(args, stack: Path) -> tuple[str, str | None]:

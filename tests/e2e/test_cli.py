@@ -166,7 +166,7 @@ def test_a_mirrored_section_fails_with_exit_1_and_leaves_nothing_half_written(tm
     done = run("register", SAMPLE_FIXED, flipped, "-o", out)
     assert done.returncode == 1
     assert "mirror" in done.stderr
-    assert list(out.iterdir()) == []
+    assert not out.exists()
 
 
 @pytest.mark.slow
@@ -241,7 +241,7 @@ def test_a_missing_block_face_is_bridged_and_references_elsewhere_fail_with_exit
     done = run("reconstruct", "--references", tmp_path / "elsewhere.vtm", "-o", out, "--no-png")
     assert done.returncode == 1
     assert "no section with contours has a reference outline at its z" in done.stderr
-    assert list(out.iterdir()) == []
+    assert not out.exists()
 
 
 def test_reconstruct_a_folder_of_vtp_sections(tmp_path):
@@ -307,3 +307,86 @@ def test_registration_options_reach_the_filter(tmp_path):
     assert (params["Method"], params["Rigid"], params["Anchor"], params["Linear"]) == (
         "paper", "robust", "spline", "affine")
     assert params["SmoothingUsed"] == pytest.approx(0.5)
+
+
+# ---- outputs: all or nothing, one run at a time ---------------------------------------
+
+
+def test_an_existing_output_folder_is_refused_unless_overwrite_replaces_it_whole(tmp_path):
+    out = tmp_path / "pair"
+    assert run("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out, "--no-png").returncode == 0
+    (out / "notes.txt").write_text("from an earlier run")
+    done = run("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out, "--no-png")
+    assert done.returncode == 2
+    assert "is not empty (6 entries: aligned.vtp" in done.stderr
+    assert "--overwrite" in done.stderr
+    done = run("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out, "--no-png", "--overwrite")
+    assert done.returncode == 0, done.stderr
+    assert not (out / "notes.txt").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pair"]  # no lock, no staging
+
+
+def test_overwrite_never_deletes_an_input(tmp_path):
+    out = tmp_path / "work"
+    out.mkdir()
+    fixed = out / "fixed.vtp"
+    shutil.copy(SAMPLE_FIXED, fixed)
+    done = run("register", fixed, SAMPLE_MOVING, "-o", out, "--overwrite")
+    assert done.returncode == 2
+    assert "--overwrite would delete" in done.stderr
+    assert fixed.exists()
+
+
+def test_a_failed_run_leaves_no_folder_behind(tmp_path):
+    garbage = tmp_path / "garbage.vtp"
+    garbage.write_bytes(b"\x00 not a section")
+    done = run("register", garbage, SAMPLE_MOVING, "-o", tmp_path / "new" / "out")
+    assert done.returncode == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["garbage.vtp"]
+
+
+def _start_demo(out: Path) -> subprocess.Popen:
+    """A real ``sectiontps reconstruct`` run, returned once its work has begun."""
+    import time
+
+    proc = subprocess.Popen([SECTIONTPS, "reconstruct", "-o", str(out), "--no-png", "--jobs", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not list(out.parent.glob(f".{out.name}.sectiontps-staging-*")):
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "the run never started writing"
+        time.sleep(0.1)
+    time.sleep(2.0)  # well into the registrations
+    return proc
+
+
+@pytest.mark.parametrize(("signal_number", "code", "word"),
+                         [(2, 130, "interrupted"), (15, 143, "terminated")])
+def test_ctrl_c_and_sigterm_write_nothing_and_leave_no_staging(tmp_path, signal_number, code, word):
+    out = tmp_path / "demo"
+    proc = _start_demo(out)
+    proc.send_signal(signal_number)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == code, stderr
+    assert f"sectiontps reconstruct: {word}; nothing written to {out}" in stderr
+    assert "Traceback" not in stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_second_run_is_refused_and_a_killed_runs_staging_is_removed_by_the_next(tmp_path):
+    out = tmp_path / "demo"
+    first = _start_demo(out)
+    try:
+        second = run("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out, "--no-png")
+        assert second.returncode == 2
+        assert f"output folder {out} is in use by another sectiontps run (process {first.pid})" in (
+            second.stderr)
+    finally:
+        first.kill()  # as the out-of-memory killer does: no chance to clean up
+        first.communicate(timeout=60)
+    left = list(tmp_path.glob(".demo.sectiontps-staging-*"))
+    assert len(left) == 1
+    third = run("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out, "--no-png")
+    assert third.returncode == 0, third.stderr
+    assert f"removed {left[0]}, left by an earlier run on {out} that was killed" in third.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["demo"]
