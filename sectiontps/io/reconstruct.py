@@ -48,9 +48,8 @@ class _Node:
     offset: int = -1  # byte offset of the start tag's "<" in the file
 
 
-def _parse_xml(path: Path, data: bytes | None = None) -> _Node:
-    """Parse an XML file into a small tree that remembers element lines and offsets."""
-    parser = expat.ParserCreate()
+def _tree(data: bytes, encoding: str | None) -> _Node:
+    parser = expat.ParserCreate(encoding)
     root: list[_Node] = []
     stack: list[_Node] = []
 
@@ -67,6 +66,29 @@ def _parse_xml(path: Path, data: bytes | None = None) -> _Node:
 
     parser.StartElementHandler = start
     parser.EndElementHandler = end
+    parser.Parse(data, True)
+    return root[0]
+
+
+def _undeclared_8bit(data: bytes) -> bool:
+    """True for bytes that are not UTF-8 in a file that declares no encoding."""
+    head = data[:200].split(b"?>", 1)[0] if data.startswith(b"<?xml") else b""
+    if b"encoding" in head:
+        return False
+    try:
+        data.decode("utf-8")
+    except UnicodeDecodeError:
+        return True
+    return False
+
+
+def _parse_xml(path: Path, data: bytes | None = None) -> _Node:
+    """Parse an XML file into a small tree that remembers element lines and byte offsets.
+
+    RECONSTRUCT on Windows writes names in the system code page without
+    declaring it; a file that is not UTF-8 and declares no encoding is read
+    as Windows-1252, with a :class:`SeriesWarning`.
+    """
     if data is None:
         try:
             data = path.read_bytes()
@@ -74,13 +96,25 @@ def _parse_xml(path: Path, data: bytes | None = None) -> _Node:
             msg = f"{path}: cannot read file ({exc.strerror})"
             raise ValueError(msg) from exc
     try:
-        parser.Parse(data, True)
+        return _tree(data, None)
     except expat.ExpatError as exc:
-        msg = (
-            f"{path}: malformed XML at line {exc.lineno}, column {exc.offset}: {expat.ErrorString(exc.code)}"
-        )
-        raise ValueError(msg) from None
-    return root[0]
+        error = exc
+    if _undeclared_8bit(data):
+        try:
+            root = _tree(data, "windows-1252")
+        except expat.ExpatError:
+            pass
+        else:
+            warnings.warn(
+                f"{path}: not UTF-8 and no encoding declared; read as Windows-1252 "
+                "(RECONSTRUCT writes the system code page)",
+                SeriesWarning,
+                stacklevel=4,
+            )
+            return root
+    problem = expat.ErrorString(error.code)
+    msg = f"{path}: malformed XML at line {error.lineno}, column {error.offset}: {problem}"
+    raise ValueError(msg) from None
 
 
 def _where(path: Path, node: _Node) -> str:

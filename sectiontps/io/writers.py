@@ -413,11 +413,13 @@ def write_reconstruct_series(source, output, transforms) -> Path:
             )
             raise ValueError(msg)
     written = {}
-    for number, file in files.items():
-        data = file.read_bytes()
-        if number in matrices:
-            data = _retransform(file, data, matrices[number])
-        written[file.name] = data
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SeriesWarning)  # said when the series was read
+        for number, file in files.items():
+            data = file.read_bytes()
+            if number in matrices:
+                data = _retransform(file, data, matrices[number])
+            written[file.name] = data
     out_dir.mkdir(parents=True, exist_ok=True)
     for name, data in written.items():
         _write_atomic(out_dir / name, data)

@@ -113,3 +113,28 @@ def test_a_stray_huge_section_number_is_counted_not_listed(tmp_path):
     assert [s.index for s in series] == [1, 2, 4, 99999999999]
     assert elapsed < 5
     assert peak < 50e6
+
+
+def test_windows_code_page_names_are_read_and_copied(tmp_path):
+    """RECONSTRUCT on Windows writes names in the system code page, undeclared."""
+    from sectiontps.io import write_reconstruct_series
+
+    (tmp_path / "in").mkdir()
+    text = _section(1, name="caf\u00e9 \u00b5m", image='dim="3" xcoef="0.5 2 0 0 0 0" ycoef="-1 0 2 0 0 0"')
+    ser = _write(tmp_path / "in", {1: "x"})
+    (tmp_path / "in" / "s.1").write_bytes(text.encode("cp1252"))
+    with pytest.warns(SeriesWarning, match=r"s\.1: not UTF-8 and no encoding declared; read as Windows-1252"):
+        series = read_reconstruct_series(ser)
+    assert series.trace_names() == ["caf\u00e9 \u00b5m"]
+    m = np.array([[0.0, -1.0, 2.0], [1.0, 0.0, 0.0], [0, 0, 1]])
+    with pytest.warns(SeriesWarning, match="Windows-1252"):
+        copy = read_reconstruct_series(write_reconstruct_series(ser, tmp_path / "out", {1: m}))
+    np.testing.assert_allclose(copy.sections[0].transform, m, atol=1e-12)
+    np.testing.assert_allclose(copy.sections[0].traces[0].points, series.sections[0].traces[0].points)
+    assert copy.trace_names() == series.trace_names()
+    # bytes that are not UTF-8 in a file that declares UTF-8 are malformed XML, not guessed
+    declared = text.replace('<?xml version="1.0"?>', '<?xml version="1.0" encoding="UTF-8"?>')
+    assert declared != text
+    (tmp_path / "in" / "s.1").write_bytes(declared.encode("cp1252"))
+    with pytest.raises(ValueError, match=r"s\.1: malformed XML at line \d+"):
+        read_reconstruct_series(ser)
