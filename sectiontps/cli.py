@@ -18,6 +18,7 @@ import argparse
 import contextlib
 import errno
 import json
+import math
 import multiprocessing
 import os
 import shutil
@@ -150,6 +151,10 @@ def _registration_options(p: argparse.ArgumentParser) -> None:
                    help="rigid part from the spline's linear part (the paper) or a robust fit")
     p.add_argument("--robust", action=argparse.BooleanOptionalAction, default=None,
                    help="drop landmarks flagged by the leave-one-out energy test")
+    p.add_argument("--max-memory", metavar="SIZE",
+                   help="memory the run may plan to use, e.g. 500M, 8G: a grid or a number of "
+                   "processes that would need more is refused before any work (default: half "
+                   "of this machine's memory)")
     p.add_argument("--no-png", action="store_true", help="skip the pictures")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
 
@@ -167,6 +172,62 @@ def _register_options(args) -> dict:
             raise UsageError(msg)
     return {"method": args.method, "linear": args.linear, "smoothing": smoothing,
             "anchor": args.anchor, "robust": args.robust, "rigid": args.rigid}
+
+
+# --------------------------------------------------------------------------
+# Sizes the user controls: checked against a memory budget before any work
+
+#: Bytes per point of displacement.mha while it is computed and written
+#: (grid, warped points, displacement, file buffer; measured: 93 at 10^6 points).
+FIELD_BYTES = 128
+#: Bytes of one worker process of the pairwise registrations (measured: 245 MB resident).
+WORKER_BYTES = 256 * 2**20
+_UNITS = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
+
+
+def _memory_budget(args) -> int:
+    """``--max-memory`` in bytes; by default half of the machine's physical memory."""
+    if args.max_memory is None:
+        try:
+            return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") // 2
+        except (ValueError, OSError, AttributeError):  # not on every platform
+            return 4 * 2**30
+    import re
+
+    found = re.fullmatch(r"\s*(\d+(?:\.\d*)?|\.\d+)\s*([KMGT]?)(?:i?B)?\s*", args.max_memory,
+                         re.IGNORECASE)
+    value = float(found.group(1)) * _UNITS[found.group(2).upper()] if found else 0.0
+    if value < 2**20:
+        msg = (f"--max-memory must be a size of at least 1M, with a unit K, M, G or T "
+               f"(e.g. 500M, 8G), got {args.max_memory!r}")
+        raise UsageError(msg)
+    return int(value)
+
+
+def _size(n: float) -> str:
+    for unit in ("bytes", "KiB", "MiB", "GiB", "TiB", "PiB", "EiB"):
+        if n < 1024 or unit == "EiB":
+            return f"{n:.0f} {unit}" if unit == "bytes" else f"{n:.3g} {unit}"
+        n /= 1024
+    return f"{n:.3g} EiB"  # pragma: no cover
+
+
+def _check_memory(budget: int, count: float, each: int, what: str, lower: str) -> None:
+    """Refuse, before any work, `count` items of `each` bytes that exceed `budget`.
+
+    `what` names them, with ``{count}`` where their number goes.
+    """
+    need = float(count) * each
+    if need <= budget:
+        return
+    if not math.isfinite(need):
+        amount, memory = "more than 1e300", "more memory than any machine has"
+    else:
+        amount = f"{count:,.0f}" if count < 1e15 else f"{count:.3g}"
+        memory = f"about {_size(need)} of memory"
+    msg = (f"{what.format(count=amount)} would need {memory}, more than the budget of "
+           f"{_size(budget)}; use {lower}, or raise --max-memory")
+    raise UsageError(msg)
 
 
 # --------------------------------------------------------------------------
@@ -393,10 +454,32 @@ def _run_register(args) -> int:
     if args.field_spacing < 0 or not np.isfinite(args.field_spacing):
         msg = f"--field-spacing must be >= 0, got {args.field_spacing}"
         raise UsageError(msg)
-    return _with_output(args, lambda out: _register(args, options, out))
+    budget = _memory_budget(args)
+    pair = _read_pair(args.fixed, args.moving, args.landmarks)
+    fixed, moving, _, landmarks = pair
+    if not args.pair_by_order:
+        _check_landmarks(fixed, moving, landmarks, args.landmarks is not None)
+    bounds, spacing = _field_grid(fixed, args.field_spacing)
+    nx, ny = (float(np.floor(extent / spacing)) + 1 for extent in bounds[1::2] - bounds[0::2])
+    points = nx * ny  # Python floats: inf rather than an overflow for a spacing of 1e-300
+    _check_memory(budget, points, FIELD_BYTES,
+                  f"the displacement field displacement.mha ({{count}} points at spacing {spacing:g})",
+                  "a larger --field-spacing")
+    return _with_output(args, lambda out: _register(args, options, pair, out))
 
 
-def _register(args, options, out: _Output) -> int:
+def _field_grid(fixed, field_spacing: float):
+    """Bounds (xmin, xmax, ymin, ymax) and step of displacement.mha: the fixed section and 10 %."""
+    import pyvista as pv
+
+    bounds = np.asarray(pv.wrap(fixed).bounds[:4], dtype=float)
+    size = max(bounds[1] - bounds[0], bounds[3] - bounds[2])
+    pad = 0.1 * size
+    bounds += [-pad, pad, -pad, pad]
+    return bounds, field_spacing or size / 100
+
+
+def _register(args, options, pair, out: _Output) -> int:
     import pyvista as pv
     from vtkmodules.vtkCommonDataModel import vtkDataObject
 
@@ -404,9 +487,7 @@ def _register(args, options, out: _Output) -> int:
     from .filters.registration import table_to_dict
     from .io import write_registration
 
-    fixed, moving, from_ras, landmarks = _read_pair(args.fixed, args.moving, args.landmarks)
-    if not args.pair_by_order:
-        _check_landmarks(fixed, moving, landmarks, args.landmarks is not None)
+    fixed, moving, from_ras, landmarks = pair
     algorithm = SectionRegistration()
     points = vtkDataObject.FIELD_ASSOCIATION_POINTS
     algorithm.SetInputArrayToProcess(0, 0, 0, points, landmarks)
@@ -427,11 +508,7 @@ def _register(args, options, out: _Output) -> int:
     aligned.save(out.path("aligned.vtp"))
     glyphs.save(out.path("glyphs.vtp"))
     out.path("parameters.json").write_text(json.dumps(_jsonable(params), indent=2) + "\n")
-    bounds = np.asarray(pv.wrap(fixed).bounds[:4], dtype=float)
-    size = max(bounds[1] - bounds[0], bounds[3] - bounds[2])
-    pad = 0.1 * size
-    bounds += [-pad, pad, -pad, pad]
-    spacing = args.field_spacing or size / 100
+    bounds, spacing = _field_grid(fixed, args.field_spacing)
     write_registration(out.staging, registration, bounds, spacing, from_ras=from_ras)
     if not args.no_png:
         render_registration(pv.wrap(fixed), pv.wrap(moving), aligned, glyphs, params,
@@ -539,6 +616,8 @@ def _run_reconstruct(args) -> int:
     if args.jobs is not None and args.jobs < 1:
         msg = f"--jobs must be >= 1, got {args.jobs}"
         raise UsageError(msg)
+    _check_memory(_memory_budget(args), args.jobs or 1, WORKER_BYTES,
+                  "--jobs {count} (processes of about 256 MiB each)", "fewer --jobs")
     reference = args.reference
     if reference != "middle":
         try:
