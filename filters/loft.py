@@ -95,8 +95,10 @@ class LoftSections(SectionAlgorithm):
     :func:`sectiontps.loft.cavalieri_volume`), ``SurfaceArea``,
     ``MaxContourDistance``, ``MeanContourDistance``, ``VolumeRatio``
     (``Volume / CavalieriVolume``), ``GridSpacing`` and ``GridZSpacing``
-    (the implicit grid's steps; 0 for ruled), ``Sections`` (how many
-    sections hold the structure), ``StructureFlags`` (comma-separated
+    (the implicit grid's steps, the coarsest of its pieces'; 0 for ruled),
+    ``Sections`` (how many sections hold the structure), ``Pieces`` (parts
+    that do not meet, each lofted on its own grid,
+    :func:`sectiontps.loft.separate_pieces`), ``StructureFlags`` (comma-separated
     reasons, see :data:`FLAGS`; empty when none), one value per
     structure, then ``Method`` and ``Warnings``. Output 1 (``vtkTable``): one
     row per structure with those columns plus ``Contours``, ``Triangles``.
@@ -104,7 +106,7 @@ class LoftSections(SectionAlgorithm):
     Properties: ``Method`` ("implicit" | "ruled"), ``PerStructure`` (bool),
     ``Spacing`` (implicit grid step in-plane, one for every structure; 0:
     each structure its own, :func:`sectiontps.loft.grid_spacing`),
-    ``Resolution`` (256 cells along each structure's larger side),
+    ``Resolution`` (128 cells along each structure's larger side),
     ``CellsAcross`` (12 cells at least across the median width of its
     contours), ``ZSpacing`` (implicit grid step along z; 0: automatic, the
     section spacing or a fraction of it where shapes change between
@@ -301,9 +303,8 @@ class LoftSections(SectionAlgorithm):
         return names, names != [ALL]
 
     def _loft(self, contours, z, stages) -> tuple[vtkPolyData, list[str], tuple]:
-        """One structure's surface, its notes and its grid ``(in-plane step, z step, coarsened)``."""
+        """One structure's surface, its notes and its grid ``(in-plane step, z step, pieces, coarsened)``."""
         start, stop = stages
-        present = [i for i, c in enumerate(contours) if c]
         if self._method == "ruled":
             result = loft.loft_ruled(
                 contours,
@@ -312,10 +313,36 @@ class LoftSections(SectionAlgorithm):
                 progress=self.progress(start, stop, "Ruled lofting"),
             )
             if len(result.mesh.triangles) == 0:
-                return vtkPolyData(), list(result.warnings), (0.0, 0.0, False)
+                return vtkPolyData(), list(result.warnings), (0.0, 0.0, 1, False)
             mesh = _polydata(result.mesh.points, result.mesh.triangles)
-            return _normals(mesh, auto_orient=False), list(result.warnings), (0.0, 0.0, False)
-        # The grid spans only the sections holding the structure (and their
+            return _normals(mesh, auto_orient=False), list(result.warnings), (0.0, 0.0, 1, False)
+        # Pieces that do not meet get a grid each, sized to them, not to their spread.
+        pieces = loft.separate_pieces(contours)
+        surfaces, notes, steps = [], [], []
+        for k, piece in enumerate(pieces):
+            span = stop - start
+            stage = (start + span * k / len(pieces), start + span * (k + 1) / len(pieces))
+            surface, field = self._implicit_piece(piece, z, stage)
+            where = f"piece {k + 1} of {len(pieces)}: " if len(pieces) > 1 else ""
+            notes.extend(where + note for note in field.notes)
+            steps.append((float(field.spacing[0]), float(field.spacing[2])))
+            if surface.GetNumberOfCells() == 0:
+                notes.append(
+                    f"{where}its contours are smaller than the grid spacing {field.spacing[0]:g}; no surface"
+                )
+            else:
+                surfaces.append(surface)
+        grid = (max(h for h, _ in steps), max(dz for _, dz in steps), len(pieces), any(notes))
+        self.progress(start, stop)(1.0)
+        if not surfaces:
+            return vtkPolyData(), notes, grid
+        return _normals(_append(surfaces), auto_orient=True), notes, grid
+
+    def _implicit_piece(self, contours, z, stage):
+        """Flying edges of one piece's signed distance, and the field's description."""
+        start, stop = stage
+        present = [i for i, c in enumerate(contours) if c]
+        # The grid spans only the sections holding the piece (and their
         # neighbours, where the surface closes).
         first, last = max(present[0] - 1, 0), min(present[-1] + 1, len(z) - 1)
         field = loft.signed_distance_stack(
@@ -339,14 +366,9 @@ class LoftSections(SectionAlgorithm):
         contour.ComputeGradientsOff()
         contour.ComputeScalarsOff()
         contour.Update()
-        surface = contour.GetOutput()
-        notes = list(field.notes)
-        grid = (float(field.spacing[0]), float(field.spacing[2]), bool(field.notes))
-        if surface.GetNumberOfCells() == 0:
-            notes.append(f"its contours are smaller than the grid spacing {grid[0]:g}; no surface")
-            return surface, notes, grid
-        self.progress(start, stop)(1.0)
-        return _normals(surface, auto_orient=True), notes, grid
+        surface = vtkPolyData()
+        surface.ShallowCopy(contour.GetOutput())
+        return surface, field
 
 
 @dataclass(frozen=True)
@@ -442,7 +464,7 @@ def _measure(surface, contours, z, name, grid) -> dict:
         flag
         for flag, on in zip(
             FLAGS,
-            (sections < MIN_SECTIONS, surface.GetNumberOfCells() == 0, grid[2]),
+            (sections < MIN_SECTIONS, surface.GetNumberOfCells() == 0, grid[3]),
             strict=True,
         )
         if on
@@ -460,6 +482,7 @@ def _measure(surface, contours, z, name, grid) -> dict:
         "VolumeRatio": 0.0,
         "GridSpacing": grid[0],
         "GridZSpacing": grid[1],
+        "Pieces": grid[2],
         "StructureFlags": ",".join(flags),
     }
     if surface.GetNumberOfCells() == 0:
@@ -514,7 +537,7 @@ _NUMBERS = (
     "GridSpacing",
     "GridZSpacing",
 )
-_COUNTS = ("Sections", "Contours", "Triangles")
+_COUNTS = ("Sections", "Pieces", "Contours", "Triangles")
 
 
 def _strings(name, values) -> vtkStringArray:
@@ -530,7 +553,8 @@ def _attach_field_data(output, rows, method, notes) -> None:
     field.AddArray(_strings("StructureName", [r["StructureName"] for r in rows]))
     for key in _NUMBERS:
         field.AddArray(array_from_numpy(np.array([r[key] for r in rows], dtype=float), key))
-    field.AddArray(array_from_numpy(np.array([r["Sections"] for r in rows], dtype=np.int64), "Sections"))
+    for key in ("Sections", "Pieces"):
+        field.AddArray(array_from_numpy(np.array([r[key] for r in rows], dtype=np.int64), key))
     field.AddArray(_strings("StructureFlags", [r["StructureFlags"] for r in rows]))
     field.AddArray(_strings("Method", [method]))
     field.AddArray(_strings("Warnings", notes))
@@ -558,7 +582,7 @@ def loft_sections(
     per_structure: bool = True,
     structure_array: str = "StructureName",
     spacing: float = 0.0,
-    resolution: int = 256,
+    resolution: int = 128,
     cells_across: float = 12.0,
     z_spacing: float = 0.0,
     section_spacing: float = 0.0,
@@ -587,7 +611,7 @@ def loft_sections(
         The surface; ``field_data`` holds ``StructureName``, ``Volume``,
         ``CavalieriVolume``, ``VolumeRatio``, ``SurfaceArea``,
         ``MaxContourDistance``, ``MeanContourDistance``, ``GridSpacing``,
-        ``GridZSpacing``, ``Sections``, ``StructureFlags`` (one per
+        ``GridZSpacing``, ``Sections``, ``Pieces``, ``StructureFlags`` (one per
         structure, as in :class:`LoftSections`), ``Method``, ``Warnings``.
 
     Raises

@@ -49,6 +49,7 @@ __all__ = [
     "loft_ruled",
     "ring_offset",
     "section_signed_distance",
+    "separate_pieces",
     "signed_distance_stack",
 ]
 
@@ -708,17 +709,19 @@ def _segment_distance(x, a, b) -> np.ndarray:
 
 
 #: Grid cells along a structure's larger side, by default.
-RESOLUTION = 256
+RESOLUTION = 128
 #: Grid cells across the median width of a structure's contours, by default.
 CELLS_ACROSS = 12
-#: The width rule refines the grid at most this much beyond ``extent / resolution``.
-MAX_REFINEMENT = 4
+#: The width and cap rules refine the grid at most this much beyond ``extent / resolution``.
+MAX_REFINEMENT = 8
+#: Volume fraction that the caps of a structure may lose to the grid (sets the third rule of grid_spacing).
+CAP_LOSS = 0.005
 #: Largest signed-distance grid (float64 values) built: 800 MB.
 MAX_GRID_VALUES = 100_000_000
 #: Most grid planes per section gap that the automatic z step uses.
 MAX_Z_STEPS = 8
 #: Volume fraction that the automatic z step lets the blending between sections lose.
-BLEND_TOLERANCE = 0.002
+BLEND_TOLERANCE = 0.003
 
 
 def grid_spacing(sections, *, resolution: int = RESOLUTION, cells_across: float = CELLS_ACROSS) -> float:
@@ -728,7 +731,7 @@ def grid_spacing(sections, *, resolution: int = RESOLUTION, cells_across: float 
     ----------
     sections : sequence of sequence of array_like
         ``sections[i]``: the ``(m, 2)`` contours of section ``i`` (may be empty).
-    resolution : int, default: 256
+    resolution : int, default: 128
         Grid cells along the larger side of the structure's bounding box.
     cells_across : float, default: 12
         Grid cells at least across the median width of its contours.
@@ -736,38 +739,118 @@ def grid_spacing(sections, *, resolution: int = RESOLUTION, cells_across: float 
     Returns
     -------
     float
-        :math:`h = \\max(\\min(L / r, w / c), L / (4 r))`, with :math:`L` the
-        larger side of the bounding box of every contour of the structure,
-        :math:`r` = ``resolution``, :math:`w` the median over its contours of
-        :math:`4 A / P` (area and perimeter: the diameter of a disk, twice
-        the width of a long strip) and :math:`c` = ``cells_across``.
+        :math:`h = \\min(L / r,\\ \\max(\\min(w / c,\\ 0.02\\, n A / P),\\ L / (8 r),\\ w / (4 c)))`,
+        with :math:`L` the larger side of the bounding box of every contour
+        of the structure, :math:`r` = ``resolution``, :math:`w` the median
+        over its contours of :math:`4 a / p` (area and perimeter: a disk's
+        diameter, twice a long strip's width), :math:`c` = ``cells_across``,
+        :math:`n` the sections holding it and :math:`A / P` its total
+        contour area over total perimeter.
 
     Notes
     -----
-    A grid sized to the whole stack makes a structure a few cells wide, and
-    a fixed fraction of the structure's own extent is not enough for a thin
-    one that runs obliquely through many sections (its bounding box is long,
-    its contours small): the width rule refines the grid there, at most four
-    times beyond ``L / r`` (the floor), so that a stray sliver of a contour
-    cannot ask for a huge grid. The memory budget is applied afterwards, by
-    :func:`signed_distance_stack`.
+    A grid sized to the whole stack makes a small structure a few cells
+    wide. A fixed fraction of the structure's own extent is not enough for
+    a thin one that runs obliquely through many sections (its bounding box
+    is long, its contours small), hence the width rule; nor for one on few
+    sections, whose two caps lose about :math:`P h / 4` each of a volume
+    :math:`n A` (per unit gap), hence the third rule, which holds that loss
+    near 0.5 %. The floors, :math:`L / (8 r)` and four times the cells
+    asked across the width, keep a stray sliver or a sharp speck on two
+    sections from asking for a huge grid (and mesh); the memory budget is
+    applied by :func:`signed_distance_stack`.
 
     Examples
     --------
     >>> square = [[0, 0], [10, 0], [10, 10], [0, 10]]
-    >>> grid_spacing([[square]], resolution=100)   # 10 / 100
+    >>> grid_spacing([[square]] * 20, resolution=100)   # 10 / 100
     0.1
-    >>> strip = [[0, 0], [100, 0], [100, 2], [0, 2]]   # 2 wide: width rule, 4 A / P / 12
-    >>> round(grid_spacing([[strip]], resolution=100), 4)
+    >>> strip = [[0, 0], [100, 0], [100, 2], [0, 2]]   # 2 wide: width rule, 4 a / p / 12
+    >>> round(grid_spacing([[strip]] * 20), 4)
     0.3268
+    >>> round(grid_spacing([[strip]] * 3), 4)   # 3 sections: the cap rule, held at 100 / 1024
+    0.0977
     """
     contours, _ = check_stack(sections, np.arange(len(sections), dtype=float))
     _check_resolution(resolution, cells_across)
-    every = np.vstack([c for section in contours for c in section])
-    extent = float(np.ptp(every, axis=0).max())
-    widths = [4.0 * abs(signed_area(c)) / _perimeter(c) for section in contours for c in section]
-    fine = min(extent / resolution, float(np.median(widths)) / cells_across)
-    return max(fine, extent / (MAX_REFINEMENT * resolution))
+    every = [c for section in contours for c in section]
+    extent = float(np.ptp(np.vstack(every), axis=0).max())
+    areas = np.array([abs(signed_area(c)) for c in every])
+    perimeters = np.array([_perimeter(c) for c in every])
+    width = float(np.median(4.0 * areas / perimeters))
+    caps = CAP_LOSS * 4.0 * sum(1 for section in contours if section) * areas.sum() / perimeters.sum()
+    refined = max(
+        min(width / cells_across, caps), extent / (MAX_REFINEMENT * resolution), width / (4.0 * cells_across)
+    )
+    return min(extent / resolution, refined)
+
+
+def separate_pieces(sections) -> list[list[list[np.ndarray]]]:
+    """Split one structure into pieces that do not meet, to loft each on its own grid.
+
+    Parameters
+    ----------
+    sections : sequence of sequence of array_like
+        ``sections[i]``: the ``(m, 2)`` contours of section ``i`` (may be empty).
+
+    Returns
+    -------
+    list of list of list of numpy.ndarray
+        One entry per piece, each like ``sections`` (same length) with only
+        that piece's contours (counter-clockwise copies), the pieces ordered
+        by their first contour.
+
+    Notes
+    -----
+    Two contours belong to one piece when their bounding boxes, each grown
+    by a quarter of its larger side, overlap on the same section or on
+    neighbouring ones (union-find over those links). A contour inside
+    another (a hole) is in its piece. Pieces far apart share no grid cell
+    of the implicit surface, so lofting them apart gives the same surface
+    on grids sized to each piece instead of to their spread.
+
+    Examples
+    --------
+    >>> square = np.array([[0, 0], [1, 0], [1, 1], [0, 1]])
+    >>> pieces = separate_pieces([[square, square + 50], [square + 0.5]])
+    >>> [[len(section) for section in piece] for piece in pieces]
+    [[1, 1], [1, 0]]
+    """
+    contours, _ = check_stack(sections, np.arange(len(sections), dtype=float))
+    keys = [(i, j) for i, section in enumerate(contours) for j in range(len(section))]
+    index = {key: k for k, key in enumerate(keys)}
+    boxes = []
+    for section in contours:
+        low = np.array([c.min(axis=0) for c in section]).reshape(-1, 2)
+        high = np.array([c.max(axis=0) for c in section]).reshape(-1, 2)
+        grow = 0.25 * (high - low).max(axis=1, initial=0.0)[:, None] if len(section) else 0.0
+        boxes.append((low - grow, high + grow))
+    parent = list(range(len(keys)))
+
+    def root(k):
+        while parent[k] != k:
+            parent[k] = parent[parent[k]]
+            k = parent[k]
+        return k
+
+    for i in range(len(contours)):
+        for other in (i, i + 1):
+            if other >= len(contours) or not contours[i] or not contours[other]:
+                continue
+            (la, ha), (lb, hb) = boxes[i], boxes[other]
+            meet = np.all((la[:, None] <= hb[None]) & (lb[None] <= ha[:, None]), axis=2)
+            for a, b in zip(*np.nonzero(meet), strict=True):
+                parent[root(index[(i, int(a))])] = root(index[(other, int(b))])
+    groups: dict[int, list[tuple[int, int]]] = {}
+    for k, key in enumerate(keys):
+        groups.setdefault(root(k), []).append(key)
+    pieces = []
+    for members in groups.values():
+        piece: list[list[np.ndarray]] = [[] for _ in contours]
+        for i, j in members:
+            piece[i].append(contours[i][j])
+        pieces.append(piece)
+    return pieces
 
 
 def _perimeter(contour) -> float:
@@ -807,7 +890,7 @@ def signed_distance_stack(
     spacing : float, optional
         In-plane grid step. Default: :func:`grid_spacing` of this structure
         (a fraction of its own size), coarsened if needed to fit ``max_values``.
-    resolution : int, default: 256
+    resolution : int, default: 128
         Grid cells along the structure's larger side when ``spacing`` is not given.
     cells_across : float, default: 12
         Grid cells across the median width of its contours when ``spacing``
@@ -815,7 +898,7 @@ def signed_distance_stack(
     z_spacing : float, optional
         Grid step along z. Default: the gap between the closest sections
         divided by 1, 2, 4 or 8, the fewest planes for which the blending
-        between sections loses less than 0.2 % of the volume (evenly spaced
+        between sections loses less than 0.3 % of the volume (evenly spaced
         identical sections: the grid planes are the sections); at least 2
         when the sections are not evenly spaced.
     preserve_area : bool, default: True
@@ -851,7 +934,10 @@ def signed_distance_stack(
     sections) to give it the area :math:`(1 - t) A_i + t A_{i+1}` (areas of
     the planes' zero levels, measured alike); the volume between two sections
     is then the trapezoid :math:`\\Delta z (A_i + A_{i+1}) / 2`, up to what
-    is lost between grid planes, which the automatic z step keeps small.
+    the blend between neighbouring grid planes loses; each plane's area is
+    raised once more by 2/3 of the shortfall found half way to its
+    neighbours (shared between the planes that can move), and the automatic
+    z step keeps the rest small.
 
     A section without the structure, and a padding plane one gap beyond each
     end section, gets :math:`s = |s_{i}|` where a neighbour is inside (the
@@ -880,7 +966,7 @@ def signed_distance_stack(
 
     >>> field = signed_distance_stack([[0.2 * disk], [0.6 * disk]], [0.0, 2.0])
     >>> field.z_steps, field.spacing[2]
-    (8, np.float64(0.25))
+    (4, np.float64(0.5))
     """
     contours, z = check_stack(sections, z)
     _check_resolution(resolution, cells_across)
@@ -1019,20 +1105,28 @@ def _blend_loss(fields, present, areas, planes_z, spacing) -> float:
 
 
 def _z_steps(loss, least, planes_z, shape, max_values, notes) -> int:
-    """Planes per smallest gap: the fewest whose left-over blending loss (``loss / k^2``) is small."""
+    """Planes per smallest gap: the fewest whose left-over blending loss is small.
+
+    With one plane per gap nothing is corrected (``loss`` stays); with ``k``
+    planes and the corrections of :func:`_keep_areas` about ``loss / k^4``
+    is left (measured on moving and growing disks).
+    """
     span, smallest = planes_z[-1] - planes_z[0], float(np.diff(planes_z).min())
 
     def fits(k):
         return (int(np.ceil(span / (smallest / k) - 1e-9)) + 1) * shape[0] * shape[1] <= max_values
 
-    wanted = next((k for k in (1, 2, 4, 8) if k >= least and loss / k**2 <= BLEND_TOLERANCE), MAX_Z_STEPS)
+    def left(k):
+        return loss if k == 1 else loss / k**4
+
+    wanted = next((k for k in (1, 2, 4, 8) if k >= least and left(k) <= BLEND_TOLERANCE), MAX_Z_STEPS)
     steps = wanted
     while steps > least and not fits(steps):
         steps //= 2
     if steps < wanted:
         notes.append(
             f"{steps} grid planes per section gap instead of {wanted} to stay within {max_values:,} "
-            f"grid values; the volume may come out up to {100 * loss / steps**2:.2g} % low"
+            f"grid values; the volume may come out up to {100 * left(steps):.2g} % low"
         )
     return steps
 
@@ -1064,13 +1158,43 @@ def _along_z(fields, planes_z, step, present, areas, spacing):
     t = np.clip((grid_z - planes_z[below]) / gaps[below], 0.0, 1.0)
     values = np.empty((count, *fields[0].shape))
     for j, (i, tj) in enumerate(zip(below, t, strict=True)):
-        plane = values[j]
-        np.multiply(fields[i], 1.0 - tj, out=plane)
-        plane += tj * fields[i + 1]
-        if present is not None and present[i] and present[i + 1] and 1e-9 < tj < 1 - 1e-9:
-            target = (1.0 - tj) * areas[i] + tj * areas[i + 1]
-            plane -= _level_for_area(plane, target, spacing)
+        np.multiply(fields[i], 1.0 - tj, out=values[j])
+        values[j] += tj * fields[i + 1]
+    if present is not None:
+        _keep_areas(values, below, t, present, areas, spacing)
     return values, planes_z[0], float(step)
+
+
+def _keep_areas(values, below, t, present, areas, spacing) -> None:
+    """Offset every grid plane between two sections to the linear interpolation of their areas.
+
+    Then once more, each raised by what the blend between it and its
+    neighbouring planes loses (2/3 of the shortfall half way, shared between
+    the planes that can move), so the volume between two sections is their
+    trapezoid even with few planes between them.
+    """
+    movable = np.array(
+        [bool(present[i] and present[i + 1] and 1e-9 < tj < 1 - 1e-9) for i, tj in zip(below, t, strict=True)]
+    )
+    targets = (1.0 - t) * np.asarray(areas)[below] + t * np.asarray(areas)[below + 1]
+    offsets = np.zeros(len(values))
+    for j in np.flatnonzero(movable):
+        offsets[j] = _level_for_area(values[j], targets[j], spacing)
+        values[j] -= offsets[j]
+    raise_by = np.zeros(len(values))
+    for j in range(len(values) - 1):
+        pair = below[j]
+        within = below[j + 1] == pair or t[j + 1] < 1e-9  # not across a section
+        if not (within and present[pair] and present[pair + 1] and (movable[j] or movable[j + 1])):
+            continue
+        ends = 0.5 * (_level_area(values[j], spacing) + _level_area(values[j + 1], spacing))
+        short = ends - _level_area(0.5 * (values[j] + values[j + 1]), spacing)
+        share = 2.0 / 3.0 / (int(movable[j]) + int(movable[j + 1]))
+        raise_by[j] += share * short * movable[j]
+        raise_by[j + 1] += share * short * movable[j + 1]
+    for j in np.flatnonzero(movable & (raise_by != 0)):
+        values[j] += offsets[j]
+        values[j] -= _level_for_area(values[j], max(targets[j] + raise_by[j], 0.0), spacing)
 
 
 def _level_for_area(values, target, spacing) -> float:

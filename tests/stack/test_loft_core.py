@@ -282,7 +282,8 @@ def test_uneven_section_positions_are_resampled_along_z():
 
 
 def test_default_spacing_follows_the_resolution():
-    field = signed_distance_stack([[ellipse(20.0, 5.0)]], [0.0], resolution=100)
+    # 20 sections: the caps ask for no finer grid than the resolution does.
+    field = signed_distance_stack([[ellipse(20.0, 5.0)]] * 20, np.arange(20.0), resolution=100)
     assert field.spacing[0] == pytest.approx(40.0 / 100)
     with pytest.raises(ValueError, match="resolution must be an integer >= 2"):
         signed_distance_stack([[circle()]], [0.0], resolution=1)
