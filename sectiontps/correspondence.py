@@ -26,10 +26,20 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
 from sectiontps.contours import arc_length, as_contour, resample, signed_area
+from sectiontps.icp import (
+    PROBE_SHIFT,
+    PROBE_TURN_DEG,
+    rigid_search,
+    rotation_determinacy,
+    sample_sections,
+    translation_determinacy,
+    trimmed_cost,
+)
 from sectiontps.landmarks import DUPLICATE_TOLERANCE
 from sectiontps.refinement import (
     _MIN_SAMPLES,
     _along,
+    _finished,
     _Pair,
     _piece_starts,
     _refined,
@@ -235,6 +245,15 @@ _CONTRADICTED_BY = 0.02
 MODELS = ("similarity", "affine")
 #: Hypotheses taken from each structure's residual curve (its lowest local minima).
 _HYPOTHESES = 8
+#: Refinements started from the best placements of the rigid search at distinct rotations
+#: (and from the one that started at no turn, the prior's).
+_ICP_STARTS = 3
+#: :attr:`Correspondence.rotation_determined` when the rotation determinacy is at least
+#: this (the best placement's trimmed cost at most 0.7 of anything turned 10 degrees or
+#: more away); chosen from the ROC of ``bench/pairs.py``.
+ROTATION_DETERMINED = 0.3
+#: :attr:`Correspondence.translation_determined` likewise, for a shift of a fifth of the radius.
+TRANSLATION_DETERMINED = 0.25
 
 
 @dataclass(frozen=True)
@@ -291,9 +310,34 @@ class Correspondence:
     converged : bool
         The refinement stopped because the pairs no longer changed.
     failed : bool
-        The pairs should not be trusted; ``reasons`` says why.
+        The pairs should not be trusted as they are; ``reasons`` says why.
+        Always set when ``rotation_determined`` or ``translation_determined``
+        is False (the rule: a placement the outlines do not fix is never
+        passed on unflagged).
     reasons : tuple of str
-        Human-readable explanations of ``failed``.
+        Human-readable explanations of ``failed``; an undetermined component
+        starts with ``rotation-undetermined`` or ``translation-undetermined``.
+    rotation_determined : bool
+        The outlines fix the rotation: every placement turned 10 degrees or
+        more from the answer (the turned neighbours of the optimum with
+        their translation re-fitted, and every other optimum of the rigid
+        search within ``max_rotation``) has a trimmed cost (both directions,
+        :func:`sectiontps.icp.trimmed_cost`) at least 1 / 0.7 times the
+        answer's. False for a circle, a near-circle, a 4-fold symmetric
+        square searched without a prior. The answer is then the placement
+        that turns least among those that fit about as well (with no prior,
+        that is no relative turn for a round outline), so a caller that keeps
+        its prior rotation may still use the pairs for the rest of the map.
+    translation_determined : bool
+        The outlines fix the translation: shifted by a fifth of the section's
+        RMS radius in any direction the cost rises likewise. False for an
+        outline that can slide along itself (long and straight-sided).
+    determinacy : float
+        In [0, 1]: the smaller of the rotation and translation
+        determinacies, ``1 - cost / alternative`` (0: something turned or
+        shifted fits as well; near 1: everything else fits far worse); 1
+        with hand landmarks and for a mirror image, where the rigid search
+        does not run.
     """
 
     fixed: np.ndarray
@@ -318,6 +362,9 @@ class Correspondence:
     converged: bool
     failed: bool
     reasons: tuple[str, ...]
+    rotation_determined: bool = True
+    translation_determined: bool = True
+    determinacy: float = 1.0
 
 
 def _structures(section, side: str) -> list[tuple[str | None, np.ndarray]]:
@@ -877,8 +924,14 @@ def _match_once(
         within = _turning(pool, limit) + _turning(_global_match(pairs, False, limit), limit)
         far = [r for r in starts if _turn_deg(r[1]) > limit + _DISTINCT_DEG][:_BEYOND_STARTS]
         starts = _distinct(within, _STARTS if refine else 1) + far
+    # the rigid search (hand landmarks take precedence; a mirror image is not turned)
+    samples = None
+    if not mirrored and all(p.cyclic for p in pairs):
+        samples = sample_sections([fs[i][1] for i, _ in pairing], [ms[j][1] for _, j in pairing])
+        hypotheses = rigid_search(samples, max_rotation=limit)
+        starts = starts + (_icp_starts(hypotheses) if refine else [])
     outcomes = _refined(pairs, starts, mirrored, model, refine, max_iter)
-    best, ambiguity = _ranked(_allowed(outcomes, limit), pairs, mirrored)
+    best, ambiguity = _chosen(outcomes, samples, hypotheses if samples else None, pairs, mirrored, limit)
     # under a limit, a low ambiguity may only mean that the twins are beyond it
     clean = (
         limit is None
@@ -892,7 +945,15 @@ def _match_once(
     )
     if pieces:
         outcomes += _refined(pairs, pieces, mirrored, model, refine, max_iter)
-        best, ambiguity = _ranked(_allowed(outcomes, limit), pairs, mirrored)
+        best, ambiguity = _chosen(outcomes, samples, hypotheses if samples else None, pairs, mirrored, limit)
+    determinacy = (1.0, 1.0)
+    if samples is not None:
+        determinacy = _determinacy(samples, hypotheses, outcomes, best, limit)
+        if determinacy[0] < ROTATION_DETERMINED:
+            best = _least_turning(_allowed(outcomes, limit), best, samples)
+        if refine and not best["converged"]:
+            best = _finished(pairs, best, mirrored, model, max_iter)
+            best["cost"] = float(trimmed_cost(samples, *_placement(best))[0])
     residual, rotation, linear, shift = (
         best[k] for k in ("residual", "rotation", "linear", "shift")
     )
@@ -916,6 +977,18 @@ def _match_once(
         )
     if residual > max_residual:
         reasons.append(f"residual {residual:.3f} is above max_residual {max_residual:g}")
+    if determinacy[0] < ROTATION_DETERMINED:
+        reasons.append(
+            f"rotation-undetermined: the outlines fit about as well turned {PROBE_TURN_DEG:g} degrees "
+            f"or more (rotation determinacy {determinacy[0]:.3f} < {ROTATION_DETERMINED:g}); the "
+            f"least-turning placement that fits as well is kept ({rotation:.1f} degrees)"
+        )
+    if determinacy[1] < TRANSLATION_DETERMINED:
+        reasons.append(
+            f"translation-undetermined: the outlines fit about as well shifted by "
+            f"{PROBE_SHIFT:g} of their radius (translation determinacy {determinacy[1]:.3f} < "
+            f"{TRANSLATION_DETERMINED:g})"
+        )
     if ambiguity > max_ambiguity:
         reasons.append(
             f"ambiguous rotation: an answer more than {_DISTINCT_DEG:g} degrees away fits almost "
@@ -957,6 +1030,9 @@ def _match_once(
         converged=converged,
         failed=bool(reasons),
         reasons=tuple(reasons),
+        rotation_determined=bool(determinacy[0] >= ROTATION_DETERMINED),
+        translation_determined=bool(determinacy[1] >= TRANSLATION_DETERMINED),
+        determinacy=float(min(determinacy)),
     )
 
 
@@ -1006,6 +1082,88 @@ def _ranked(outcomes: list[dict], pairs, reflected) -> tuple[dict, float]:
         if _angle_gap(np.radians(o["rotation"]), np.radians(best["rotation"])) > _DISTINCT_DEG
     ]
     return best, (best["robust"] / min(others) if others and min(others) > 0 else 0.0)
+
+
+def _placement(outcome: dict) -> tuple[complex, complex]:
+    """The similarity nearest a refined answer's map, ``z -> alpha z + t`` (complex)."""
+    lin, shift = outcome["linear"], outcome["shift"]
+    alpha = 0.5 * complex(lin[0, 0] + lin[1, 1], lin[1, 0] - lin[0, 1])
+    return alpha, complex(shift[0], shift[1])
+
+
+def _icp_starts(hypotheses) -> list:
+    """Starts for the refinement from the rigid search: its best distinct placements and the prior's."""
+    found = [
+        (float(c), complex(a), complex(t), None)
+        for c, a, t in zip(hypotheses.cost, hypotheses.alpha, hypotheses.shift, strict=True)
+    ]
+    starts = _distinct(found, _ICP_STARTS)
+    prior = found[int(np.argmin(np.abs(hypotheses.start_deg)))]
+    if all(_angle_gap(np.angle(prior[1]), np.angle(k[1])) > _DISTINCT_DEG for k in starts):
+        starts.append(prior)
+    return starts
+
+
+def _away(rotations, rotation: float) -> np.ndarray:
+    """Which of ``rotations`` (degrees) are more than 10 degrees from ``rotation``."""
+    gap = np.abs((np.asarray(rotations, dtype=float) - rotation + 180.0) % 360.0 - 180.0)
+    return gap > _DISTINCT_DEG
+
+
+def _within(rotations, limit: float | None) -> np.ndarray:
+    rotations = np.asarray(rotations, dtype=float)
+    return np.ones(rotations.shape, dtype=bool) if limit is None else np.abs(rotations) <= limit
+
+
+def _chosen(outcomes, samples, hypotheses, pairs, reflected, limit) -> tuple[dict, float]:
+    """The refined answer of least trimmed cost (both directions), and its ambiguity.
+
+    Ambiguity: the best cost over the best cost of an answer or rigid
+    placement more than 10 degrees away (both raised by the cost the
+    sampling resolves). Without the rigid search (hand landmarks, a mirror
+    image) the refinement's own score ranks (:func:`_ranked`).
+    """
+    allowed = _allowed(outcomes, limit)
+    if samples is None:
+        return _ranked(allowed, pairs, reflected)
+    placements = np.array([_placement(o) for o in allowed])
+    for o, c in zip(allowed, trimmed_cost(samples, placements[:, 0], placements[:, 1]), strict=True):
+        o["cost"] = float(c)
+    best = min(allowed, key=lambda o: o["cost"])
+    _rescore(outcomes, best, pairs, reflected)  # the refinement's score on one scale, for the limit test
+    others = _other_costs(allowed, hypotheses, best, limit)
+    if not others.size:
+        return best, 0.0
+    floor = samples.resolution
+    return best, float(min(1.0, (best["cost"] + floor) / (others.min() + floor)))
+
+
+def _other_costs(allowed, hypotheses, best, limit) -> np.ndarray:
+    """Costs of the answers and rigid placements within the limit, more than 10 degrees from ``best``."""
+    mine = np.array([o["cost"] for o in allowed if _away([o["rotation"]], best["rotation"])[0]])
+    keep = _away(hypotheses.rotation_deg, best["rotation"]) & _within(hypotheses.rotation_deg, limit)
+    return np.concatenate([mine, hypotheses.cost[keep]])
+
+
+def _determinacy(samples, hypotheses, outcomes, best, limit) -> tuple[float, float]:
+    """How well the outlines fix the rotation and the translation of ``best`` (:mod:`sectiontps.icp`)."""
+    alpha, shift = _placement(best)
+    others = _other_costs(_allowed(outcomes, limit), hypotheses, best, limit)
+    return (
+        rotation_determinacy(samples, alpha, shift, best["cost"], others),
+        translation_determinacy(samples, alpha, shift, best["cost"]),
+    )
+
+
+def _least_turning(allowed, best, samples) -> dict:
+    """Of the answers that fit about as well as ``best`` (the rotation undetermined), the least turning."""
+    floor = samples.resolution
+    alike = [
+        o
+        for o in allowed
+        if "cost" in o and 1.0 - (best["cost"] + floor) / (o["cost"] + floor) < ROTATION_DETERMINED
+    ]
+    return min(alike, key=lambda o: abs(o["rotation"]))
 
 
 def _turn_deg(alpha):
@@ -1140,6 +1298,9 @@ def _no_match(unmatched_f, unmatched_m) -> Correspondence:
             f"no structure of the moving section ({', '.join(unmatched_m) or 'none'}) matches "
             f"one of the fixed section ({', '.join(unmatched_f) or 'none'})",
         ),
+        rotation_determined=False,
+        translation_determined=False,
+        determinacy=0.0,
     )
 
 

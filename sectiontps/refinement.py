@@ -407,6 +407,16 @@ def _refined(pairs, starts, reflected, model, refine, max_iter) -> list[dict]:
     return outcomes
 
 
+def _finished(pairs, outcome: dict, reflected, model, max_iter) -> dict:
+    """One refined answer refined on until it is stable (or ``max_iter``)."""
+    curves = _Curves.of(pairs, reflected)
+    f = np.concatenate([np.conj(p.a) if reflected else p.a for p in pairs])
+    state, converged = _refine(
+        curves, f, _sample_normals(f, curves.sizes), outcome["state"], model, max_iter, 1e-3
+    )
+    return {**_score(curves, f, state, model, converged), "start": outcome["start"]}
+
+
 def _piece_starts(pairs: list[_Pair], reflected: bool) -> list:
     """Similarities that bring half of one fixed outline onto the moving one, anywhere along it.
 

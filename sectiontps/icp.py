@@ -1,0 +1,583 @@
+"""Multi-start trimmed rigid ICP between the outlines of two sections, every start at once.
+
+The global match of :mod:`sectiontps.correspondence` pairs outlines by arc
+length, which a changing outline (a limb that joins the body, an organ that
+appears) throws off. Iterative closest points (Besl & McKay 1992) does not
+need arc length; trimmed, it ignores the worst share of the closest-point
+distances (Chetverikov et al. 2002), so outline that only one section has
+does not pull the fit; started from many turns it does not depend on a
+first guess. :func:`rigid_search` runs every start as one array operation
+per iteration: all starts' points are looked up at once in a table of the
+nearest outline point (a distance transform with indices).
+
+The same trimmed cost, measured in both directions (fixed onto moving and
+moving onto fixed, so outline that only one of the sections has cannot
+decide), scores any similarity (:func:`trimmed_cost`), and its shape around
+the best placement says how well the outlines fix the rotation
+(:func:`rotation_determinacy`) and the translation
+(:func:`translation_determinacy`).
+
+Points are complex numbers ``x + iy``; a placement is ``z -> alpha z + t``
+(fixed to moving), ``|alpha| = 1`` for a rigid one.
+
+References
+----------
+.. [1] P. J. Besl and N. D. McKay, "A method for registration of 3-D shapes",
+   IEEE Trans. PAMI 14 (1992) 239-256, :doi:`10.1109/34.121791`.
+.. [2] D. Chetverikov, D. Svirko, D. Stepanov and P. Krsek, "The Trimmed
+   Iterative Closest Point algorithm", ICPR 2002, :doi:`10.1109/ICPR.2002.1047997`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from sectiontps.contours import arc_length, resample
+
+__all__ = [
+    "KEEP",
+    "START_STEP_DEG",
+    "Outline",
+    "RigidHypotheses",
+    "SectionSamples",
+    "rigid_search",
+    "rotation_determinacy",
+    "sample_sections",
+    "start_angles",
+    "translation_determinacy",
+    "trimmed_cost",
+]
+
+#: Starts of the search every this many degrees (a plain multi-start ICP's).
+START_STEP_DEG = 10.0
+#: Share of the closest-point distances kept in each direction: the worst 20 % are
+#: ignored (trimmed ICP, Chetverikov et al. 2002).
+KEEP = 0.8
+#: Points along all the structures of a section that are mapped and looked up ...
+SEARCH_SAMPLES = 192
+#: ... on the other section's outline sampled this many times more densely.
+DENSE = 4
+#: Fewest points on any structure.
+MIN_STRUCTURE_SAMPLES = 8
+#: Iterations of the search; starts that stop moving leave the arrays earlier.
+MAX_ITERATIONS = 40
+#: A start has converged when its points move less than this share of the section's RMS
+#: radius (a tenth of a pixel on a frog body outline, radius 120 px).
+TOLERANCE = 1e-3
+#: Iterations that re-fit the translation of a turned placement (its rotation held).
+SHIFT_ITERATIONS = 15
+#: The nearest-point table of a structure reaches this share of its extent beyond it
+#: (points mapped further away find the outline point nearest the table's edge: far
+#: points are trimmed anyway) ...
+MARGIN = 0.75
+#: ... and has at most this many cells along a side (else cells of the dense spacing).
+MAX_CELLS = 400
+#: The turn that :func:`rotation_determinacy` probes: the failure threshold of issue 17.
+PROBE_TURN_DEG = 10.0
+#: The shift that :func:`translation_determinacy` probes, as a share of the RMS radius
+#: (a body outline 300 px across, RMS radius 120 px: 24 px, about the 20 px failure threshold of issue 17).
+PROBE_SHIFT = 0.2
+#: Directions of that shift.
+PROBE_DIRECTIONS = 8
+
+
+@dataclass(frozen=True)
+class _Table:
+    """Nearest dense outline point of one structure for every cell of a grid around it."""
+
+    origin: complex
+    cell: float
+    nx: int
+    ny: int
+    nearest: np.ndarray  # (ny * nx,) int: index into the section's dense points
+
+    @classmethod
+    def of(cls, dense: np.ndarray, first: int) -> _Table:
+        lo, hi = complex(dense.real.min(), dense.imag.min()), complex(dense.real.max(), dense.imag.max())
+        span = max(hi.real - lo.real, hi.imag - lo.imag, 1e-300)
+        spacing = float(np.mean(np.abs(np.diff(dense))))
+        cell = max(spacing, (1 + 2 * MARGIN) * span / MAX_CELLS)
+        origin = lo - MARGIN * span * (1 + 1j)
+        nx = int(np.ceil((hi.real - origin.real + MARGIN * span) / cell)) + 1
+        ny = int(np.ceil((hi.imag - origin.imag + MARGIN * span) / cell)) + 1
+        ix = np.clip(np.floor((dense.real - origin.real) / cell).astype(int), 0, nx - 1)
+        iy = np.clip(np.floor((dense.imag - origin.imag) / cell).astype(int), 0, ny - 1)
+        empty = np.ones((ny, nx), dtype=bool)
+        empty[iy, ix] = False
+        owner = np.zeros((ny, nx), dtype=int)
+        owner[iy, ix] = first + np.arange(len(dense))
+        jy, jx = ndimage.distance_transform_edt(empty, return_distances=False, return_indices=True)
+        return cls(origin, cell, nx, ny, owner[jy, jx].ravel())
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        ix = np.clip(np.floor((points.real - self.origin.real) / self.cell).astype(int), 0, self.nx - 1)
+        iy = np.clip(np.floor((points.imag - self.origin.imag) / self.cell).astype(int), 0, self.ny - 1)
+        return self.nearest[iy * self.nx + ix]
+
+
+@dataclass(frozen=True)
+class Outline:
+    """One section's paired structures: sparse points to map, a dense outline to look up.
+
+    Attributes
+    ----------
+    points : numpy.ndarray
+        ``(n,)`` complex: points along every structure, the same spacing
+        along all structures of the section.
+    owner : numpy.ndarray
+        ``(n,)`` int: the structure of each point.
+    dense : numpy.ndarray
+        ``(N,)`` complex: the structures sampled ``DENSE`` times more densely.
+    normals : numpy.ndarray
+        ``(N,)`` complex unit normals of the outline at the dense points.
+    neighbours : numpy.ndarray
+        ``(2, N)`` int: the dense points before and after each one along its outline.
+    tables : tuple
+        Per structure, the nearest dense point of every cell of a grid
+        around it (a distance transform, :func:`scipy.ndimage.distance_transform_edt`
+        with indices): a look-up costs two multiplications, where a k-d
+        tree query costs a search.
+    """
+
+    points: np.ndarray
+    owner: np.ndarray
+    dense: np.ndarray
+    normals: np.ndarray
+    neighbours: np.ndarray
+    tables: tuple
+
+    @classmethod
+    def of(cls, contours: list[np.ndarray], total: int) -> Outline:
+        lengths = np.array([arc_length(c) for c in contours])
+        counts = np.maximum(MIN_STRUCTURE_SAMPLES, np.round(total * lengths / lengths.sum())).astype(int)
+        points, owner, dense, normals, after, tables = [], [], [], [], [], []
+        first = 0
+        for k, (contour, n) in enumerate(zip(contours, counts, strict=True)):
+            p = resample(contour, int(n))
+            points.append(p[:, 0] + 1j * p[:, 1])
+            owner.append(np.full(int(n), k))
+            q = resample(contour, DENSE * int(n))
+            d = q[:, 0] + 1j * q[:, 1]
+            tangent = np.roll(d, -1) - np.roll(d, 1)
+            normals.append(-1j * tangent / np.maximum(np.abs(tangent), 1e-300))
+            after.append(first + (np.arange(len(d)) + 1) % len(d))
+            tables.append(_Table.of(d, first))
+            dense.append(d)
+            first += len(d)
+        following = np.concatenate(after)
+        preceding = np.empty_like(following)
+        preceding[following] = np.arange(len(following))
+        return cls(
+            points=np.concatenate(points),
+            owner=np.concatenate(owner),
+            dense=np.concatenate(dense),
+            normals=np.concatenate(normals),
+            neighbours=np.stack([preceding, following]),
+            tables=tuple(tables),
+        )
+
+    def nearest(self, points: np.ndarray, owner: np.ndarray) -> np.ndarray:
+        """``(h, n)`` int: the dense point (nearly) nearest each of ``(h, n)`` points on its structure."""
+        out = np.empty(points.shape, dtype=int)
+        for k, table in enumerate(self.tables):
+            mine = owner == k
+            out[:, mine] = table(points[:, mine])
+        return out
+
+    def distance(self, points: np.ndarray, owner: np.ndarray) -> np.ndarray:
+        """``(h, n)``: distances of ``(h, n)`` points to their structures' outline (segments)."""
+        near = self.nearest(points, owner)
+        base = self.dense[near]
+        out = np.abs(base - points)
+        for side in self.neighbours:
+            edge = self.dense[side[near]] - base
+            f = np.clip(
+                np.real((points - base) * np.conj(edge)) / np.maximum(np.abs(edge) ** 2, 1e-300), 0, 1
+            )
+            out = np.minimum(out, np.abs(base + f * edge - points))
+        return out
+
+
+@dataclass(frozen=True)
+class SectionSamples:
+    """The paired structures of two sections, sampled for the search.
+
+    Attributes
+    ----------
+    fixed, moving : Outline
+        Entry ``i`` of the moving section's structures is the counterpart of
+        entry ``i`` of the fixed one's.
+    radius : float
+        RMS distance of the fixed points from their mean (the lever arm of a turn).
+    resolution : float
+        Half the spacing of the dense points over ``radius``: the smallest
+        cost that tells placements apart (a polygonal circle turned along
+        itself fits all but exactly).
+    """
+
+    fixed: Outline
+    moving: Outline
+    radius: float
+    resolution: float
+
+
+def sample_sections(fixed, moving, *, count: int = SEARCH_SAMPLES) -> SectionSamples:
+    """Sample paired structures of two sections for :func:`rigid_search`.
+
+    Parameters
+    ----------
+    fixed, moving : sequence of array_like
+        ``(k_i, 2)`` closed contours; entry ``i`` of ``moving`` is the
+        counterpart of entry ``i`` of ``fixed``.
+    count : int, default: 192
+        Points along all structures of one section, spread in proportion to
+        perimeter (at least 8 per structure).
+
+    Returns
+    -------
+    SectionSamples
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.linspace(0, 2 * np.pi, 50, endpoint=False)
+    >>> ring = np.column_stack([np.cos(t), np.sin(t)])
+    >>> s = sample_sections([ring, 0.2 * ring + 3], [ring, 0.2 * ring + 3], count=60)
+    >>> len(s.fixed.points), len(s.moving.dense), s.fixed.owner.tolist().count(1)
+    (60, 240, 10)
+    """
+    if len(fixed) != len(moving) or not len(fixed):
+        msg = (
+            f"fixed and moving must hold the same number (> 0) of contours, got {len(fixed)} "
+            f"and {len(moving)}"
+        )
+        raise ValueError(msg)
+    if isinstance(count, bool) or not isinstance(count, int | np.integer) or count < MIN_STRUCTURE_SAMPLES:
+        msg = f"count must be an integer >= {MIN_STRUCTURE_SAMPLES}, got {count!r}"
+        raise ValueError(msg)
+    contours = {
+        side: [np.asarray(c, dtype=float)[:, :2] for c in group]
+        for side, group in (("fixed", fixed), ("moving", moving))
+    }
+    for side, group in contours.items():
+        if not sum(arc_length(c) for c in group) > 0:
+            msg = f"the {side} contours have all their points at one place; they cannot be matched"
+            raise ValueError(msg)
+    f = Outline.of(contours["fixed"], int(count))
+    m = Outline.of(contours["moving"], int(count))
+    radius = float(np.sqrt(np.mean(np.abs(f.points - f.points.mean()) ** 2)))
+    spacing = float(np.mean(np.abs(f.dense[f.neighbours[1]] - f.dense)))
+    return SectionSamples(fixed=f, moving=m, radius=radius, resolution=0.5 * spacing / radius)
+
+
+def _kept(distance: np.ndarray) -> np.ndarray:
+    """``(h, n)`` bool: the closest ``KEEP`` share of each row."""
+    kept = max(1, int(np.ceil(KEEP * distance.shape[1])))
+    cut = np.partition(distance, kept - 1, axis=1)[:, kept - 1 : kept]
+    return distance <= cut
+
+
+def _trimmed_mean_square(distance: np.ndarray) -> np.ndarray:
+    kept = max(1, int(np.ceil(KEEP * distance.shape[1])))
+    return np.mean(np.partition(distance**2, kept - 1, axis=1)[:, :kept], axis=1)
+
+
+def trimmed_cost(samples: SectionSamples, alpha, shift) -> np.ndarray:
+    """Trimmed relative RMS distance between the sections under similarities, both directions.
+
+    Parameters
+    ----------
+    samples : SectionSamples
+    alpha, shift : array_like
+        ``(h,)`` complex: placements ``z -> alpha z + shift``, fixed to moving.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(h,)``: ``sqrt(2 D_f D_m / (D_f + D_m)) / radius``, where ``D_f``
+        is the mean of the smallest 80 % of the squared distances from the
+        mapped fixed points to the moving outline (divided by ``|alpha|^2``,
+        so both are in fixed units) and ``D_m`` the same from the moving
+        points mapped back to the fixed outline; each structure's points
+        are measured to their own counterpart only.
+
+    Notes
+    -----
+    Outline that only one section has (a limb that joins, an organ that
+    appears) raises only the cost of the direction that starts from it,
+    by the same amount for every placement, and beyond the trimmed 20 % it
+    would hide what the other direction sees. The harmonic mean is the
+    mean of the two when they agree and twice the smaller one when one is
+    far larger, so that direction cannot decide.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.linspace(0, 2 * np.pi, 80, endpoint=False)
+    >>> oval = np.column_stack([3 * np.cos(t), np.sin(t)])
+    >>> s = sample_sections([oval], [oval + [5, 0]])
+    >>> cost = trimmed_cost(s, [1, 1j], [5, 5])
+    >>> bool(cost[0] < 1e-3), bool(cost[1] > 0.3)
+    (True, True)
+    """
+    alpha = np.atleast_1d(np.asarray(alpha, dtype=complex))
+    shift = np.atleast_1d(np.asarray(shift, dtype=complex))
+    f, m = samples.fixed, samples.moving
+    d_f = m.distance(alpha[:, None] * f.points + shift[:, None], f.owner)
+    d_m = f.distance((m.points[None, :] - shift[:, None]) / alpha[:, None], m.owner)
+    return (
+        np.sqrt(
+            _harmonic(_trimmed_mean_square(d_f / np.abs(alpha)[:, None]), _trimmed_mean_square(d_m), samples)
+        )
+        / samples.radius
+    )
+
+
+def _harmonic(forward: np.ndarray, backward: np.ndarray, samples: SectionSamples) -> np.ndarray:
+    """Harmonic mean of the two directions' trimmed mean squares (floored at the resolution)."""
+    floor = (samples.resolution * samples.radius) ** 2
+    forward, backward = forward + floor, backward + floor
+    return 2 * forward * backward / (forward + backward) - floor
+
+
+@dataclass(frozen=True)
+class RigidHypotheses:
+    """Where every start of :func:`rigid_search` converged, best first.
+
+    Attributes
+    ----------
+    start_deg : numpy.ndarray
+        ``(h,)``: the turn each hypothesis started from.
+    alpha, shift : numpy.ndarray
+        ``(h,)`` complex: the placement found, ``z -> alpha z + shift``
+        (fixed to moving, ``|alpha| = 1``).
+    rotation_deg : numpy.ndarray
+        ``(h,)``: ``arg(alpha)`` in degrees, in (-180, 180].
+    cost : numpy.ndarray
+        ``(h,)``: :func:`trimmed_cost` of the placement.
+    iterations : numpy.ndarray
+        ``(h,)`` int: iterations until it stopped moving (``MAX_ITERATIONS`` if it did not).
+    """
+
+    start_deg: np.ndarray
+    alpha: np.ndarray
+    shift: np.ndarray
+    rotation_deg: np.ndarray
+    cost: np.ndarray
+    iterations: np.ndarray
+
+
+def start_angles(max_rotation: float | None = None, step_deg: float = START_STEP_DEG) -> np.ndarray:
+    """Start turns every ``step_deg`` degrees: all round, or within ``max_rotation`` of no turn.
+
+    >>> start_angles(30).tolist()
+    [-30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0]
+    >>> len(start_angles())
+    36
+    """
+    if not step_deg > 0:
+        msg = f"step_deg must be positive, got {step_deg!r}"
+        raise ValueError(msg)
+    if max_rotation is None or max_rotation >= 180:
+        return np.arange(-180.0, 180.0, step_deg)
+    k = int(np.floor(max_rotation / step_deg + 1e-9))
+    return step_deg * np.arange(-k, k + 1, dtype=float)
+
+
+def _icp(samples: SectionSamples, alpha, shift, free: np.ndarray, iterations: int):
+    """Symmetric trimmed ICP of many placements at once; ``free`` ones turn, the others only shift.
+
+    Point-to-line (Chen & Medioni): every pair's misfit is its distance
+    along the outline's normal, so pairs slide along the outline and the
+    search converges in a few iterations where point-to-point ICP creeps.
+    One Gauss-Newton step per iteration, a 3 x 3 system per placement.
+    """
+    alpha, shift = alpha.astype(complex).copy(), shift.astype(complex).copy()
+    done = np.zeros(len(alpha), dtype=int)
+    active = np.arange(len(alpha))
+    fixed, moving, radius = samples.fixed, samples.moving, samples.radius
+    for _ in range(iterations):
+        a, t = alpha[active], shift[active]
+        placed = a[:, None] * fixed.points + t[:, None]
+        near_m = moving.nearest(placed, fixed.owner)
+        near_f = fixed.nearest((moving.points - t[:, None]) / a[:, None], moving.owner)
+        source = fixed.dense[near_f]
+        d_f = np.abs(moving.dense[near_m] - placed)
+        d_m = np.abs(a[:, None] * source + t[:, None] - moving.points)
+        # pairs from both directions in the moving frame, the closest 80 % of each:
+        # a mapped point, the outline normal at its partner, the partner
+        point = np.concatenate([placed, a[:, None] * source + t[:, None]], axis=1)
+        normal = np.concatenate(
+            [moving.normals[near_m], fixed.normals[near_f] * (a / np.abs(a))[:, None]], axis=1
+        )
+        goal = np.concatenate([moving.dense[near_m], np.broadcast_to(moving.points, source.shape)], axis=1)
+        # each direction weighted by the inverse of its trimmed mean square: the
+        # gradient of the harmonic mean that trimmed_cost takes
+        floor = (samples.resolution * radius) ** 2
+        w = np.concatenate(
+            [
+                _kept(d_f) / (_trimmed_mean_square(d_f) + floor)[:, None],
+                _kept(d_m) / (_trimmed_mean_square(d_m) + floor)[:, None],
+            ],
+            axis=1,
+        )
+        centre = (w * point).sum(axis=1) / w.sum(axis=1)
+        # misfit along the normal, linear in (turn about the centre, shift x, shift y)
+        rows = np.stack(
+            [np.real(np.conj(normal) * 1j * (point - centre[:, None])), normal.real, normal.imag], axis=2
+        )
+        r0 = np.real(np.conj(normal) * (point - goal))
+        weighted = (w[..., None] * rows).transpose(0, 2, 1)
+        lhs = weighted @ rows
+        rhs = -(weighted @ r0[..., None])[..., 0]
+        damping = 1e-9 * np.trace(lhs, axis1=1, axis2=2) + 1e-300
+        lhs[:, 0, 0] += np.where(free[active], damping, 1e12 * (damping + 1.0))
+        lhs[:, 1, 1] += damping
+        lhs[:, 2, 2] += damping
+        step = np.linalg.solve(lhs, rhs[..., None])[..., 0]
+        turn = np.exp(1j * step[:, 0])
+        new_a = turn * a
+        new_t = turn * (t - centre) + centre + step[:, 1] + 1j * step[:, 2]
+        moved = np.abs(step[:, 0]) + np.abs(step[:, 1] + 1j * step[:, 2]) / radius
+        alpha[active], shift[active] = new_a, new_t
+        done[active] += 1
+        active = active[moved > TOLERANCE]
+        if not active.size:
+            break
+    return alpha, shift, done
+
+
+def rigid_search(
+    samples: SectionSamples, *, max_rotation: float | None = None, step_deg: float = START_STEP_DEG
+) -> RigidHypotheses:
+    """Multi-start trimmed rigid ICP, all structures jointly, every start at once.
+
+    Parameters
+    ----------
+    samples : SectionSamples
+        From :func:`sample_sections`.
+    max_rotation : float, optional
+        Start only within this many degrees of no turn (every ``step_deg``,
+        no turn included). Default: all round.
+    step_deg : float, default: 10
+
+    Returns
+    -------
+    RigidHypotheses
+        One per start, sorted by cost.
+
+    Notes
+    -----
+    Each start turns the fixed points about their centroid by its angle and
+    puts that centroid on the moving one. An iteration maps the fixed points
+    and looks up their nearest moving outline points, maps the moving points
+    back and looks up their nearest fixed ones, keeps the closest 80 % of
+    each set and fits the rigid motion to both sets of pairs in closed form
+    (complex Kabsch: ``alpha = c / |c|``, ``c = sum conj(a - mean a) (b - mean b)``).
+    The outline is matched to the outline, not points in order, so a piece
+    of outline inserted between the sections only shifts the pairs near it.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.linspace(0, 2 * np.pi, 120, endpoint=False)
+    >>> shape = np.column_stack([40 * np.cos(t) + 8 * np.cos(2 * t), 25 * np.sin(t) + 5 * np.sin(3 * t)])
+    >>> turned = shape @ np.array([[np.cos(1.0), np.sin(1.0)], [-np.sin(1.0), np.cos(1.0)]]) + [90, 10]
+    >>> found = rigid_search(sample_sections([shape], [turned]))
+    >>> round(float(found.rotation_deg[0]), 2), bool(found.cost[0] < 1e-3)
+    (57.3, True)
+    """
+    angles = start_angles(max_rotation, step_deg)
+    alpha0 = np.exp(1j * np.radians(angles))
+    shift0 = samples.moving.points.mean() - alpha0 * samples.fixed.points.mean()
+    alpha, shift, done = _icp(samples, alpha0, shift0, np.ones(len(angles), dtype=bool), MAX_ITERATIONS)
+    cost = trimmed_cost(samples, alpha, shift)
+    order = np.argsort(cost, kind="stable")
+    return RigidHypotheses(
+        start_deg=angles[order],
+        alpha=alpha[order],
+        shift=shift[order],
+        rotation_deg=np.degrees(np.angle(alpha[order])),
+        cost=cost[order],
+        iterations=done[order],
+    )
+
+
+def _ratio(best: float, other: float, floor: float) -> float:
+    """``1 - best / other`` in [0, 1], both raised to the cost ``floor`` the sampling resolves."""
+    if not np.isfinite(other):
+        return 1.0
+    return float(np.clip(1.0 - (best + floor) / (other + floor), 0.0, 1.0))
+
+
+def rotation_determinacy(
+    samples: SectionSamples, alpha: complex, shift: complex, cost: float, others=()
+) -> float:
+    """How well the outlines fix the turn of a placement: ``1 - cost / alternative`` in [0, 1].
+
+    Parameters
+    ----------
+    samples : SectionSamples
+    alpha, shift : complex
+        The placement (a similarity, fixed to moving) and its :func:`trimmed_cost` ``cost``.
+    others : iterable of float
+        Costs of other placements more than 10 degrees away (the search's
+        other hypotheses, within the prior).
+
+    Returns
+    -------
+    float
+        0 when something turned at least 10 degrees away fits as well (a
+        circle, a symmetric outline: the rotation is not determined), near 1
+        when everything turned that far fits far worse. The alternative is
+        the best of ``others`` and of the placement turned 10 degrees either
+        way about the mapped centroid with its translation re-fitted (the
+        sharpness of the cost about its optimum).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.linspace(0, 2 * np.pi, 90, endpoint=False)
+    >>> circle = np.column_stack([np.cos(t), np.sin(t)])
+    >>> oval = circle * [2.0, 1.0] + np.column_stack([0.3 * np.cos(3 * t), 0 * t])
+    >>> traced = circle + np.random.default_rng(0).normal(0, 0.01, circle.shape)  # a real tracing
+    >>> s = sample_sections([circle], [traced])
+    >>> rotation_determinacy(s, 1, 0, float(trimmed_cost(s, 1, 0)[0])) < 0.1
+    True
+    >>> s = sample_sections([oval], [oval])
+    >>> rotation_determinacy(s, 1, 0, float(trimmed_cost(s, 1, 0)[0])) > 0.9
+    True
+    """
+    turns = np.exp(1j * np.radians([-PROBE_TURN_DEG, PROBE_TURN_DEG]))
+    centre = alpha * samples.fixed.points.mean() + shift
+    a = turns * alpha
+    t = centre - a * samples.fixed.points.mean()
+    a, t, _ = _icp(samples, a, t, np.zeros(len(a), dtype=bool), SHIFT_ITERATIONS)
+    alternative = min([float(trimmed_cost(samples, a, t).min()), *map(float, others)])
+    return _ratio(cost, alternative, samples.resolution)
+
+
+def translation_determinacy(samples: SectionSamples, alpha: complex, shift: complex, cost: float) -> float:
+    """How well the outlines fix the shift of a placement: ``1 - cost / alternative`` in [0, 1].
+
+    The alternative is the best of the placement shifted by a fifth of the
+    section's RMS radius in 8 directions (the rotation kept): near 0 when
+    the outlines can slide (a long straight-sided outline whose ends are
+    trimmed away), near 1 for any compact closed outline.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.linspace(0, 2 * np.pi, 90, endpoint=False)
+    >>> circle = np.column_stack([np.cos(t), np.sin(t)])
+    >>> s = sample_sections([circle], [circle])
+    >>> translation_determinacy(s, 1, 0, float(trimmed_cost(s, 1, 0)[0])) > 0.9
+    True
+    """
+    step = PROBE_SHIFT * samples.radius * abs(alpha)
+    directions = np.exp(2j * np.pi * np.arange(PROBE_DIRECTIONS) / PROBE_DIRECTIONS)
+    costs = trimmed_cost(samples, np.full(PROBE_DIRECTIONS, alpha), shift + step * directions)
+    return _ratio(cost, float(costs.min()), samples.resolution)
