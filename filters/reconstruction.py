@@ -183,7 +183,8 @@ def run_reconstruction(
     """Align and loft a stack; write its files into ``out_dir``; return a summary.
 
     Writes ``aligned.vtm`` (+ its folder), ``surface.vtp``, ``surface.stl``,
-    ``sections.csv``, ``summary.json`` and, with ``pictures``,
+    ``sections.csv`` with its sidecar ``sections.columns.json`` (every
+    column's unit and meaning), ``summary.json`` and, with ``pictures``,
     ``stack.png`` (before and after alignment), ``surface.png`` and
     ``parameters.png``. With ``demo_truth`` the recovered misalignment is
     compared with the ground truth stored in the bundled demo. ``compression``
@@ -231,6 +232,7 @@ def run_reconstruction(
     surface.extract_surface(algorithm=None).triangulate().save(out / "surface.stl")
     rows = _table_rows(table)
     _write_csv(out / "sections.csv", rows)
+    (out / "sections.columns.json").write_text(json.dumps(_columns(rows), indent=2) + "\n")
     summary = _summary(surface, rows)
     summary["compression"] = list(compression) if compression is not None else None
     summary["references"] = str(references) if references is not None else None
@@ -259,6 +261,21 @@ _TRANSFORM_COLUMNS = (
     "RotationDeg", "TranslationX", "TranslationY", "StepRotationDeg", "StepTranslationX",
     "StepTranslationY", "Scale", "BendingEnergy", "Anisotropy", "CorrespondenceResidual", "Ambiguity",
 )
+
+
+def _columns(rows: list[dict]) -> dict:
+    """The sidecar of ``sections.csv``: every column's unit and meaning (docs/outputs.md)."""
+    from sectiontps.stack import TABLE_COLUMNS
+
+    keys = list(rows[0]) if rows else list(TABLE_COLUMNS)
+    return {
+        "units": "length is the stack's own unit (a series': its units; .vtp: the points'); "
+        "angles are degrees, counter-clockwise",
+        "convention": "rotations and translations map the fixed (aligned, reference) frame to the "
+        "section as acquired, as register() reports them; the alignment applied is their inverse",
+        "empty": "a section without contours (flag no-contour) leaves its transform columns empty",
+        "columns": {k: {"unit": TABLE_COLUMNS[k][0], "meaning": TABLE_COLUMNS[k][1]} for k in keys},
+    }
 
 
 def _write_csv(path: Path, rows: list[dict]) -> None:

@@ -23,9 +23,12 @@ from vtkmodules.vtkCommonDataModel import (
     vtkTable,
 )
 
+from vtkmodules.util.numpy_support import vtk_to_numpy
+
 from sectiontps.correspondence import check_max_rotation
 from sectiontps.rigid import RigidTransform
 from sectiontps.stack import (
+    ALIGNMENTS,
     DRIFT_MODES,
     STACK_METHODS,
     StackSection,
@@ -76,10 +79,26 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
     frame (``references`` of :func:`sectiontps.stack.register_stack`;
     ``Drift`` must be ``none``).
 
+    ``Alignment`` says where the alignment comes from: ``auto`` (default)
+    registers the sections from their points; ``stored`` and ``refine`` start
+    from each section's stored alignment (a series read by
+    :func:`sectiontps.filters.reconstruction.read_stack`: the point array
+    ``StoredPoints``, exact, else the field data ``StoredTransform``, 3x3
+    row-major image -> aligned; a section with neither is an error) and
+    ``stored`` keeps it as it is, ``refine`` corrects it where the traces
+    determine it (see :func:`sectiontps.stack.register_stack`).
+
     Output 0: the aligned stack, same tree and every array kept; each leaf's
     field data gains ``AlignedRigidMatrix`` (16 values, the 4x4 row-major
-    matrix that was applied: acquired -> reference frame), ``RotationDeg``,
-    ``Translation``, ``StackFlags`` and ``Compression`` (factor, cutting
+    rigid matrix that the registration applied, from the frame it registered
+    in: acquired, or with ``stored``/``refine`` the stored alignment's),
+    ``AlignedMatrix`` (the whole map applied, acquired -> aligned: the rigid
+    matrix after the stored affine alignment; equal to ``AlignedRigidMatrix``
+    with ``auto``; for a RECONSTRUCT polynomial the points themselves are
+    exact, the matrix its affine fit), ``RotationDeg`` and ``Translation``
+    (the section's misalignment, as the table reports it: the inverse of
+    ``AlignedRigidMatrix``, at the section's aligned centroid; see
+    :data:`sectiontps.stack.TABLE_COLUMNS`), ``StackFlags`` and ``Compression`` (factor, cutting
     direction in degrees in the reference section's frame). With a
     compression set, the aligned points are the *corrected* ones: each
     section stretched by ``1 / factor`` about its contour centroid along the
@@ -123,7 +142,7 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
     True
     >>> table = algorithm.GetOutputDataObject(1)
     >>> [round(table.GetColumnByName("RotationDeg").GetValue(i), 2) for i in range(5)]
-    [-5.0, 4.0, 0.0, -3.0, 2.0]
+    [5.0, -4.0, 0.0, 3.0, -2.0]
     """
 
     METHOD_CHOICES = STACK_METHODS
@@ -146,8 +165,10 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
         self._spacing = 0.0
         self._glyph_field = False
         self._compression = (1.0, 0.0)
+        self._alignment = "auto"
         self._executor = None
         self._result = None
+        self._frames = {}
 
     # ---- properties ------------------------------------------------------------
 
@@ -210,6 +231,13 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
     def GetCompression(self):
         return self._compression
 
+    def SetAlignment(self, value):
+        """Where the alignment comes from: ``auto``, ``stored`` or ``refine`` (see :func:`register_stack`)."""
+        self.set_property("_alignment", check_choice("Alignment", value, ALIGNMENTS))
+
+    def GetAlignment(self):
+        return self._alignment
+
     def SetExecutor(self, executor):
         """Run the pairwise registrations on a ``concurrent.futures.Executor`` (None: here)."""
         if self._executor is not executor:
@@ -246,6 +274,7 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
         if not leaves:
             msg = "the stack has no sections (no leaf data sets)"
             raise FilterError(msg)
+        self._frames = {}
         sections = [self._section(i, name, data) for i, (name, data) in enumerate(leaves)]
         references = None
         faces = self.input_data(inInfo, 1)
@@ -273,6 +302,7 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
                 progress=self.progress(0.0, 0.95, "registering sections"),
                 compression=self._compression,
                 references=references,
+                alignment=self._alignment,
                 **options,
             )
         for w in caught:
@@ -298,6 +328,10 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
             return StackSection(z, (), (), position, what)
         points = points_to_numpy(data, what)
         z = position * self._spacing if self._spacing > 0 else plane_z(points, what, "Spacing")
+        if kind == "section" and self._alignment != "auto":
+            points = points.copy()
+            points[:, :2] = stored_points(data, points[:, :2], what)
+            self._frames[position] = points
         loops, cells = _contours(data, points, what)
         _, names = self.input_array(0, data, required=False)
         _, ids = self.input_array(1, data, required=False, integer=True)
@@ -318,7 +352,8 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
         while not iterator.IsDoneWithTraversal():
             data = iterator.GetCurrentDataObject()
             if data is not None:
-                aligned.SetDataSet(iterator, _moved(data, result, by_input[position]))
+                frame = self._frames.get(position)
+                aligned.SetDataSet(iterator, _moved(data, result, by_input[position], frame))
             position += 1
             iterator.GoToNextItem()
 
@@ -347,23 +382,74 @@ def _contours(data: vtkPolyData, points: np.ndarray, what: str):
     return [ids for _, ids in found], [cell for cell, _ in found]
 
 
-def _moved(data, result, k: int):
-    """A copy of a section with its points aligned (z kept) and the transform as field data."""
+def stored_points(data, points: np.ndarray, what: str) -> np.ndarray:
+    """A section's ``(m, 2)`` points in its series' aligned frame.
+
+    The point array ``StoredPoints`` when the section has one (exact, also
+    for RECONSTRUCT's polynomial transforms), else its field data
+    ``StoredTransform`` (3x3 row-major, image -> aligned) applied to the
+    points. A ``FilterError`` names the section when it has neither.
+    """
+    exact = data.GetPointData().GetArray("StoredPoints")
+    if exact is not None:
+        values = np.asarray(vtk_to_numpy(exact), dtype=float).reshape(exact.GetNumberOfTuples(), -1)
+        if values.shape[0] == len(points) and values.shape[1] >= 2 and np.all(np.isfinite(values)):
+            return values[:, :2]
+        msg = f"{what}: its StoredPoints array does not hold one finite (x, y) per point"
+        raise FilterError(msg)
+    matrix = _stored_matrix(data)
+    if matrix is None:
+        msg = (
+            f"{what} has no stored alignment (no StoredTransform field data of 9 values, "
+            f"no StoredPoints array): use Alignment 'auto' to register it from its traces"
+        )
+        raise FilterError(msg)
+    return points @ matrix[:2, :2].T + matrix[:2, 2]
+
+
+def _stored_matrix(data) -> np.ndarray | None:
+    """The section's ``StoredTransform`` field data as a 3x3 matrix (None when absent or unusable)."""
+    array = data.GetFieldData().GetArray("StoredTransform") if data is not None else None
+    if array is None or array.GetNumberOfValues() != 9:
+        return None
+    matrix = np.array([array.GetValue(i) for i in range(9)], dtype=float).reshape(3, 3)
+    if not np.all(np.isfinite(matrix)) or abs(np.linalg.det(matrix[:2, :2])) < 1e-300:
+        return None
+    return matrix
+
+
+def _moved(data, result, k: int, frame=None):
+    """A copy of a section with its points aligned (z kept) and the transform as field data.
+
+    ``frame``: the section's points in the frame it was registered in (the
+    series' aligned frame for ``Alignment`` stored and refine), None for its own.
+    """
     out = data.NewInstance()
     out.DeepCopy(data)
     transform = result.transforms[k]
     if data.GetNumberOfPoints():
-        points = points_to_numpy(data, result.sections[k].name)
+        points = frame if frame is not None else points_to_numpy(data, result.sections[k].name)
         corrected = points.copy()
         corrected[:, :2] = result.decompressed(k, points[:, :2])
         out.SetPoints(points_from_numpy(transform(corrected)))
+    else:  # one point keeps the section's z: VTK's .vtm writer drops a block with none
+        marker = np.array([[*transform(np.zeros((1, 2)))[0], result.sections[k].z]])
+        out.SetPoints(points_from_numpy(marker))
     matrix = np.eye(4)
     matrix[:2, :2] = transform.matrix[:2, :2]
     matrix[:2, 3] = transform.matrix[:2, 2]
+    applied = matrix.copy()
+    stored = _stored_matrix(data) if result.options.get("alignment", "auto") != "auto" else None
+    if stored is not None:  # acquired -> stored frame -> corrected
+        applied = matrix @ np.array(
+            [[*stored[0, :2], 0, stored[0, 2]], [*stored[1, :2], 0, stored[1, 2]], [0, 0, 1, 0], [0, 0, 0, 1]]
+        )
     fields = out.GetFieldData()
     fields.AddArray(array_from_numpy(matrix.reshape(1, 16), "AlignedRigidMatrix"))
-    fields.AddArray(array_from_numpy(np.array([transform.angle_deg]), "RotationDeg"))
-    fields.AddArray(array_from_numpy(transform.translation.reshape(1, 2), "Translation"))
+    fields.AddArray(array_from_numpy(applied.reshape(1, 16), "AlignedMatrix"))
+    # the misalignment, as the table reports it: aligned frame -> section, at its aligned centroid
+    fields.AddArray(array_from_numpy(np.array([-transform.angle_deg]), "RotationDeg"))
+    fields.AddArray(array_from_numpy(-transform.translation.reshape(1, 2), "Translation"))
     compression = np.array([result.compression or (1.0, 0.0)])
     fields.AddArray(array_from_numpy(compression, "Compression"))
     flags = vtkStringArray()
@@ -436,6 +522,7 @@ def reconstruct(
     robust: bool | None = None,
     compression=None,
     references=None,
+    alignment: str = "auto",
     loft_options: dict | None = None,
 ):
     """Align a stack of pyvista sections and loft it into a surface.
@@ -484,6 +571,11 @@ def reconstruct(
         others onto their neighbours towards the nearest such section), so
         drift builds up only between them (``drift`` must be ``"none"``);
         the aligned stack is in the references' frame.
+    alignment : {"auto", "stored", "refine"}, default: "auto"
+        Where the alignment comes from (``Alignment`` of
+        :class:`StackRegistration`): ``stored`` and ``refine`` need sections
+        that carry their stored alignment, as a series read by
+        :func:`sectiontps.filters.reconstruction.read_stack` does.
     loft_options : dict, optional
         More keyword arguments of ``loft_sections``.
 
@@ -519,7 +611,7 @@ def reconstruct(
     >>> stack = [section(2.0 * k, a) for k, a in enumerate([4, -6, 2, 0, 5, -3, 1])]
     >>> aligned, surface, table = reconstruct(stack, method="procrustes")
     >>> np.round(table["RotationDeg"], 1)
-    array([-4.,  6., -2.,  0., -5.,  3., -1.])
+    array([ 4., -6.,  2.,  0.,  5., -3.,  1.])
     >>> surface.n_cells > 0, bool(surface.field_data["Volume"][0] > 0)
     (True, True)
     """
@@ -546,6 +638,7 @@ def reconstruct(
     algorithm.SetSpacing(spacing)
     algorithm.SetExecutor(executor)
     algorithm.SetCompression(*(check_compression(compression) or (1.0, 0.0)))
+    algorithm.SetAlignment(alignment)
     algorithm.SetInputDataObject(0, stack)
     if references is not None:
         algorithm.SetInputDataObject(1, _as_multiblock(references, "reference"))

@@ -447,9 +447,7 @@ def _with_output(args, work) -> int:
 
 def _run_register(args) -> int:
     for path in (args.fixed, args.moving):
-        if not path.is_file():
-            msg = f"input file {path} does not exist"
-            raise UsageError(msg)
+        _check_input_file(path)
     options = _register_options(args)
     if args.field_spacing < 0 or not np.isfinite(args.field_spacing):
         msg = f"--field-spacing must be >= 0, got {args.field_spacing}"
@@ -466,6 +464,21 @@ def _run_register(args) -> int:
                   f"the displacement field displacement.mha ({{count}} points at spacing {spacing:g})",
                   "a larger --field-spacing")
     return _with_output(args, lambda out: _register(args, options, pair, out))
+
+
+def _check_input_file(path: Path) -> None:
+    if path.is_dir():
+        msg = f"input {path} is a folder, not a section file"
+        raise UsageError(msg)
+    if not path.exists():
+        msg = f"input file {path} does not exist"
+        raise UsageError(msg)
+    try:
+        with path.open("rb"):
+            pass
+    except OSError as exc:
+        msg = f"input file {path} cannot be read ({exc.strerror or exc})"
+        raise UsageError(msg) from exc
 
 
 def _field_grid(fixed, field_spacing: float):
@@ -603,13 +616,9 @@ def _run_reconstruct(args) -> int:
     from .data import DEMO_STACK
 
     stack = args.stack if args.stack is not None else Path(DEMO_STACK)
-    if not stack.exists():
-        msg = f"stack {stack} does not exist"
-        raise UsageError(msg)
+    _check_stack_path(stack, f"stack {stack} does not exist")
     if args.references is not None:
-        if not args.references.exists():
-            msg = f"references {args.references} do not exist"
-            raise UsageError(msg)
+        _check_stack_path(args.references, f"references {args.references} do not exist")
         if args.drift != "none":
             msg = f"--references needs --drift none (they fix the shape), got --drift {args.drift}"
             raise UsageError(msg)
@@ -625,6 +634,7 @@ def _run_reconstruct(args) -> int:
         except ValueError:
             msg = f"--reference must be 'middle' or a section index, got {args.reference!r}"
             raise UsageError(msg) from None
+        _check_reference(stack, reference)
     options = _register_options(args)
     if args.max_rotation is not None:
         try:
@@ -670,6 +680,46 @@ def _alignment(args, stack: Path) -> tuple[str, str | None]:
             msg = f"--alignment {chosen} keeps the series' own alignment: it takes no {', '.join(given)}"
             raise UsageError(msg)
     return chosen, name
+
+
+def _check_stack_path(path: Path, missing: str) -> None:
+    """A stack path that exists and is of a kind read_stack reads, else a usage error."""
+    from .filters.reconstruction import STACK_SUFFIXES
+
+    if not path.exists():
+        raise UsageError(missing)
+    if path.is_dir():
+        if any(path.glob("*.vtp")) or len(list(path.glob("*.ser"))) == 1:
+            return
+        msg = f"folder {path} holds no .vtp sections and no single .ser series"
+        raise UsageError(msg)
+    if path.suffix.lower() not in STACK_SUFFIXES:
+        kinds = ", ".join(STACK_SUFFIXES)
+        hint = " (two sections are registered with 'sectiontps register')" if (
+            path.suffix.lower() in (".vtp", ".vtk")) else ""
+        msg = (f"{path} is not a stack: expected a folder of .vtp sections or a {kinds} file, "
+               f"got a {path.suffix or 'suffixless'} file{hint}")
+        raise UsageError(msg)
+
+
+def _check_reference(stack: Path, reference: int) -> None:
+    """``--reference N``: a section of the stack (counted from 0, in file order) with contours."""
+    from .filters.reconstruction import read_stack
+
+    if reference < 0:
+        msg = f"--reference must be 'middle' or a section index >= 0, got {reference}"
+        raise UsageError(msg)
+    sections = read_stack(stack)
+    if reference >= sections.n_blocks:
+        msg = (f"--reference {reference} is not a section of {stack}: it has "
+               f"{sections.n_blocks} sections, 0 to {sections.n_blocks - 1}")
+        raise UsageError(msg)
+    block = sections[reference]
+    if block is None or block.n_cells == 0:
+        name = sections.get_block_name(reference)
+        msg = (f"--reference {reference}: section {reference} ({name}) of {stack} has no "
+               "contour; choose a section with contours, or 'middle'")
+        raise UsageError(msg)
 
 
 def _compression(args, demo: bool, reference) -> tuple[float, float] | None:

@@ -34,10 +34,13 @@ from .correspondence import (
     match_sections,
 )
 from .errors import RegistrationError
+from .flags import Flag
 from .registration import Registration, register, register_procrustes
 from .rigid import RigidTransform
 
 __all__ = [
+    "ALIGNMENTS",
+    "TABLE_COLUMNS",
     "DRIFT_MODES",
     "STACK_METHODS",
     "PairResult",
@@ -64,6 +67,37 @@ STACK_METHODS = ("default", "paper", "procrustes")
 BEST_GUESS_RESIDUAL = 1.25
 #: Default width of the drift filter, in section spacings.
 DRIFT_SIGMA_SECTIONS = 5.0
+#: Where a stack's alignment comes from (see :func:`register_stack`).
+ALIGNMENTS = ("auto", "stored", "refine")
+#: ``alignment="refine"``: the largest turn of a section against its
+#: neighbour searched, in degrees (stored alignments are already close).
+REFINE_MAX_ROTATION = 10.0
+#: ``alignment="refine"``: weight of the prior "no change from the stored
+#: alignment" against one pairwise step: 0.25 lets the traces move a section
+#: that both of its neighbours place elsewhere by 0.8 of the way, while the
+#: random walk that chaining pairwise errors would make is held to about two
+#: sections' worth.
+REFINE_PRIOR_WEIGHT = 0.25
+#: A section whose turn differs from its neighbours' by more than this many
+#: degrees is flagged ``jump`` (where neighbours should agree).
+JUMP_DEG = 10.0
+#: ``alignment="auto"``: sections whose median confident pair turns by less
+#: than this (degrees) and shifts by less than ``ALIGNED_SHIFT`` of the
+#: section's RMS radius came in aligned (by hand, by the microscope): they are
+#: corrected against that, as ``"refine"`` does, rather than chained, which
+#: would only add up the pairs' errors (on an aligned RECONSTRUCT series the
+#: chain turned sections by a median 6.7 degrees, anchored 0).
+ALIGNED_TURN_DEG = 5.0
+ALIGNED_SHIFT = 0.05
+#: The stack learns how far its confident pairs turn once it has this many.
+LEARN_PAIRS = 5
+#: A pair turning further than this many times the 90th percentile of the
+#: confident pairs' turns (and at least ``JUMP_DEG`` further) is matched again
+#: within that range.
+LEARN_FACTOR = 3.0
+#: A pair whose fit scales outside this range is degenerate (sections are
+#: cut from one block: neighbours are never half or twice the size).
+SCALE_RANGE = (0.5, 2.0)
 
 
 class StackWarning(UserWarning):
@@ -112,16 +146,32 @@ class PairResult:
         into the sections beyond it.
     error : str or None
         Why the registration is not to be trusted (None when it is).
+    flags : tuple of Flag
+        The reasons this pair is marked, as decided while matching and
+        fitting it (:class:`sectiontps.flags.Flag`).
+    rigid : RigidTransform or None
+        The rigid step composed into the stack when it is not the fit's own:
+        a component the traces do not determine (the turn of a round
+        outline) is kept at its prior, no relative change.
     """
 
     correspondence: Correspondence | None
     registration: Registration | None
     error: str | None
+    flags: tuple = ()
+    rigid: RigidTransform | None = None
 
     @property
     def ok(self) -> bool:
         """True when the registration can be trusted and composed into the stack."""
         return self.error is None and self.registration is not None
+
+    @property
+    def transform(self) -> RigidTransform:
+        """The rigid step (fixed -> moving) that the stack composes: the identity without a fit."""
+        if self.rigid is not None:
+            return self.rigid
+        return self.registration.rigid if self.registration is not None else RigidTransform()
 
 
 @dataclass(frozen=True)
@@ -169,6 +219,12 @@ class StackResult:
         With ``drift="trend"``: how much of the smooth trend of the rotation
         and of the x and y translation was taken out (1 all, 0 none; see
         :func:`register_stack`); empty otherwise.
+    frame : {"reference", "input", "references"}
+        The aligned frame: the reference section's (its neighbours chained
+        onto it), the input's own (``alignment`` stored or refine, or
+        sections that came in aligned: each corrected against where it
+        was; for a series, the series' aligned frame), or that of the
+        ``references``. The table's ``Frame`` column.
     """
 
     sections: tuple[StackSection, ...]
@@ -184,6 +240,7 @@ class StackResult:
     compression: tuple[float, float] | None = None
     cutting_directions: tuple[float, ...] = ()
     drift_shares: tuple[float, ...] = ()
+    frame: str = "reference"
 
     @property
     def failed(self) -> tuple[int, ...]:
@@ -220,17 +277,24 @@ class StackResult:
     def table(self) -> dict[str, np.ndarray]:
         """The per-section table: one entry per column, one row per section (sorted by z).
 
-        Columns: ``Section`` (input index), ``Name``, ``Z``, ``Neighbour``
-        (input index, -1 for none), ``RotationDeg``, ``TranslationX``,
-        ``TranslationY`` (the final transform into the reference frame, about
-        the section's centroid), ``StepRotationDeg``, ``StepTranslationX``,
-        ``StepTranslationY``, ``Scale``, ``BendingEnergy``, ``Anisotropy``
-        (of the pairwise registration, fixed = neighbour), ``Landmarks``,
+        Every column is described, with its unit, in :data:`TABLE_COLUMNS`.
+        Rotations and translations follow one convention, that of
+        :func:`sectiontps.register`: the map from the fixed frame to the
+        moving section as acquired. ``RotationDeg``, ``TranslationX``,
+        ``TranslationY``: the section's misalignment, aligned frame ->
+        section, at the section's aligned centroid (the inverse of
+        :attr:`transforms`, which align it). ``StepRotationDeg``,
+        ``StepTranslationX``, ``StepTranslationY``, ``Scale``,
+        ``BendingEnergy``, ``Anisotropy``: the pairwise registration, fixed =
+        neighbour, moving = this section (the rigid step composed, about the
+        neighbour's matched centroid). Then ``Landmarks``,
         ``CorrespondenceResidual``, ``Ambiguity``, ``Compression`` and
         ``CuttingDirectionDeg`` (the correction undone, the direction in the
         reference frame), ``SectionCuttingDirectionDeg`` (the direction in
         the section's acquired frame, :attr:`cutting_directions`; factor 1
-        and directions 0 without a correction), ``Failed``, ``Flags``.
+        and directions 0 without a correction), ``Failed``, ``Flags``
+        (:class:`sectiontps.flags.Flag` values, comma-separated), ``Frame``
+        (:attr:`frame`).
         Values are never NaN: a section without a registration has step
         rotation 0, scale 1, energy and anisotropy 0 and says so in ``Flags``.
         """
@@ -241,7 +305,9 @@ class StackResult:
         section = self.sections[i]
         final = self.transforms[i]
         centre = _section_centre(section)
-        moved = final(centre[None])[0] - centre
+        # reported as every output reports it: aligned frame -> section as acquired
+        # (fixed -> moving, as register() does), the inverse of what aligns it
+        misaligned = centre - final(centre[None])[0]
         step = self.steps[i]
         reg = step.registration if step is not None else None
         corr = step.correspondence if step is not None else None
@@ -253,12 +319,12 @@ class StackResult:
             "Name": section.name,
             "Z": section.z,
             "Neighbour": self.sections[nb].index if nb >= 0 else -1,
-            "RotationDeg": final.angle_deg,
-            "TranslationX": moved[0],
-            "TranslationY": moved[1],
-            "StepRotationDeg": reg.rotation_deg if reg is not None else 0.0,
-            "StepTranslationX": reg.translation[0] if reg is not None else 0.0,
-            "StepTranslationY": reg.translation[1] if reg is not None else 0.0,
+            "RotationDeg": -final.angle_deg,
+            "TranslationX": misaligned[0],
+            "TranslationY": misaligned[1],
+            "StepRotationDeg": step.transform.angle_deg if step is not None else 0.0,
+            "StepTranslationX": step.transform.translation[0] if step is not None else 0.0,
+            "StepTranslationY": step.transform.translation[1] if step is not None else 0.0,
             "Scale": reg.scale if reg is not None else 1.0,
             "BendingEnergy": float(reg.bending_energy or 0.0) if reg is not None else 0.0,
             "Anisotropy": float(reg.anisotropy or 0.0) if reg is not None else 0.0,
@@ -270,7 +336,39 @@ class StackResult:
             "SectionCuttingDirectionDeg": own,
             "Failed": "failed" in self.flags[i],
             "Flags": ",".join(self.flags[i]),
+            "Frame": self.frame,
         }
+
+
+#: Every column of :meth:`StackResult.table`: (unit, meaning). ``sections.csv``
+#: gets them as a sidecar, ``docs/outputs.md`` lists them.
+TABLE_COLUMNS = {
+    "Section": ("", "the section's position in the input (before sorting by z)"),
+    "Name": ("", "the section's label"),
+    "Z": ("length", "position along the cutting axis"),
+    "Neighbour": ("", "input position of the section it was registered onto (-1: none)"),
+    "RotationDeg": ("degrees", "misalignment: turn of the map aligned frame -> section as acquired, "
+                    "counter-clockwise (the inverse of what aligns it)"),
+    "TranslationX": ("length", "misalignment: shift of the section's aligned centroid by that map, x"),
+    "TranslationY": ("length", "misalignment: shift of the section's aligned centroid by that map, y"),
+    "StepRotationDeg": ("degrees", "turn of the rigid step composed: neighbour -> this section"),
+    "StepTranslationX": ("length", "shift of that step at the neighbour's matched centroid, x"),
+    "StepTranslationY": ("length", "shift of that step at the neighbour's matched centroid, y"),
+    "Scale": ("", "isotropic scale of the pairwise fit (1: none; outside [0.5, 2] flagged scale)"),
+    "BendingEnergy": ("", "bending energy of the pairwise spline (dimensionless, normalised coordinates)"),
+    "Anisotropy": ("", "non-similarity part of the plain spline's linear part (0: isotropic)"),
+    "Landmarks": ("", "landmark pairs the pairwise fit used"),
+    "CorrespondenceResidual": ("", "trimmed RMS misfit of the matched outlines over their RMS radius"),
+    "Ambiguity": ("", "score of the best answer over that of the best one turned > 10 degrees away "
+                  "(near 1: the outline does not tell its turn)"),
+    "Compression": ("", "microtome compression factor undone (1: none)"),
+    "CuttingDirectionDeg": ("degrees", "cutting direction of that correction, in the aligned frame"),
+    "SectionCuttingDirectionDeg": ("degrees", "the same direction in the section's acquired frame"),
+    "Failed": ("", "1: its registration is not trusted (carried or kept as a best guess)"),
+    "Flags": ("", "comma-separated reasons (sectiontps.flags.Flag): " + ", ".join(f.value for f in Flag)),
+    "Frame": ("", "the aligned frame: reference (the reference section's), input (the sections' own, "
+              "or the series' aligned frame) or references (the block faces')"),
+}
 
 
 def _section_centre(section: StackSection) -> np.ndarray:
@@ -419,15 +517,20 @@ def _structure_entries(structures, where: str):
     return out
 
 
-def _from_input(item, index: int) -> tuple[float, list, str]:
-    """(z, entries, name) of one input section of any accepted kind."""
+def _from_input(item, index: int, stored: bool = False) -> tuple[float, list, str]:
+    """(z, entries, name) of one input section of any accepted kind.
+
+    A series section gives its traces in its image frame, or with ``stored``
+    in the series' aligned frame (its stored alignment applied exactly).
+    """
     if isinstance(item, StackSection):
         entries = [
             (n, p, ids) for (n, p), ids in zip(item.structures, item.landmark_ids, strict=True)
         ]
         return item.z, entries, item.name
     if hasattr(item, "traces") and hasattr(item, "z"):  # sectiontps.io.series.Section
-        entries = [(t.name, t.points, None) for t in item.traces if t.closed]
+        traces = item.transformed_traces() if stored else item.traces
+        entries = [(t.name, t.points, None) for t in traces if t.closed]
         return float(item.z), entries, f"section {getattr(item, 'index', index)}"
     if isinstance(item, tuple | list) and len(item) == 2:
         z, structures = item
@@ -439,27 +542,36 @@ def _from_input(item, index: int) -> tuple[float, list, str]:
     raise TypeError(msg)
 
 
-def as_stack(sections) -> tuple[list[StackSection], list[str]]:
+def as_stack(sections, *, stored: bool = False) -> tuple[list[StackSection], list[str]]:
     """Check a stack and sort it by z.
 
     Returns the sections sorted by z and the warnings about what was worked
     around: sections out of z order (sorted), contours with fewer than 3
     points (dropped), self-intersecting contours (kept), sections left
-    without contours (kept, registered to nobody).
+    without contours (kept, registered to nobody). With ``stored``, series
+    sections (:class:`sectiontps.io.series.Section`) give their traces in
+    the series' aligned frame instead of their image frame.
 
     Raises
     ------
     ValueError
         An empty stack, a non-finite z, or two sections at the same z (named).
     """
+    ordered, notes, _ = _checked_stack(sections, stored)
+    return ordered, notes
+
+
+def _checked_stack(sections, stored: bool = False):
+    """:func:`as_stack` and, per sorted section, the flags its contours earned."""
     items = list(sections)
     if not items:
         msg = "the stack has no sections"
         raise ValueError(msg)
     notes: list[str] = []
-    parsed = []
+    parsed, earned = [], []
     for index, item in enumerate(items):
-        z, entries, name = _from_input(item, index)
+        z, entries, name = _from_input(item, index, stored)
+        flags: set[Flag] = set()
         try:
             z = float(z)
         except (TypeError, ValueError):
@@ -474,6 +586,7 @@ def as_stack(sections) -> tuple[list[StackSection], list[str]]:
             arr = np.asarray(pts, dtype=float)
             if arr.ndim == 2 and len(arr) < 3:
                 notes.append(f"{label} has {len(arr)} points (fewer than 3): dropped")
+                flags.add(Flag.DROPPED_CONTOUR)
                 continue
             arr = as_contour(arr, name=label)
             if ids is not None:
@@ -486,6 +599,7 @@ def as_stack(sections) -> tuple[list[StackSection], list[str]]:
                     raise ValueError(msg)
             crossings = self_intersections(arr)
             if crossings:
+                flags.add(Flag.SELF_INTERSECTING)
                 notes.append(
                     f"{label} intersects itself ({len(crossings)} crossing segment pairs, first "
                     f"{crossings[0]}): kept, but its area and matching may be wrong"
@@ -495,6 +609,7 @@ def as_stack(sections) -> tuple[list[StackSection], list[str]]:
         if not structures:
             notes.append(f"{name} has no contour: kept, not registered")
         parsed.append(StackSection(z, tuple(structures), tuple(ids_list), index, name))
+        earned.append(flags)
     zs = np.array([s.z for s in parsed])
     order = np.argsort(zs, kind="stable")
     dup = [
@@ -508,7 +623,7 @@ def as_stack(sections) -> tuple[list[StackSection], list[str]]:
         raise ValueError(msg)
     if (np.diff(zs) < 0).any():
         notes.insert(0, "sections were not in z order: sorted by z")
-    return [parsed[i] for i in order], notes
+    return [parsed[i] for i in order], notes, [earned[i] for i in order]
 
 
 def _landmark_map(fixed: StackSection, moving: StackSection) -> dict:
@@ -570,10 +685,11 @@ def register_pair(
     problem = "; ".join(corr.reasons) if corr.failed else None
     ambiguous = corr.ambiguity > options.get("max_ambiguity", DEFAULT_MAX_AMBIGUITY)
     poor = corr.residual > BEST_GUESS_RESIDUAL * options.get("max_residual", DEFAULT_MAX_RESIDUAL)
+    flags = _match_flags(corr, ambiguous)
     # an ambiguous or poor match has no best guess (a symmetric outline turned
     # 180 degrees, an outline that changed too much)
     if corr.mirrored or ambiguous or poor or len(corr.fixed) < 3:
-        return PairResult(corr, None, problem)
+        return PairResult(corr, None, problem, flags)
     centre = _matched_centre(fixed, corr)
     # outline without a counterpart (a joining limb) would only pull the fit
     keep = corr.inlier if corr.inlier.sum() >= 3 else np.ones(len(corr.fixed), dtype=bool)
@@ -584,8 +700,41 @@ def register_pair(
         else:
             reg = register(pts_f, pts_m, method=method, center=centre, **(register_options or {}))
     except RegistrationError as exc:
-        return PairResult(corr, None, str(exc))
-    return PairResult(corr, reg, problem)
+        return PairResult(corr, None, str(exc), flags)
+    if not SCALE_RANGE[0] <= reg.scale <= SCALE_RANGE[1]:
+        problem = "; ".join(
+            filter(None, [problem, f"the fit scales by {reg.scale:.3g}, outside {list(SCALE_RANGE)}"])
+        )
+        return PairResult(corr, reg, problem, (*flags, Flag.SCALE))
+    return PairResult(corr, reg, problem, flags, _kept_prior(corr, reg))
+
+
+def _match_flags(corr: Correspondence, ambiguous: bool) -> tuple[Flag, ...]:
+    """The flags a correspondence earns, decided from its fields."""
+    flags = []
+    if corr.mirrored:
+        flags.append(Flag.MIRRORED)
+    if ambiguous:
+        flags.append(Flag.AMBIGUOUS)
+    if corr.unmatched_fixed or corr.unmatched_moving:
+        flags.append(Flag.UNMATCHED)
+    if not getattr(corr, "rotation_determined", True):
+        flags.append(Flag.ROTATION_UNDETERMINED)
+    if not getattr(corr, "translation_determined", True):
+        flags.append(Flag.TRANSLATION_UNDETERMINED)
+    return tuple(flags)
+
+
+def _kept_prior(corr: Correspondence, reg: Registration) -> RigidTransform | None:
+    """The step with what the traces do not determine kept at no change (None: the fit's own)."""
+    turn = getattr(corr, "rotation_determined", True)
+    shift = getattr(corr, "translation_determined", True)
+    if turn and shift:
+        return None
+    rigid = reg.rigid
+    return RigidTransform(
+        rigid.angle_deg if turn else 0.0, rigid.translation if shift else np.zeros(2), rigid.center
+    )
 
 
 def _matched_centre(section: StackSection, corr: Correspondence) -> np.ndarray:
@@ -697,6 +846,7 @@ def register_stack(
     match_options: Mapping | None = None,
     compression=None,
     references=None,
+    alignment: str = "auto",
     **register_options,
 ) -> StackResult:
     """Register every section of a stack to its neighbour and compose towards a reference.
@@ -771,6 +921,24 @@ def register_stack(
         translation is exact at the reference's contour centroid (a
         compression about another point is the same as one about there plus
         a shift, which is then counted as mounting).
+    alignment : {"auto", "stored", "refine"}, default: "auto"
+        Where the alignment comes from. ``"auto"``: registered from the
+        traces as given (a series section's image frame). ``"stored"``: the
+        sections are taken as already aligned (a series section's traces in
+        the series' aligned frame, its stored alignment applied exactly;
+        other inputs as given): nothing is registered, every transform is
+        the identity, every section is flagged ``stored``. ``"refine"``: the
+        same frame, then corrected only where the traces determine it: each
+        section is matched onto its neighbour with turns limited to
+        ``REFINE_MAX_ROTATION`` degrees (unless ``match_options`` give
+        ``max_rotation``), and the corrections are the least-squares
+        solution of the pairwise steps with a prior of no change
+        (``REFINE_PRIOR_WEIGHT``), so errors of the pairs do not add up
+        along the stack and a section the traces do not place stays as
+        stored (``drift`` must be ``"none"``; no ``compression`` or
+        ``references``). ``transforms`` then map the aligned frame to the
+        corrected one: they are each section's change from the stored
+        alignment.
     **register_options
         Passed to :func:`sectiontps.register` (``linear``, ``smoothing``,
         ``anchor``, ``robust``) or :func:`sectiontps.register_procrustes`.
@@ -856,13 +1024,28 @@ def register_stack(
     """
     _check_choice("drift", drift, DRIFT_MODES)
     _check_choice("method", method, STACK_METHODS)
+    _check_choice("alignment", alignment, ALIGNMENTS)
+    compression = check_compression(compression)
+    if alignment != "auto":
+        given = [
+            name
+            for name, value in (("compression", compression), ("references", references))
+            if value is not None
+        ]
+        if drift != "none":
+            given.append(f"drift={drift!r}")
+        if given:
+            msg = (
+                f"alignment={alignment!r} keeps the stored alignment's shape of the stack: it "
+                f"takes no {' and no '.join(given)} (use alignment='auto')"
+            )
+            raise ValueError(msg)
     if executor is not None and not isinstance(executor, Executor):
         msg = f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}"
         raise TypeError(msg)
     if drift_sigma is not None and (not np.isfinite(drift_sigma) or drift_sigma <= 0):
         msg = f"drift_sigma must be a positive number, got {drift_sigma!r}"
         raise ValueError(msg)
-    compression = check_compression(compression)
     match_options = dict(check_match_options(match_options) or {})
     if references is not None and drift != "none":
         msg = (
@@ -870,7 +1053,7 @@ def register_stack(
             f"large-scale shape, so there is no drift to control"
         )
         raise ValueError(msg)
-    ordered, notes = as_stack(sections)
+    ordered, notes, earned = _checked_stack(sections, stored=alignment != "auto")
     targets = None
     if references is not None:
         targets, reference_notes = _reference_outlines(ordered, references)
@@ -884,6 +1067,12 @@ def register_stack(
         "register_options": register_options,
     }
     sigma = drift_sigma if drift_sigma is not None else _default_sigma(ordered)
+    if alignment == "stored":
+        return _stored_result(ordered, ref, notes, earned, kwargs)
+    if alignment == "refine":
+        if match_options.get("max_rotation") is None:
+            match_options["max_rotation"] = REFINE_MAX_ROTATION
+        drift = "anchored"
     directions: tuple[float, ...] = ()
     if compression is not None:
         # the first pass only says how each section is turned into the
@@ -899,6 +1088,18 @@ def register_stack(
     neighbours, steps, composed, transforms, shares, unplaced = _align(
         ordered, targets, ref, drift, sigma, notes, kwargs, executor, progress
     )
+    extra = {i: {Flag.REFERENCE_FAILED} for i in unplaced}
+    anchored = drift == "anchored" or (targets is None and _came_aligned(ordered, neighbours, steps))
+    for i, trend in _jumps(ordered, steps, transforms, anchored):
+        extra.setdefault(i, set()).add(Flag.JUMP)
+        message = (
+            f"{ordered[i].name}: it is turned by {transforms[i].angle_deg:.1f} degrees, its "
+            f"neighbours by {trend:.1f} (median of two a side): more than {JUMP_DEG:g} apart, flagged"
+        )
+        notes.append(message)
+        warnings.warn(message, StackWarning, stacklevel=2)
+    if drift == "anchored":
+        drift = "none"
     for i, error in unplaced.items():
         instead = (
             f"registered onto its neighbour {ordered[neighbours[i]].name} instead"
@@ -908,7 +1109,7 @@ def register_stack(
         message = f"{ordered[i].name}: registration onto its reference outline failed ({error}); {instead}"
         notes.append(message)
         warnings.warn(message, StackWarning, stacklevel=2)
-    flags = _flags(ordered, steps, ref, notes)
+    flags = _flags(ordered, steps, ref, earned, extra)
     for i, step in enumerate(steps):
         if step is not None and not step.ok and neighbours[i] >= 0:
             fate = (
@@ -937,11 +1138,14 @@ def register_stack(
             "drift_sigma": drift_sigma,
             "compression": compression,
             "references": targets is not None,
+            "alignment": alignment,
+            "anchored": anchored,
             **kwargs,
         },
         compression=compression,
         cutting_directions=directions,
         drift_shares=shares,
+        frame="references" if targets is not None else ("input" if anchored else "reference"),
     )
 
 
@@ -955,13 +1159,140 @@ def _align(ordered, targets, ref, drift, sigma, notes, kwargs, executor, progres
         return _align_to_references(ordered, targets, ref, kwargs, executor, progress)
     roots = {ref: RigidTransform()}
     neighbours, steps = _register_chain(ordered, roots, kwargs, executor, progress)
+    if drift != "anchored" and _came_aligned(ordered, neighbours, steps):
+        notes.append(
+            f"the sections came in aligned (half of the confident pairs turn by less than "
+            f"{ALIGNED_TURN_DEG:g} degrees and shift by less than {100 * ALIGNED_SHIFT:g} % of their "
+            f"size): corrected against that, as with alignment='refine', instead of chained"
+        )
+        warnings.warn(notes[-1], StackWarning, stacklevel=3)
+        drift = "anchored"
+    if drift == "anchored":
+        anchored = _anchored(ordered, neighbours, steps, ref)
+        return neighbours, steps, anchored, anchored, (), {}
     composed = _compose(ordered, neighbours, steps, roots)
     if drift != "trend":
         return neighbours, steps, composed, composed, (), {}
-    flags = _flags(ordered, steps, ref, notes)
-    trusted = np.array([not ({"failed", "empty"} & set(f)) for f in flags], dtype=float)
+    trusted = np.array(
+        [bool(s.structures) and (step is None or step.ok) for s, step in zip(ordered, steps, strict=True)],
+        dtype=float,
+    )
     transforms, shares = _remove_trend(ordered, composed, ref, sigma, trusted)
     return neighbours, steps, composed, transforms, shares, {}
+
+
+def _stored_result(ordered, ref, notes, earned, kwargs) -> StackResult:
+    """The stack as stored: every transform the identity, nothing registered."""
+    n = len(ordered)
+    identity = tuple(_about(RigidTransform(), _section_centre(s)) for s in ordered)
+    extra = {i: {Flag.STORED} for i in range(n)}
+    return StackResult(
+        sections=tuple(ordered),
+        reference=ref,
+        drift="none",
+        steps=(None,) * n,
+        neighbours=(-1,) * n,
+        composed=identity,
+        transforms=identity,
+        flags=tuple(_flags(ordered, [None] * n, ref, earned, extra)),
+        warnings=tuple(notes),
+        options={"alignment": "stored", **kwargs},
+        frame="input",
+    )
+
+
+def _anchored(ordered, neighbours, steps, ref) -> list[RigidTransform]:
+    """Corrections that fit the pairwise steps and a prior of no change, by least squares.
+
+    With ``p_k = (phi_k, d_k)`` the turn and shift of section ``k``'s
+    correction about the stack's centre ``c``, a step ``T_k`` onto neighbour
+    ``n(k)`` says ``p_k - p_{n(k)} = (phi, e)`` of ``T_k^{-1}`` about ``c``
+    (to first order in the small turns); each equation of a trusted step
+    has weight 1 (its turn 0 where the traces do not determine it), and
+    ``REFINE_PRIOR_WEIGHT * |p_k|^2`` pulls every section towards its stored
+    place. Solved as one sparse system for all sections.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.linalg import spsolve
+
+    filled = [s for s in ordered if s.structures]
+    centre = np.mean([_section_centre(s) for s in filled], axis=0) if filled else np.zeros(2)
+    n = len(ordered)
+    rows, cols, vals, rhs, weights = [], [], [], [], []
+    for k, step in enumerate(steps):
+        nb = neighbours[k]
+        if step is None or nb < 0 or not step.ok:
+            continue
+        relative = RigidTransform.from_matrix(step.transform.inverse().matrix, center=centre)
+        measured = [np.radians(relative.angle_deg), *relative.translation]
+        turn_known = Flag.ROTATION_UNDETERMINED not in step.flags
+        shift_known = Flag.TRANSLATION_UNDETERMINED not in step.flags
+        for column, (value, known) in enumerate(zip(measured, (turn_known, shift_known, shift_known))):
+            if not known:
+                continue
+            row = len(rhs)
+            rows += [row, row]
+            cols += [3 * k + column, 3 * nb + column]
+            vals += [1.0, -1.0]
+            rhs.append(value)
+            weights.append(1.0)
+    for k in range(n):
+        for column in range(3):
+            row = len(rhs)
+            rows.append(row)
+            cols.append(3 * k + column)
+            vals.append(1.0)
+            rhs.append(0.0)
+            weights.append(REFINE_PRIOR_WEIGHT)
+    design = coo_matrix((vals, (rows, cols)), shape=(len(rhs), 3 * n)).tocsr()
+    w = np.asarray(weights)
+    normal = (design.T @ design.multiply(w[:, None])).tocsc()
+    solution = np.atleast_1d(spsolve(normal, design.T @ (w * np.asarray(rhs)))).reshape(n, 3)
+    return [
+        _about(RigidTransform(float(np.degrees(p[0])), p[1:], centre), _section_centre(s))
+        for p, s in zip(solution, ordered, strict=True)
+    ]
+
+
+def _came_aligned(ordered, neighbours, steps) -> bool:
+    """True when the median confident pair turns by under ``ALIGNED_TURN_DEG`` and shifts by
+    under ``ALIGNED_SHIFT`` of its section's RMS radius (at least ``LEARN_PAIRS`` pairs)."""
+    turns, shifts = [], []
+    for i, step in enumerate(steps):
+        if step is None or not step.ok or Flag.ROTATION_UNDETERMINED in step.flags:
+            continue
+        points = np.vstack([p for _, p in ordered[neighbours[i]].structures])
+        radius = float(np.sqrt(((points - points.mean(axis=0)) ** 2).sum(axis=1).mean()))
+        turns.append(abs(step.transform.angle_deg))
+        shifts.append(float(np.linalg.norm(step.transform.translation)) / max(radius, 1e-300))
+    if len(turns) < LEARN_PAIRS:
+        return False
+    return bool(np.median(turns) < ALIGNED_TURN_DEG and np.median(shifts) < ALIGNED_SHIFT)
+
+
+def _jumps(ordered, steps, transforms, anchored: bool) -> list[tuple[int, float]]:
+    """Sections whose turn stands more than ``JUMP_DEG`` from their neighbours' (median of 2 a side).
+
+    Neighbours' turns should agree where the stack is corrected from a stored
+    alignment (``anchored``) or where its confident pairs all turn by less
+    than ``JUMP_DEG`` (90 % of them): sections mounted alike. Elsewhere each
+    section is turned by its own mounting and nothing is checked. Returns
+    ``(position, the neighbours' median turn)`` pairs.
+    """
+    turns = [abs(s.transform.angle_deg) for s in steps if s is not None and s.ok]
+    if not anchored and (len(turns) < LEARN_PAIRS or np.percentile(turns, 90) >= JUMP_DEG):
+        return []
+    filled = [i for i, s in enumerate(ordered) if s.structures]
+    angles = {i: transforms[i].angle_deg for i in filled}
+    out = []
+    for k, i in enumerate(filled):
+        around = filled[max(0, k - 2) : k] + filled[k + 1 : k + 3]
+        if not around:
+            continue
+        trend = float(np.median([angles[j] for j in around]))
+        if abs(_wrapped(angles[i] - trend)) > JUMP_DEG:
+            out.append((i, trend))
+    return out
 
 
 def _share(progress, start: float, stop: float):
@@ -1005,6 +1336,7 @@ def _register_chain(ordered, roots, kwargs, executor, progress, steps=None):
             steps[i] = result
             done += 1
             report(min(1.0, done / max(total, 1)))
+        _rematch(ordered, neighbours, steps, list(pairs), kwargs, executor)
         for i, first in tried.items():  # failed the other way too: the first try stands
             if not steps[i].ok:
                 neighbours[i], steps[i] = first
@@ -1049,6 +1381,52 @@ def _register_chain(ordered, roots, kwargs, executor, progress, steps=None):
         total += len(todo)
     report(1.0)
     return neighbours, steps
+
+
+def _rematch(ordered, neighbours, steps, batch, kwargs, executor) -> None:
+    """Match again, within the turns the stack's confident pairs show, the pairs far outside them.
+
+    Without a prior from the user every turn is as likely as any other, but
+    a stack's sections are mounted alike: once ``LEARN_PAIRS`` pairs are
+    confident (passed, their turn determined), a pair of ``batch`` that
+    failed, or that turns by more than ``LEARN_FACTOR`` times the 90th
+    percentile of their turns (and ``JUMP_DEG`` beyond it), is matched again
+    with ``max_rotation`` at that limit. An answer found within it replaces
+    the first (flagged ``rematched``); a confident answer outside it that is
+    not confirmed within it is flagged failed, so it is not composed further.
+    """
+    confident = [
+        abs(s.transform.angle_deg)
+        for s in steps
+        if s is not None and s.ok and Flag.ROTATION_UNDETERMINED not in s.flags
+    ]
+    if len(confident) < LEARN_PAIRS:
+        return
+    spread = float(np.percentile(confident, 90))
+    limit = min(max(LEARN_FACTOR * spread, spread + JUMP_DEG), 180.0)
+    user = kwargs["match_options"].get("max_rotation")
+    if user is not None and limit >= user:  # the user's own limit is as tight already
+        return
+    far = [
+        i
+        for i in batch
+        if steps[i] is not None and (not steps[i].ok or abs(steps[i].transform.angle_deg) > limit)
+    ]
+    if not far:
+        return
+    within = {**kwargs, "match_options": {**kwargs["match_options"], "max_rotation": limit}}
+    again = {i: (ordered[neighbours[i]], ordered[i]) for i in far}
+    for i, result in _run_pairs(again, within, executor):
+        first = steps[i]
+        if result.ok:
+            steps[i] = replace(result, flags=(*result.flags, Flag.REMATCHED))
+        elif first.ok:
+            problem = (
+                f"it turns by {first.transform.angle_deg:.1f} degrees, far beyond the "
+                f"{spread:.1f} degrees that 90 % of the stack's confident pairs keep within, "
+                f"and matched within {limit:.1f} degrees it fails ({result.error})"
+            )
+            steps[i] = replace(first, error=problem, flags=(*first.flags, Flag.REMATCHED))
 
 
 def _run_pairs(pairs: Mapping, kwargs, executor):
@@ -1127,7 +1505,7 @@ def _align_to_references(ordered, targets, ref, kwargs, executor, progress):
         steps[i] = result
         report(done / len(pairs))
     roots = {
-        i: _about(steps[i].registration.rigid.inverse(), _section_centre(ordered[i]))
+        i: _about(steps[i].transform.inverse(), _section_centre(ordered[i]))
         for i in pairs
         if steps[i].ok
     }
@@ -1154,9 +1532,7 @@ def _compose(ordered, neighbours, steps, roots) -> list[RigidTransform]:
         nb = neighbours[i]
         if nb < 0:  # no contour: take the nearest composed section's transform
             continue
-        reg = steps[i].registration
-        relative = reg.rigid.inverse() if reg is not None else RigidTransform()
-        out[i] = _about(out[nb] @ relative, _section_centre(ordered[i]))
+        out[i] = _about(out[nb] @ steps[i].transform.inverse(), _section_centre(ordered[i]))
     for i in range(len(ordered)):
         if out[i] is None:
             out[i] = _nearest_transform(out, i)
@@ -1254,30 +1630,19 @@ def _local_quadratic(z, values, sigma, trusted) -> tuple[np.ndarray, tuple[float
     return out, (rest, squares - float(total @ total) / count)
 
 
-def _flags(ordered, steps, ref, notes) -> list[tuple[str, ...]]:
+def _flags(ordered, steps, ref, earned, extra) -> list[tuple[str, ...]]:
+    """Per section, its flags in one order: those its contours, its pair and the stack earned."""
     out = []
     for i, section in enumerate(ordered):
-        f = []
+        found = set(earned[i]) | set(extra.get(i, ()))
         if i == ref:
-            f.append("reference")
+            found.add(Flag.REFERENCE)
         if not section.structures:
-            f.append("empty")
+            found.add(Flag.NO_CONTOUR)
         step = steps[i]
         if step is not None:
-            corr = step.correspondence
+            found |= set(step.flags)
             if not step.ok:
-                f.append("failed")
-            if corr is not None and corr.mirrored:
-                f.append("mirrored")
-            if corr is not None and any(r.startswith("ambiguous") for r in corr.reasons):
-                f.append("ambiguous")
-            if corr is not None and (corr.unmatched_fixed or corr.unmatched_moving):
-                f.append("unmatched")
-        if any(n.startswith(section.name + ",") and "intersects itself" in n for n in notes):
-            f.append("self-intersecting")
-        if any(n.startswith(section.name + ",") and "dropped" in n for n in notes):
-            f.append("dropped-contour")
-        if any(n.startswith(section.name + ": registration onto its reference outline") for n in notes):
-            f.append("reference-failed")
-        out.append(tuple(f))
+                found.add(Flag.FAILED)
+        out.append(tuple(f.value for f in Flag if f in found))
     return out

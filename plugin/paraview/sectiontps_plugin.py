@@ -761,6 +761,15 @@ class StackRegistration(_InParaView, _stack.StackRegistration):
     def SetSamples(self, value):
         self._delegate("Samples", super().SetSamples, value)
 
+    @_enum("Alignment", _stack.ALIGNMENTS, _STACK.GetAlignment(),
+           "Where the alignment comes from: 'auto' registers the sections from their traces; "
+           "'stored' keeps a series' own alignment (StoredPoints / StoredTransform, as the "
+           "series readers write them), nothing registered; 'refine' corrects it only where the "
+           "traces determine it.")
+    def SetAlignment(self, value):
+        self._delegate("Alignment", super().SetAlignment,
+                       _pick(_stack.ALIGNMENTS, value, none_first=False))
+
     @smproperty.doublevector(name="MaxRotation", default_values=_STACK.GetMaxRotation())
     @smdomain.doublerange(min=0.0, max=180.0)
     @_doc("The largest turn, in degrees, of a section against its neighbour that the mounting "

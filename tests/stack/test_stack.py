@@ -174,7 +174,7 @@ def test_a_section_without_contours_is_kept_and_bridged():
     stack[5] = (stack[5][0], {})
     with pytest.warns(StackWarning, match="section 5 has no contour: kept, not registered"):
         result = register_stack(stack, method="procrustes")
-    assert "empty" in result.flags[5]
+    assert "no-contour" in result.flags[5]
     assert result.neighbours[6] == 4  # section 6 registered across the gap
     rot, _ = errors_without(result, truth, 5)
     assert np.median(rot) < 0.2

@@ -184,7 +184,7 @@ def test_an_empty_section_is_kept_and_reported(expect_vtk_warning):
     algorithm.SetInputDataObject(0, blocks)
     with expect_vtk_warning("section 1 (Block-01) has no contour: kept, not registered"):
         assert algorithm.Update()
-    assert "empty" in algorithm.result.flags[1]
+    assert "no-contour" in algorithm.result.flags[1]
 
 
 @pytest.mark.parametrize(
