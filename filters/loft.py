@@ -233,9 +233,7 @@ class LoftSections(SectionAlgorithm):
         surfaces, rows = [], []
         for sid, name in enumerate(names):
             stages = (sid / len(names), (sid + 1) / len(names))
-            contours = [
-                [c for c, n in zip(s.contours, s.names, strict=True) if n == name] for s in sections
-            ]
+            contours = [[c for c, n in zip(s.contours, s.names, strict=True) if n == name] for s in sections]
             z = np.array([s.z for s in sections])
             surface, structure_notes, grid = self._loft(contours, z, stages)
             notes.extend(f"{name}: {note}" if per_structure else note for note in structure_notes)
@@ -274,18 +272,14 @@ class LoftSections(SectionAlgorithm):
             sections.append(_Section(index, label, z, loops, _names(names, cells)))
         if empty:
             notes.append(
-                f"sections {format_ids(empty)} have no contour; they are kept in the stack "
-                "and lofted across"
+                f"sections {format_ids(empty)} have no contour; they are kept in the stack and lofted across"
             )
         if not sections:
             msg = f"none of the {len(leaves)} sections has a contour; there is nothing to loft"
             raise FilterError(msg)
         if len(sections) == 1:
             only = sections[0]
-            msg = (
-                f"only section {only.index} ({only.label}) has contours; lofting needs two "
-                "sections or more"
-            )
+            msg = f"only section {only.index} ({only.label}) has contours; lofting needs two sections or more"
             raise FilterError(msg)
         return _in_z_order(sections, notes)
 
@@ -380,8 +374,6 @@ class _Section:
     names: list  # structure of each contour
 
 
-
-
 def _contours(data: vtkPolyData, points: np.ndarray, what: str):
     """Closed contours ``(m, 2)`` of polyline and polygon cells, with their cell ids."""
     if data.GetNumberOfStrips():
@@ -427,9 +419,7 @@ def _polydata(points, triangles) -> vtkPolyData:
     offsets = np.arange(0, 3 * len(triangles) + 1, 3, dtype=np.int64)
     cells.SetData(
         numpy_support.numpy_to_vtk(offsets, deep=True),
-        numpy_support.numpy_to_vtk(
-            np.ascontiguousarray(triangles.ravel(), dtype=np.int64), deep=True
-        ),
+        numpy_support.numpy_to_vtk(np.ascontiguousarray(triangles.ravel(), dtype=np.int64), deep=True),
     )
     poly.SetPolys(cells)
     return poly
@@ -657,15 +647,10 @@ def loft_sections(
             blocks.append(section)
         stack = blocks
     if not isinstance(stack, vtkDataObjectTree):
-        msg = (
-            f"stack must be a MultiBlock of sections or a list of PolyData, "
-            f"got {type(stack).__name__}"
-        )
+        msg = f"stack must be a MultiBlock of sections or a list of PolyData, got {type(stack).__name__}"
         raise TypeError(msg)
     algorithm = LoftSections()
-    algorithm.SetInputArrayToProcess(
-        0, 0, 0, vtkDataObject.FIELD_ASSOCIATION_CELLS, structure_array
-    )
+    algorithm.SetInputArrayToProcess(0, 0, 0, vtkDataObject.FIELD_ASSOCIATION_CELLS, structure_array)
     for setter, value in (
         ("Method", method),
         ("PerStructure", per_structure),

@@ -169,9 +169,7 @@ def _even_odd_area(contours) -> float:
     # Nesting depth of each contour decides whether it adds or cuts a hole.
     total = 0.0
     for j, contour in enumerate(contours):
-        inside = sum(
-            _point_in_polygon(contour[0], other) for k, other in enumerate(contours) if k != j
-        )
+        inside = sum(_point_in_polygon(contour[0], other) for k, other in enumerate(contours) if k != j)
         total += (-1) ** inside * signed_area(contour)
     return total
 
@@ -1132,9 +1130,7 @@ def _z_steps(loss, least, planes_z, shape, max_values, notes) -> int:
 
 
 def _absent(fields, i) -> np.ndarray:
-    neighbours = [
-        fields[k] for k in (i - 1, i + 1) if 0 <= k < len(fields) and fields[k] is not None
-    ]
+    neighbours = [fields[k] for k in (i - 1, i + 1) if 0 <= k < len(fields) and fields[k] is not None]
     if not neighbours:
         # Far from any contour: any positive value; the band's reach will do.
         shape = next(f.shape for f in fields if f is not None)

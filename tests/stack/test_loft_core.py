@@ -99,9 +99,7 @@ def test_ear_clipping_tiles_any_star_shaped_polygon(radii):
 
 
 def test_ear_clipping_a_comb_with_deep_notches():
-    top = [
-        [x, y] for k in range(4, 0, -1) for x, y in ((2 * k + 1, 5), (2 * k + 0.5, 1), (2 * k, 5))
-    ]
+    top = [[x, y] for k in range(4, 0, -1) for x, y in ((2 * k + 1, 5), (2 * k + 0.5, 1), (2 * k, 5))]
     comb = np.array([[0, 0], [11, 0], [11, 5], *top, [0, 5]], dtype=float)
     triangles = ear_clip(comb)
     assert sum(signed_area(comb[t]) for t in triangles) == pytest.approx(signed_area(comb))
@@ -148,9 +146,7 @@ def test_ruled_cylinder_from_loops_starting_120_degrees_apart_does_not_twist():
 def test_ruled_ellipsoid_volume_within_one_percent():
     a, b, c = 20.0, 12.0, 15.0
     z = np.linspace(-0.95 * c, 0.95 * c, 25)
-    sections = [
-        [ellipse(a * np.sqrt(1 - (h / c) ** 2), b * np.sqrt(1 - (h / c) ** 2), 120)] for h in z
-    ]
+    sections = [[ellipse(a * np.sqrt(1 - (h / c) ** 2), b * np.sqrt(1 - (h / c) ** 2), 120)] for h in z]
     mesh = loft_ruled(sections, z).mesh
     # The ruled surface stops on the end sections: compare with the ellipsoid
     # between them.
@@ -215,9 +211,7 @@ def test_signed_distance_of_a_disk_is_exact_near_its_outline():
 
 
 def test_a_contour_inside_another_is_a_hole():
-    field = section_signed_distance(
-        [circle(10.0, 200), circle(4.0, 120)], (-12, -12), 0.5, (49, 49)
-    )
+    field = section_signed_distance([circle(10.0, 200), circle(4.0, 120)], (-12, -12), 0.5, (49, 49))
     assert field[24, 24] > 0, "the centre is in the hole"
     assert field[24, 24 + 14] < 0, "the ring between the outlines is inside"
 

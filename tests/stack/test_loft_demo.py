@@ -21,10 +21,6 @@ DATA = Path(__file__).resolve().parents[2] / "data"
 pytestmark = pytest.mark.slow
 
 
-
-
-
-
 def with_points(stack, array):
     out = pv.MultiBlock()
     for i in range(stack.n_blocks):
@@ -96,9 +92,7 @@ def test_render_of_the_lofted_demo_shows_the_organs(lofted, tmp_path):
     plotter = pv.Plotter(off_screen=True, window_size=(800, 600))
     for name, color in colors.items():
         surface, _ = structure(lofted, name)
-        plotter.add_mesh(
-            surface, color=color, opacity=0.25 if name == "body" else 1.0, smooth_shading=True
-        )
+        plotter.add_mesh(surface, color=color, opacity=0.25 if name == "body" else 1.0, smooth_shading=True)
     plotter.camera_position = "xy"
     plotter.camera.elevation = -35
     plotter.camera.azimuth = -20

@@ -13,8 +13,6 @@ import pytest
 
 pv = pytest.importorskip("pyvista")
 
-from sectiontps.filters.base import FilterError  # noqa: E402
-from sectiontps.filters.loft import LoftSections, LoftSectionsWarning, loft_sections  # noqa: E402
 from vtkmodules.util import numpy_support  # noqa: E402
 from vtkmodules.vtkCommonDataModel import (  # noqa: E402
     vtkDataObject,
@@ -28,6 +26,8 @@ from vtkmodules.vtkFiltersCore import (  # noqa: E402
 )
 from vtkmodules.vtkFiltersModeling import vtkRuledSurfaceFilter  # noqa: E402
 
+from sectiontps.filters.base import FilterError  # noqa: E402
+from sectiontps.filters.loft import LoftSections, LoftSectionsWarning, loft_sections  # noqa: E402
 from sectiontps.loft import TriangleMesh  # noqa: E402
 
 
