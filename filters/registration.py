@@ -527,7 +527,7 @@ def _pairs_from_contours(fixed, moving, fixed_points, moving_points, name: str) 
             msg = (f"neither section has the landmark point array {name!r}, and the {what} "
                    "section has no contour (polyline or polygon cells) to find landmark pairs "
                    "from; add landmark ids, choose their array with SetInputArrayToProcess, or "
-                   "turn PairByOrder on to pair the points by their order")
+                   "pair the points by their order (PairByOrder on, --pair-by-order)")
             raise FilterError(msg)
         sections.append(loops)
     corr = match_sections(sections[0], sections[1])

@@ -655,6 +655,15 @@ def _alignment(args, stack: Path) -> tuple[str, str | None]:
     from .stack import ALIGNMENTS
 
     series = args.stack is not None and is_series(stack)
+    if series:
+        home = (stack if stack.is_dir() else stack.parent).resolve()
+        target = args.output.resolve()
+        if target == home or home in target.parents:
+            msg = (
+                f"the output folder {args.output} is inside the series' folder {home}: "
+                "choose one outside it (the series' own files are never written)"
+            )
+            raise UsageError(msg)
     chosen = args.alignment if args.alignment is not None else ("stored" if series else "auto")
     name = None
     if chosen not in ALIGNMENTS:

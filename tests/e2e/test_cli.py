@@ -137,7 +137,7 @@ def test_register_slicer_landmark_lists_matched_by_label(tmp_path):
         (["reconstruct", "--jobs", "0"], 2, "--jobs"),
         (["reconstruct", "--max-rotation", "270"], 2, "--max-rotation must be in (0, 180]"),
         (["reconstruct", "--references", "nowhere.vtm"], 2, "references nowhere.vtm do not exist"),
-        (["reconstruct", "--references", SAMPLE_FIXED, "--drift", "trend"], 2,
+        (["reconstruct", "--references", Path(SAMPLE_FIXED).parent / "demo_stack.vtm", "--drift", "trend"], 2,
          "--references needs --drift none"),
     ],
 )
