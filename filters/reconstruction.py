@@ -184,7 +184,9 @@ def run_reconstruction(
 
     Writes ``aligned.vtm`` (+ its folder), ``surface.vtp``, ``surface.stl``,
     ``sections.csv`` with its sidecar ``sections.columns.json`` (every
-    column's unit and meaning), ``summary.json`` and, with ``pictures``,
+    column's unit and meaning), ``summary.json``, for a series aligned
+    ``auto`` or ``refine`` a copy of it with the result (:func:`write_back`)
+    and, with ``pictures``,
     ``stack.png`` (before and after alignment), ``surface.png`` and
     ``parameters.png``. With ``demo_truth`` the recovered misalignment is
     compared with the ground truth stored in the bundled demo. ``compression``
@@ -237,6 +239,9 @@ def run_reconstruction(
     summary["compression"] = list(compression) if compression is not None else None
     summary["references"] = str(references) if references is not None else None
     summary["alignment"] = alignment if alignment_name is None else f"stored ({alignment_name})"
+    summary["written_back"] = None
+    if alignment != "stored" and is_series(stack_path):
+        summary["written_back"] = str(write_back(stack_path, aligned, out).relative_to(out))
     if demo_truth:
         summary["ground_truth"] = truth_errors(aligned)
         summary["ground_truth"]["volume_ratio"] = demo_volume_ratios(summary["structures"])
@@ -246,6 +251,37 @@ def run_reconstruction(
         render_surface(surface, out / "surface.png")
         plot_parameters(rows, out / "parameters.png")
     return format_summary(summary)
+
+
+#: The name of the alignment that ``sectiontps reconstruct`` adds to a copy of a PyReconstruct series.
+WRITE_BACK_ALIGNMENT = "sectiontps"
+
+
+def write_back(series_path, aligned, out_dir) -> Path:
+    """Write a copy of the series with the alignment found, in ``out_dir``; return its path.
+
+    PyReconstruct: ``out_dir / NAME.jser``, the series with a new named
+    alignment ``sectiontps`` in every section (its stored alignments
+    untouched). RECONSTRUCT: ``out_dir / series / NAME.ser`` and its
+    section files, with the new transforms. Each section's transform is its
+    ``AlignedMatrix`` (image frame -> aligned frame). The user's files are
+    never written (:func:`sectiontps.io.write_pyreconstruct`,
+    :func:`sectiontps.io.write_reconstruct_series`).
+    """
+    from sectiontps.io import write_pyreconstruct, write_reconstruct_series
+
+    transforms = {}
+    for k in range(aligned.n_blocks):
+        block = aligned[k]
+        fd = block.field_data
+        m = np.asarray(fd["AlignedMatrix"], dtype=float).reshape(4, 4)
+        index = int(np.asarray(fd["SectionIndex"])[0])
+        transforms[index] = np.array([[m[0, 0], m[0, 1], m[0, 3]], [m[1, 0], m[1, 1], m[1, 3]], [0, 0, 1.0]])
+    source = Path(series_path)
+    out = Path(out_dir)
+    if source.suffix.lower() == ".jser":
+        return write_pyreconstruct(source, out / source.name, transforms, name=WRITE_BACK_ALIGNMENT)
+    return write_reconstruct_series(source, out / "series", transforms)
 
 
 def _table_rows(table) -> list[dict]:

@@ -674,6 +674,15 @@ def _alignment(args, stack: Path) -> tuple[str, str | None]:
             )
             raise UsageError(msg)
         chosen, name = "stored", chosen
+        from .filters.reconstruction import read_series
+
+        try:
+            known = read_series(stack).alignment_names()
+        except ValueError:
+            known = None  # an unreadable series is the run's failure, reported there
+        if known is not None and name not in known and name != "no-alignment":
+            msg = f"{stack} has no alignment {name!r}; it has {', '.join(map(repr, known)) or 'none'}"
+            raise UsageError(msg)
     if chosen != "auto" and not series:
         msg = (
             f"--alignment {chosen} needs a series with stored alignments (a RECONSTRUCT .ser or a "

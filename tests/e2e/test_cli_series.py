@@ -1,0 +1,109 @@
+"""`sectiontps reconstruct SERIES`: the stored alignment by default, auto and refine written back."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pv = pytest.importorskip("pyvista")
+
+from sectiontps.io import read_pyreconstruct, read_reconstruct_series  # noqa: E402
+
+DATASETS = Path(__file__).resolve().parents[3] / "shared" / "datasets"
+SHAPES = DATASETS / "pyreconstruct" / "shapes1.jser"
+MYSTERY = DATASETS / "mystery-object" / "mystery2.ser"
+needs_data = pytest.mark.skipif(not SHAPES.exists(), reason=f"the shared datasets are not here ({DATASETS})")
+
+
+def run(*args, cwd=None) -> subprocess.CompletedProcess:
+    return subprocess.run(["sectiontps", "reconstruct", *map(str, args), "--quiet", "--no-png"],
+                          capture_output=True, text=True, check=False, cwd=cwd)
+
+
+def _matrices(aligned_path: Path) -> dict[int, np.ndarray]:
+    aligned = pv.read(aligned_path)
+    out = {}
+    for k in range(aligned.n_blocks):
+        fd = aligned[k].field_data
+        m = np.asarray(fd["AlignedMatrix"]).reshape(4, 4)
+        out[int(fd["SectionIndex"][0])] = np.array([[m[0, 0], m[0, 1], m[0, 3]], [m[1, 0], m[1, 1], m[1, 3]],
+                                                     [0, 0, 1.0]])
+    return out
+
+
+@needs_data
+def test_a_series_is_lofted_as_its_authors_aligned_it_by_default(tmp_path):
+    done = run(SHAPES, "-o", tmp_path / "out")
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["alignment"] == "stored" and summary["written_back"] is None
+    series = read_pyreconstruct(SHAPES)
+    for index, matrix in _matrices(tmp_path / "out" / "aligned.vtm").items():
+        np.testing.assert_allclose(matrix, series.section(index).transform, atol=1e-12)
+
+
+@needs_data
+def test_refine_writes_the_series_back_with_a_new_alignment_and_leaves_the_stored_ones(tmp_path):
+    done = run(SHAPES, "-o", tmp_path / "out", "--alignment", "refine")
+    assert done.returncode == 0, done.stderr
+    copy = tmp_path / "out" / SHAPES.name
+    written = read_pyreconstruct(copy, alignment="sectiontps")
+    original = read_pyreconstruct(SHAPES)
+    assert written.alignment_names() == sorted({*original.alignment_names(), "sectiontps"})
+    for index, matrix in _matrices(tmp_path / "out" / "aligned.vtm").items():
+        np.testing.assert_allclose(written.section(index).transform, matrix, atol=1e-9)
+        np.testing.assert_allclose(read_pyreconstruct(copy).section(index).transform,
+                                   original.section(index).transform, atol=0)
+
+
+@needs_data
+@pytest.mark.skipif(not MYSTERY.exists(), reason=f"{MYSTERY} is not here")
+def test_auto_writes_a_reconstruct_copy_that_reads_back_equal(tmp_path):
+    series_dir = tmp_path / "series"
+    shutil.copytree(MYSTERY.parent, series_dir)
+    done = run(series_dir / MYSTERY.name, "-o", tmp_path / "out", "--alignment", "auto")
+    assert done.returncode == 0, done.stderr
+    with pytest.warns(UserWarning):  # the series has one trace of 2 points, dropped with a word
+        copy = read_reconstruct_series(tmp_path / "out" / "series" / MYSTERY.name)
+    matrices = _matrices(tmp_path / "out" / "aligned.vtm")
+    for section in copy.sections:
+        np.testing.assert_allclose(section.transform, matrices[section.index], atol=1e-9)
+
+
+@needs_data
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--alignment", "stord"], "has no alignment 'stord'; it has 'default'"),
+        (["--alignment", "refine", "--drift", "trend"], "takes no --drift trend"),
+    ],
+)
+def test_wrong_alignment_options_on_a_series_are_usage_errors(tmp_path, extra, message):
+    done = run(SHAPES, "-o", tmp_path / "out", *extra)
+    assert done.returncode == 2, done.stderr
+    assert message in done.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_refine_on_a_stack_without_stored_alignments_is_a_usage_error(tmp_path):
+    from sectiontps.data import DEMO_STACK
+
+    done = run(DEMO_STACK, "-o", tmp_path / "out", "--alignment", "refine")
+    assert done.returncode == 2
+    assert "needs a series with stored alignments" in done.stderr
+
+
+@needs_data
+def test_an_output_folder_inside_the_series_folder_is_refused(tmp_path):
+    series_dir = tmp_path / "series"
+    shutil.copytree(SHAPES.parent, series_dir)
+    before = sorted(p.name for p in series_dir.iterdir())
+    done = run(series_dir / SHAPES.name, "-o", series_dir / "out", "--alignment", "auto")
+    assert done.returncode == 2
+    assert "inside the series' folder" in done.stderr
+    assert sorted(p.name for p in series_dir.iterdir()) == before
