@@ -295,9 +295,9 @@ def _fit_affine(source: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.vstack([coef.T, [0.0, 0.0, 1.0]])
 
 
-def _read_section(path: Path, index: int) -> tuple[Section, list[str]]:
+def _read_section(path: Path, index: int, data: bytes | None = None) -> tuple[Section, list[str]]:
     """One section; ``z`` is filled in by the caller. Returns skipped-trace notes."""
-    root = _parse_xml(path)
+    root = _parse_xml(path, data)
     if root.tag != "Section":
         msg = f"{_where(path, root)} is not a RECONSTRUCT section (root must be <Section>)"
         raise ValueError(msg)

@@ -34,9 +34,8 @@ series stores one alignment (its image transforms), which is
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
-from types import MappingProxyType
 
 import numpy as np
 
@@ -200,6 +199,40 @@ class PolynomialTransform:
         raise ValueError(msg)
 
 
+class _ReadOnlyMapping(Mapping):
+    """A read-only mapping that pickles (``types.MappingProxyType`` does not)."""
+
+    __slots__ = ("_data",)
+
+    def __init__(self, data):
+        frozen = {}
+        for key, value in dict(data).items():
+            if isinstance(value, np.ndarray) and value.flags.writeable:
+                value = value.copy()
+                value.flags.writeable = False
+            frozen[key] = value
+        object.__setattr__(self, "_data", frozen)
+
+    def __setattr__(self, name, value):
+        msg = "alignments are read-only"
+        raise AttributeError(msg)
+
+    def __getitem__(self, key):
+        return self._data[key]
+
+    def __iter__(self) -> Iterator:
+        return iter(self._data)
+
+    def __len__(self) -> int:
+        return len(self._data)
+
+    def __repr__(self) -> str:
+        return repr(self._data)
+
+    def __reduce__(self):
+        return (_ReadOnlyMapping, (self._data,))
+
+
 def _matrix(matrix, what: str) -> np.ndarray:
     arr = np.asarray(matrix, dtype=np.float64)
     if arr.shape != (3, 3) or not np.all(np.isfinite(arr)):
@@ -287,7 +320,7 @@ class Section:
                 msg = f"{what}: alignment names must be strings, got {name!r}"
                 raise ValueError(msg)
             named[name] = _matrix(matrix, f"{what} alignment {name!r}")
-        object.__setattr__(self, "alignments", MappingProxyType(named))
+        object.__setattr__(self, "alignments", _ReadOnlyMapping(named))
         if self.domain is not None:
             object.__setattr__(self, "domain", _points(self.domain, f"{what} domain"))
         for value, name in ((self.z, "z"), (self.thickness, "thickness")):

@@ -29,7 +29,14 @@ from pathlib import Path
 import numpy as np
 
 from .pyreconstruct import _layout, _load_json, read_pyreconstruct
-from .reconstruct import _parse_xml, _points, _section_files, _transform, read_reconstruct_series
+from .reconstruct import (
+    _parse_xml,
+    _points,
+    _read_section,
+    _section_files,
+    _transform,
+    read_reconstruct_series,
+)
 from .series import NO_ALIGNMENT, PolynomialTransform, SeriesWarning
 
 __all__ = ["write_pyreconstruct", "write_reconstruct_series"]
@@ -53,8 +60,11 @@ def _matrices(transforms, numbers, *, what: str, every: bool) -> dict[int, np.nd
         except (TypeError, ValueError):
             msg = f"{what}: section {number}: transform is not a (3, 3) matrix of numbers"
             raise ValueError(msg) from None
-        if m.shape != (3, 3) or not np.all(np.isfinite(m)):
+        if m.shape != (3, 3):
             msg = f"{what}: section {number}: transform must be a finite (3, 3) matrix, got shape {m.shape}"
+            raise ValueError(msg)
+        if not np.all(np.isfinite(m)):
+            msg = f"{what}: section {number}: transform must be a finite (3, 3) matrix, got {m.tolist()}"
             raise ValueError(msg)
         if not np.allclose(m[2], [0.0, 0.0, 1.0], rtol=0.0, atol=1e-12):
             msg = f"{what}: section {number}: transform is not affine (last row {m[2].tolist()})"
@@ -314,6 +324,23 @@ def _retransform(path: Path, data: bytes, matrix: np.ndarray) -> bytes:
     return bytes(out)
 
 
+def _check_copy(path: Path, number: int, data: bytes, matrix: np.ndarray) -> None:
+    """The rewritten section reads back with ``matrix`` (before anything is written)."""
+    try:
+        section, _ = _read_section(path, number, data)
+    except ValueError as exc:
+        msg = f"{path}: section {number}: the new transform gives a section file that does not read: {exc}"
+        raise ValueError(msg) from None
+    scale = max(1.0, float(np.abs(matrix).max()))
+    close = np.allclose(section.transform, matrix, rtol=0.0, atol=1e-9 * scale)
+    if section.polynomial is not None or not close:
+        msg = (
+            f"{path}: section {number}: the rewritten file reads back with transform "
+            f"{section.transform[:2].tolist()}, not {matrix[:2].tolist()}"
+        )
+        raise ValueError(msg)
+
+
 def write_reconstruct_series(source, output, transforms) -> Path:
     """Write a copy of a RECONSTRUCT series into another folder with new section transforms.
 
@@ -419,6 +446,7 @@ def write_reconstruct_series(source, output, transforms) -> Path:
             data = file.read_bytes()
             if number in matrices:
                 data = _retransform(file, data, matrices[number])
+                _check_copy(file, number, data, matrices[number])
             written[file.name] = data
     out_dir.mkdir(parents=True, exist_ok=True)
     for name, data in written.items():

@@ -326,3 +326,13 @@ def test_trace_helper_matches_pyreconstruct_lists():
     t = trace([0, 1, 0], [0, 0, 1], closed=False)
     assert len(t) == 8
     assert t[3] is False
+
+
+def test_series_with_alignments_pickles(tmp_path):
+    """Sections go to worker processes: the read-only alignments survive pickling, still read-only."""
+    import pickle
+
+    series = read_pyreconstruct(write(tmp_path / "demo.jser", demo_series(2)))
+    back = pickle.loads(pickle.dumps(series))
+    _same_series(series, back)
+    assert not back.sections[0].alignments["manual"].flags.writeable

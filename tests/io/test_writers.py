@@ -360,3 +360,16 @@ def test_writers_are_exported():
 
     assert {"write_pyreconstruct", "write_reconstruct_series"} <= set(io.__all__)
     assert Path(io.writers.__file__).name == "writers.py"
+
+
+def test_reconstruct_copy_that_would_not_read_is_refused_before_writing(tmp_path):
+    """A transform whose inverse RECONSTRUCT's rules call singular (scale 1e7): nothing is written."""
+    (tmp_path / "in").mkdir()
+    src = _write(tmp_path / "in", {1: _section(1)})
+    with pytest.raises(
+        ValueError,
+        match=r"s\.1: section 1: the new transform gives a section file that does "
+        r"not read: .* is singular",
+    ):
+        write_reconstruct_series(src, tmp_path / "out", {1: np.diag([1e7, 1e7, 1.0])})
+    assert not (tmp_path / "out").exists()
