@@ -322,10 +322,16 @@ def read_pyreconstruct(path, *, alignment=None) -> Series:
     Warns
     -----
     SeriesWarning
-        Traces with fewer than 3 points are dropped and listed.
+        Traces with fewer than 3 points are dropped and listed (PyReconstruct
+        itself keeps 2-point traces, as open ones); in the file-name layout,
+        keys that are neither the series nor a section are ignored and named.
 
     Notes
     -----
+    Contour names are kept as stored; PyReconstruct, when it opens a file,
+    joins whitespace inside a name with ``_`` (``"axon path"`` shows as
+    ``"axon_path"``).
+
     z follows PyReconstruct's ``Series.getZValues``: the summed thickness of
     all sections numbered up to and including this one.
 
