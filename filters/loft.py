@@ -64,8 +64,10 @@ ALL = "all"
 #: Values of the ``StructureFlags`` field data, one structure's joined by commas:
 #: ``few-sections`` (traced on fewer than 3 sections: a slab, not a shape),
 #: ``no-surface`` (nothing lofted), ``grid-coarsened`` (the implicit grid was
-#: coarsened to fit the memory budget, or given fewer z planes than asked).
-FLAGS = ("few-sections", "no-surface", "grid-coarsened")
+#: coarsened to fit the memory budget, or given fewer z planes than asked),
+#: ``overlapping-traces`` (traces of the structure overlap on a section: the
+#: loft takes their union, ``CavalieriVolume`` the sum of their areas).
+FLAGS = ("few-sections", "no-surface", "grid-coarsened", "overlapping-traces")
 #: Fewest sections a structure needs for a lofted shape rather than slabs.
 MIN_SECTIONS = 3
 
@@ -236,8 +238,15 @@ class LoftSections(SectionAlgorithm):
             contours = [[c for c, n in zip(s.contours, s.names, strict=True) if n == name] for s in sections]
             z = np.array([s.z for s in sections])
             surface, structure_notes, grid = self._loft(contours, z, stages)
+            overlapping = [s.label for s, c in zip(sections, contours, strict=True) if _overlap(c)]
+            if overlapping:
+                structure_notes.append(
+                    f"traces overlap on {len(overlapping)} sections ({', '.join(overlapping[:5])}"
+                    f"{', ...' if len(overlapping) > 5 else ''}): lofted as their union, while "
+                    "CavalieriVolume, the sum of trace areas, counts each overlap twice"
+                )
             notes.extend(f"{name}: {note}" if per_structure else note for note in structure_notes)
-            rows.append(_measure(surface, contours, z, name, grid))
+            rows.append(_measure(surface, contours, z, name, grid, bool(overlapping)))
             _label_cells(surface, sid)
             surfaces.append(surface)
         for note in notes:
@@ -441,7 +450,11 @@ def _normals(surface, *, auto_orient: bool) -> vtkPolyData:
     return out
 
 
-def _measure(surface, contours, z, name, grid) -> dict:
+def _overlap(contours) -> bool:
+    return len(contours) > 1 and bool(loft.nesting(contours)[1])
+
+
+def _measure(surface, contours, z, name, grid, overlapping) -> dict:
     points = np.vstack(
         [
             np.column_stack([c, np.full(len(c), zi)])
@@ -454,7 +467,7 @@ def _measure(surface, contours, z, name, grid) -> dict:
         flag
         for flag, on in zip(
             FLAGS,
-            (sections < MIN_SECTIONS, surface.GetNumberOfCells() == 0, grid[3]),
+            (sections < MIN_SECTIONS, surface.GetNumberOfCells() == 0, grid[3], overlapping),
             strict=True,
         )
         if on

@@ -47,6 +47,7 @@ __all__ = [
     "ear_clip",
     "grid_spacing",
     "loft_ruled",
+    "nesting",
     "ring_offset",
     "section_signed_distance",
     "separate_pieces",
@@ -142,10 +143,12 @@ def cavalieri_volume(sections, z) -> float:
     Returns
     -------
     float
-        :math:`\\sum_i A_i w_i`, with :math:`A_i` the area enclosed by the
-        contours of section ``i`` (even-odd: a contour inside another is a
-        hole) and :math:`w_i` the slab it stands for, half the gap to each
-        neighbour (the full gap at the two ends); 0 for a single section
+        :math:`\\sum_i A_i w_i`, with :math:`A_i` the sum of the areas of
+        the contours of section ``i``, a contour held whole by an odd number
+        of others taken away (a hole, :func:`nesting`), and :math:`w_i` the
+        slab it stands for, half the gap to each neighbour (the full gap at
+        the two ends; for an evenly cut series, the section thickness); 0
+        for a single section
         (no spacing known). Unbiased for systematic uniform random
         sections; the implicit surface's volume tends to it.
 
@@ -166,21 +169,67 @@ def cavalieri_volume(sections, z) -> float:
 
 
 def _even_odd_area(contours) -> float:
-    # Nesting depth of each contour decides whether it adds or cuts a hole.
-    total = 0.0
-    for j, contour in enumerate(contours):
-        inside = sum(_point_in_polygon(contour[0], other) for k, other in enumerate(contours) if k != j)
-        total += (-1) ** inside * signed_area(contour)
-    return total
+    # A contour inside an odd number of others cuts a hole; overlapping ones both add.
+    depth, _ = nesting(contours)
+    return float(sum((-1) ** int(d) * abs(signed_area(c)) for c, d in zip(contours, depth, strict=True)))
 
 
-def _point_in_polygon(point, polygon) -> bool:
-    x, y = point
+def nesting(contours) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """How the contours of one section lie in each other: holes, islands, overlaps.
+
+    Parameters
+    ----------
+    contours : sequence of array_like
+        ``(m, 2)`` closed contours of one structure on one section.
+
+    Returns
+    -------
+    depth : numpy.ndarray
+        ``(k,)`` int: how many of the other contours hold each one whole
+        (every vertex inside). Odd: a hole; even: solid (an island in a hole
+        is solid again).
+    overlaps : list of (int, int)
+        Pairs ``(j, k)``, ``j < k``, that overlap without one holding the
+        other (some vertices of one inside the other, not all). The region
+        of the section is then their union, not the even-odd rule's (which
+        would cut the overlap out), and the Cavalieri sum of trace areas
+        counts the overlap twice.
+
+    Examples
+    --------
+    >>> square = np.array([[0, 0], [4, 0], [4, 4], [0, 4]], dtype=float)
+    >>> depth, overlaps = nesting([square, square / 4 + 1, square + 3])
+    >>> depth.tolist(), overlaps
+    ([0, 1, 0], [(0, 2)])
+    """
+    rings = [np.asarray(c, dtype=float) for c in contours]
+    depth = np.zeros(len(rings), dtype=np.int64)
+    overlaps: list[tuple[int, int]] = []
+    low = [r.min(axis=0) for r in rings]
+    high = [r.max(axis=0) for r in rings]
+    inside = {}
+    for j in range(len(rings)):
+        for k in range(len(rings)):
+            if j != k and np.all(low[j] <= high[k]) and np.all(low[k] <= high[j]):
+                inside[j, k] = _points_in_polygon(rings[j], rings[k])
+    for (j, k), held in inside.items():
+        if held.all() and not inside[k, j].all():
+            depth[j] += 1
+        elif j < k and (held.any() or inside[k, j].any()) and not inside[k, j].all() and not held.all():
+            overlaps.append((j, k))
+    return depth, overlaps
+
+
+def _points_in_polygon(points, polygon) -> np.ndarray:
+    """``(m,)`` bool: which points lie inside the closed polygon (crossing parity)."""
+    x, y = points[:, :1], points[:, 1:2]
     p, q = polygon, np.roll(polygon, -1, axis=0)
-    crosses = (p[:, 1] > y) != (q[:, 1] > y)
+    crosses = (p[None, :, 1] > y) != (q[None, :, 1] > y)
     with np.errstate(divide="ignore", invalid="ignore"):
-        at = p[:, 0] + (y - p[:, 1]) * (q[:, 0] - p[:, 0]) / (q[:, 1] - p[:, 1])
-    return bool(np.count_nonzero(crosses & (at > x)) % 2)
+        at = p[None, :, 0] + (y - p[None, :, 1]) * (q[None, :, 0] - p[None, :, 0]) / (
+            q[None, :, 1] - p[None, :, 1]
+        )
+    return np.count_nonzero(crosses & (at > x), axis=1) % 2 == 1
 
 
 # ---- triangle meshes ---------------------------------------------------------
@@ -596,8 +645,9 @@ def section_signed_distance(contours, origin, spacing: float, shape) -> np.ndarr
     Parameters
     ----------
     contours : sequence of array_like
-        ``(m, 2)`` closed contours. A pixel is inside by the even-odd rule
-        (a contour inside another is a hole).
+        ``(m, 2)`` closed contours. A contour held whole by another is a
+        hole in it (an island in the hole is solid again); contours that
+        overlap are joined (their union), see :func:`nesting`.
     origin : array_like
         ``(2,)`` position of pixel ``[0, 0]``.
     spacing : float
@@ -649,6 +699,18 @@ def section_signed_distance(contours, origin, spacing: float, shape) -> np.ndarr
 
 
 def _rasterise(contours, origin, spacing, shape) -> np.ndarray:
+    depth, overlaps = nesting(contours) if len(contours) > 1 else (None, [])
+    if not overlaps:  # properly nested: the even-odd rule is the nesting rule
+        return _crossings(contours, origin, spacing, shape) % 2 == 1
+    # Overlapping contours: count solid ones +1, holes -1; inside where positive (their union).
+    cover = np.zeros(shape, dtype=np.int64)
+    for contour, d in zip(contours, depth, strict=True):
+        cover += (-1) ** int(d) * (_crossings([contour], origin, spacing, shape) % 2)
+    return cover > 0
+
+
+def _crossings(contours, origin, spacing, shape) -> np.ndarray:
+    """``(ny, nx)`` count of contour edges crossed left of each pixel centre."""
     ny, nx = shape
     toggles = np.zeros((ny, nx + 1), dtype=np.int64)
     for contour in contours:
@@ -667,7 +729,7 @@ def _rasterise(contours, origin, spacing, shape) -> np.ndarray:
         x = p[edge, 0] + t * (q[edge, 0] - p[edge, 0])
         col = np.clip(np.ceil(x), 0, nx).astype(np.int64)
         np.add.at(toggles, (row, col), 1)
-    return (np.cumsum(toggles, axis=1)[:, :nx] % 2).astype(bool)
+    return np.cumsum(toggles, axis=1)[:, :nx]
 
 
 def _polyline_distance(contours, queries, spacing) -> np.ndarray:
