@@ -356,8 +356,10 @@ def _summary(surface, rows) -> dict:
         getattr(edges, f"{flag}Off")()
     edges.Update()
     failed = [r for r in rows if str(r.get("Failed", "")).strip().lower() in ("true", "1")]
+    frames = {str(r.get("Frame", "")) for r in rows}
     return {
         "sections": len(rows),
+        "frame": frames.pop() if len(frames) == 1 else None,
         "failed_sections": len(failed),
         "structures": structures,
         "open_or_non_manifold_edges": int(edges.GetOutput().GetNumberOfCells()),
@@ -420,10 +422,28 @@ def _plane(values) -> np.ndarray:
     return np.array([[m[0, 0], m[0, 1], m[0, 3]], [m[1, 0], m[1, 1], m[1, 3]], [0.0, 0.0, 1.0]])
 
 
+_DONE = {
+    "stored": "placed by the series' stored alignment, nothing registered",
+    "refine": "the series' stored alignment, corrected where the traces determine it",
+    "auto": "registered from their traces",
+}
+_FRAMES = {
+    "reference": "each onto its neighbour, towards the reference section",
+    "input": "corrected against where they were (they came in aligned)",
+    "references": "onto their block faces",
+}
+
+
 def format_summary(summary: dict) -> str:
+    """A few lines a new user reads: what was done, how good it is, what it made."""
+    alignment = str(summary.get("alignment") or "auto")
+    done = _DONE.get(alignment.split(" ")[0], alignment)
+    frame = _FRAMES.get(summary.get("frame") or "", "")
+    how = done if alignment.startswith("stored") or not frame else f"{done}, {frame}"
     lines = [
-        f"{summary['sections']} sections, {summary['failed_sections']} with a failed or "
-        "ambiguous correspondence (flagged, not composed silently)"
+        f"{summary['sections']} sections {how} (alignment {alignment}); "
+        f"{summary['failed_sections']} flagged as failed, not composed into their neighbours "
+        "(sections.csv, column Flags)"
     ]
     edges = summary["open_or_non_manifold_edges"]
     lines.append(

@@ -21,6 +21,7 @@ import json
 import math
 import multiprocessing
 import os
+import re
 import shutil
 import signal
 import sys
@@ -277,6 +278,10 @@ class _Output:
         target, folder = self.target, self.folder
         if target.exists() and not target.is_dir():
             msg = f"output folder {folder} is a file, not a folder"
+            raise UsageError(msg)
+        blocking = [p for p in target.parents if p.exists() and not p.is_dir()]
+        if blocking:
+            msg = f"output folder {folder} cannot be written: {blocking[0]} is a file, not a folder"
             raise UsageError(msg)
         entries = sorted(p.name for p in target.iterdir()) if target.is_dir() else []
         if entries and not overwrite:
@@ -805,12 +810,49 @@ def _reconstruct(args, stack: Path, reference, options, demo: bool, out: _Output
             jobs=args.jobs, pictures=not args.no_png, progress_bar=not args.quiet,
             demo_truth=demo, **options,
         )
+    messages = [str(w.message) for w in caught]
+    (out.staging / "log.txt").write_text("".join(f"warning: {m}\n" for m in messages) + summary + "\n")
     if not args.quiet:
-        for w in caught:
-            print(f"warning: {w.message}")
+        for line in grouped_warnings(messages):
+            print(f"warning: {line}")
         print(summary)
-        print(f"written to {out.folder}")
+        print(f"written to {out.folder} (every warning in full: {out.folder / 'log.txt'})")
     return 0
+
+
+#: A message about one section starts with its label: ``section 5 (name): ...``.
+_SECTION_LABEL = re.compile(r"^((?:section|reference) [^:(]*(?:\([^)]*\))?):\s*")
+
+
+def grouped_warnings(messages, *, width: int = 160) -> list[str]:
+    """One line per kind of warning: how many, which sections, the first one's text cut to ``width``.
+
+    A kind is a message less its leading section label, with numbers and
+    parenthesised details taken out, so that "section 3: registration onto
+    section 4 failed (...)" and the same about section 9 count as one.
+
+    Examples
+    --------
+    >>> grouped_warnings(["section 3 (a): fit failed (x 0.1)", "section 9 (b): fit failed (x 0.7)",
+    ...                   "sections were sorted"])
+    ['2 sections (section 3 (a), section 9 (b)): fit failed (x 0.1)', 'sections were sorted']
+    """
+    kinds: dict[str, list[tuple[str | None, str]]] = {}
+    for message in messages:
+        match = _SECTION_LABEL.match(message)
+        label, text = (match.group(1), message[match.end():]) if match else (None, message)
+        key = re.sub(r"\([^)]*\)|[-+]?\d[\d.e+-]*", "#", text)[:80]
+        kinds.setdefault(key, []).append((label, text))
+    lines = []
+    for found in kinds.values():
+        labels = [label for label, _ in found if label is not None]
+        text = found[0][1] if len(text := found[0][1]) <= width else text[: width - 3] + "..."
+        if len(found) == 1 or not labels:
+            lines.append(f"{labels[0]}: {text}" if labels else text)
+            continue
+        shown = ", ".join(labels[:4]) + (f" and {len(labels) - 4} more" if len(labels) > 4 else "")
+        lines.append(f"{len(found)} sections ({shown}): {text}")
+    return lines
 
 
 if __name__ == "__main__":  # pragma: no cover
