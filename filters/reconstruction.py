@@ -182,7 +182,10 @@ def run_reconstruction(
 ) -> str:
     """Align and loft a stack; write its files into ``out_dir``; return a summary.
 
-    Writes ``aligned.vtm`` (+ its folder), ``surface.vtp``, ``surface.stl``,
+    Writes ``aligned.vtm`` (+ its folder), ``surface.vtp``, the folder
+    ``surfaces`` (per structure: ``surface_NAME.stl`` and ``.ply``, one
+    ``surface.obj`` + ``.mtl`` and ``surface.glb`` with a named, coloured
+    part each, :func:`sectiontps.filters.export.export_structures`),
     ``sections.csv`` with its sidecar ``sections.columns.json`` (every
     column's unit and meaning), ``summary.json``, for a series aligned
     ``auto`` or ``refine`` a copy of it with the result (:func:`write_back`)
@@ -204,6 +207,7 @@ def run_reconstruction(
     """
     from concurrent.futures import ProcessPoolExecutor
 
+    from .export import export_structures
     from .pictures import plot_parameters, render_stack, render_surface
     from .stack import reconstruct
 
@@ -231,7 +235,8 @@ def run_reconstruction(
             executor.shutdown()
     aligned.save(out / "aligned.vtm")
     surface.save(out / "surface.vtp")
-    surface.extract_surface(algorithm=None).triangulate().save(out / "surface.stl")
+    if surface.n_cells:  # per structure, never one mesh of nested shells
+        export_structures(surface, out / "surfaces", stem="surface")
     rows = _table_rows(table)
     _write_csv(out / "sections.csv", rows)
     (out / "sections.columns.json").write_text(json.dumps(_columns(rows), indent=2) + "\n")
