@@ -473,6 +473,7 @@ def demo_block_faces(stack):
 
 def end_to_end() -> list[dict]:
     import pyvista as pv
+
     from sectiontps.filters.stack import reconstruct
 
     stack = pv.read(ROOT / "data" / "demo_stack.vtm")
@@ -542,6 +543,7 @@ def demo_volumes() -> list[dict]:
     section's true mounting).
     """
     import pyvista as pv
+
     from sectiontps.filters.loft import loft_sections
     from sectiontps.filters.stack import reconstruct
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+from vtkmodules.util.numpy_support import vtk_to_numpy
 from vtkmodules.vtkCommonCore import vtkStringArray
 from vtkmodules.vtkCommonDataModel import (
     vtkCompositeDataSet,
@@ -22,8 +23,6 @@ from vtkmodules.vtkCommonDataModel import (
     vtkPolyData,
     vtkTable,
 )
-
-from vtkmodules.util.numpy_support import vtk_to_numpy
 
 from sectiontps.correspondence import check_max_rotation
 from sectiontps.rigid import RigidTransform

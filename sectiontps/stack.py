@@ -40,9 +40,9 @@ from .rigid import RigidTransform
 
 __all__ = [
     "ALIGNMENTS",
-    "TABLE_COLUMNS",
     "DRIFT_MODES",
     "STACK_METHODS",
+    "TABLE_COLUMNS",
     "PairResult",
     "StackResult",
     "StackSection",
@@ -1227,7 +1227,8 @@ def _anchored(ordered, neighbours, steps, ref) -> list[RigidTransform]:
         measured = [np.radians(relative.angle_deg), *relative.translation]
         turn_known = Flag.ROTATION_UNDETERMINED not in step.flags
         shift_known = Flag.TRANSLATION_UNDETERMINED not in step.flags
-        for column, (value, known) in enumerate(zip(measured, (turn_known, shift_known, shift_known))):
+        known_parts = (turn_known, shift_known, shift_known)
+        for column, (value, known) in enumerate(zip(measured, known_parts, strict=True)):
             if not known:
                 continue
             row = len(rhs)

@@ -41,7 +41,8 @@ def test_a_series_is_lofted_as_its_authors_aligned_it_by_default(tmp_path):
     done = run(SHAPES, "-o", tmp_path / "out")
     assert done.returncode == 0, done.stderr
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
-    assert summary["alignment"] == "stored" and summary["written_back"] is None
+    assert summary["alignment"] == "stored"
+    assert summary["written_back"] is None
     series = read_pyreconstruct(SHAPES)
     for index, matrix in _matrices(tmp_path / "out" / "aligned.vtm").items():
         np.testing.assert_allclose(matrix, series.section(index).transform, atol=1e-12)
@@ -68,7 +69,7 @@ def test_auto_writes_a_reconstruct_copy_that_reads_back_equal(tmp_path):
     shutil.copytree(MYSTERY.parent, series_dir)
     done = run(series_dir / MYSTERY.name, "-o", tmp_path / "out", "--alignment", "auto")
     assert done.returncode == 0, done.stderr
-    with pytest.warns(UserWarning):  # the series has one trace of 2 points, dropped with a word
+    with pytest.warns(UserWarning, match="fewer than 3 points"):  # one trace of 2 points, dropped
         copy = read_reconstruct_series(tmp_path / "out" / "series" / MYSTERY.name)
     matrices = _matrices(tmp_path / "out" / "aligned.vtm")
     for section in copy.sections:

@@ -21,12 +21,12 @@ import pytest
 import pyvista as pv
 from hypothesis import given
 from hypothesis import strategies as st
-from sectiontps.filters.loft import LoftSections
-from sectiontps.filters.stack import StackRegistration, reconstruct
 from vtkmodules.vtkIOXML import vtkXMLMultiBlockDataReader
 
 from sectiontps import RigidTransform, signed_area
 from sectiontps.cli import main
+from sectiontps.filters.loft import LoftSections
+from sectiontps.filters.stack import StackRegistration, reconstruct
 from sectiontps.stack import StackWarning, check_compression, decompress, register_stack
 
 DATA = Path(__file__).resolve().parents[2] / "data"

@@ -33,7 +33,7 @@ def _outline(k: int) -> np.ndarray:
 
 
 def _series(mountings, stored) -> Series:
-    """Sections traced on images mounted by ``mountings`` (aligned frame -> image), with ``stored`` alignments."""
+    """Sections traced on images mounted by ``mountings`` (aligned frame -> image), stored as ``stored``."""
     sections = []
     for k, (mount, align) in enumerate(zip(mountings, stored, strict=True)):
         truth = _outline(k)
@@ -110,7 +110,8 @@ def test_a_degenerate_scale_is_flagged_and_not_composed():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         result = register_stack(shrunk, method="default", reference=1)
-    assert Flag.SCALE in result.flags[4] and Flag.FAILED in result.flags[4]
+    assert Flag.SCALE in result.flags[4]
+    assert Flag.FAILED in result.flags[4]
 
 
 def test_alignment_choices_and_what_does_not_go_with_them():
@@ -128,7 +129,7 @@ def test_the_filter_refuses_stored_alignment_on_sections_that_have_none():
     t = np.linspace(0, 2 * np.pi, 50, endpoint=False)
     ring = np.column_stack([30 * np.cos(t), 20 * np.sin(t), np.zeros(50)])
     blocks = pv.MultiBlock(
-        [pv.PolyData(ring + [0, 0, z], lines=np.r_[51, np.arange(50), 0]) for z in (0.0, 1.0)]
+        [pv.PolyData(ring + np.array([0.0, 0.0, z]), lines=np.r_[51, np.arange(50), 0]) for z in (0.0, 1.0)]
     )
     algorithm = StackRegistration()
     algorithm.SetInputDataObject(0, blocks)
@@ -145,7 +146,8 @@ def test_empty_sections_stay_in_the_aligned_stack_with_their_z():
     stack = series_to_stack(Series("demo", tuple(sections), "demo.ser"))
     aligned, _, table = reconstruct(stack, alignment="stored", loft=None)
     assert aligned.n_blocks == 5
-    assert aligned[2].n_points == 1 and aligned[2].n_cells == 0
+    assert aligned[2].n_points == 1
+    assert aligned[2].n_cells == 0
     assert aligned[2].points[0, 2] == pytest.approx(sections[2].z)
     assert "no-contour" in table["Flags"][2].split(",")
 
@@ -186,7 +188,7 @@ def test_every_table_column_is_documented_once_with_its_unit():
 
 
 def test_the_misalignment_is_reported_as_register_reports_it():
-    """A section mounted turned by +7 degrees reads RotationDeg 7 (fixed -> moving), and is turned back by -7."""
+    """A section mounted turned by +7 degrees reads RotationDeg 7 (fixed -> moving), turned back by -7."""
     series = _series([_turn(0.0), _turn(7.0), _turn(0.0)], [np.eye(3)] * 3)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

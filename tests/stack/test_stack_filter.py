@@ -10,8 +10,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import pyvista as pv
-from sectiontps.filters.base import FilterError
-from sectiontps.filters.stack import StackRegistration, StackRegistrationWarning, reconstruct
 from vtkmodules.vtkCommonDataModel import (
     vtkDataObject,
     vtkMultiBlockDataSet,
@@ -22,6 +20,8 @@ from vtkmodules.vtkCommonDataModel import (
 from vtkmodules.vtkIOXML import vtkXMLMultiBlockDataReader
 
 from sectiontps import RigidTransform
+from sectiontps.filters.base import FilterError
+from sectiontps.filters.stack import StackRegistration, StackRegistrationWarning, reconstruct
 
 DATA = Path(__file__).resolve().parents[2] / "data"
 
