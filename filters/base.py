@@ -12,6 +12,10 @@ well-mannered C++ filter when something goes wrong:
   pass returns 0 so ``Update()`` returns False, and the message is kept in
   :attr:`SectionAlgorithm.last_error` so Python helpers can raise it
   (:meth:`SectionAlgorithm.update_or_raise`).
+* Ctrl-C while it runs (a ``KeyboardInterrupt`` in Python code it calls)
+  empties the outputs like an abort and is raised again by
+  :meth:`SectionAlgorithm.update_or_raise` once VTK has returned, instead of
+  becoming a ``SystemError`` inside VTK and a generic failure.
 * Ports are declared by name and type (:class:`InputPort`); a required port
   without a connection is reported by name inside ``RequestData`` (VTK's own
   check would not empty the outputs nor keep the message).
@@ -162,6 +166,7 @@ class SectionAlgorithm(VTKPythonAlgorithmBase):
         self._output_types = tuple(outputs)
         self._last_error: str | None = None
         self._aborted = False
+        self._interrupted = False
 
     # ---- ports ---------------------------------------------------------------
 
@@ -205,7 +210,7 @@ class SectionAlgorithm(VTKPythonAlgorithmBase):
         is_data = request.Has(vtkDemandDrivenPipeline.REQUEST_DATA())
         if is_data:
             self._last_error = None
-            self._aborted = False
+            self._aborted = self._interrupted = False
         try:
             if is_data:
                 self._check_connections(inInfo)
@@ -214,6 +219,14 @@ class SectionAlgorithm(VTKPythonAlgorithmBase):
             # The user asked for it: no error event, but no partial output.
             self._last_error = str(exc)
             self._aborted = True
+            self._empty_outputs(outInfo)
+            return 1
+        except KeyboardInterrupt:
+            # Ctrl-C: raised into VTK it would become a SystemError and a generic failure;
+            # handled like an abort (empty outputs, no error event), and update_or_raise
+            # raises it again once the pipeline has returned.
+            self._last_error = f"{type(self).__name__} was interrupted (Ctrl-C)"
+            self._interrupted = True
             self._empty_outputs(outInfo)
             return 1
         except Exception as exc:
@@ -281,10 +294,14 @@ class SectionAlgorithm(VTKPythonAlgorithmBase):
         FilterError
             With :attr:`last_error` as message (also when VTK did not re-run
             a filter that failed before and was not modified since).
+        KeyboardInterrupt
+            Ctrl-C while the pipeline ran (its outputs are empty).
         """
         ok = self.Update() if port is None else self.Update(port)
         if ok is None:  # VTK < 9.3 (ParaView 5.11): Update() returns nothing
             ok = self._last_error is None
+        if self._interrupted:
+            raise KeyboardInterrupt
         if self._last_error is not None:
             cls = FilterAborted if self._aborted else FilterError
             raise cls(self._last_error)

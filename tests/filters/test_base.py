@@ -308,3 +308,32 @@ def test_read_polydata_names_the_file_and_what_is_wrong(tmp_path):
         with pytest.raises(ValueError, match="cannot read .*" + name) as raised:
             read_polydata(tmp_path / name)
         assert words in str(raised.value)
+
+
+def test_ctrl_c_inside_a_pipeline_comes_back_as_keyboard_interrupt():
+    class Interrupted(SectionAlgorithm):
+        def __init__(self):
+            super().__init__(inputs=[InputPort("contour")], outputs=["vtkPolyData"])
+
+        def RequestData(self, request, inInfo, outInfo):
+            self.output_data(outInfo, 0).ShallowCopy(hexagon())
+            raise KeyboardInterrupt
+
+    class Outer(SectionAlgorithm):
+        """Runs another filter inside its own RequestData, as the stack filter runs the loft."""
+
+        def __init__(self):
+            super().__init__(inputs=[InputPort("contour")], outputs=["vtkPolyData"])
+
+        def RequestData(self, request, inInfo, outInfo):
+            inner = Interrupted()
+            inner.SetInputDataObject(0, self.input_data(inInfo, 0))
+            inner.update_or_raise()
+            return 1
+
+    for algorithm in (Interrupted(), Outer()):
+        algorithm.SetInputDataObject(0, hexagon())
+        with pytest.raises(KeyboardInterrupt):  # not a SystemError, not a FilterError
+            algorithm.update_or_raise()
+        assert algorithm.GetOutputDataObject(0).GetNumberOfPoints() == 0
+        assert "was interrupted" in algorithm.last_error
