@@ -1,0 +1,845 @@
+"""Resample section images with their alignments into one aligned 3D volume.
+
+The image half of a reconstruction: every section's image (grey or RGB, any
+dtype) is pulled through its 2D affine alignment (image frame -> aligned
+frame) onto one output grid, one section at a time, so memory is bounded by
+one output slice plus one section image when the volume is written slab by
+slab (:class:`sectiontps.io.images.NrrdSlabWriter`, a zarr array, a
+``numpy.memmap``: anything that takes ``out[k] = slice``).
+
+Conventions
+-----------
+Pixel centres (as VTK and ITK): pixel ``(col, row)`` of an image is the
+point ``origin + (col * spacing_x, row * spacing_y)`` of its section's image
+frame, and it covers half a pixel on either side. A point of the aligned
+frame that lands inside that covered area takes an interpolated value (in
+the outer half pixel the edge pixels are repeated, as ITK's
+``LinearInterpolateImageFunction`` does); anywhere else it takes the
+background. Output voxel ``(i, j, k)`` (array index ``[k, j, i]``) is the
+point ``grid.origin + (i, j, k) * grid.spacing``; slice ``k`` holds the
+section whose z is nearest to ``origin_z + k * spacing_z``.
+
+Interpolation: ``"linear"`` (bilinear) for intensities, ``"nearest"`` for
+label images (values are never blended), ``"cubic"`` (Keys' cubic
+convolution, a = -1/2, clipped to the dtype's range for integers). Integer
+results are rounded to the nearest integer.
+
+The kernels run compiled with numba when it is installed (rows in parallel,
+source coordinates affine in the column index: one multiply-add per pixel
+instead of a matrix product), else with numpy on blocks of rows.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = [
+    "INTERPOLATIONS",
+    "MEMORY_BUDGET",
+    "ResampleWarning",
+    "ResampledStack",
+    "SectionImage",
+    "VolumeGrid",
+    "covering_grid",
+    "resample_section",
+    "resample_sections",
+]
+
+#: Interpolation methods of :func:`resample_section`.
+INTERPOLATIONS = ("linear", "nearest", "cubic")
+
+#: Default bound, in bytes, on what :func:`resample_sections` keeps in memory.
+MEMORY_BUDGET = 4 * 2**30
+
+
+class ResampleWarning(UserWarning):
+    """A section was resampled with a problem: no image, or an image that misses its contours."""
+
+
+@dataclass(frozen=True)
+class SectionImage:
+    """One section's image and where its pixels lie in the section's image frame.
+
+    Parameters
+    ----------
+    pixels : ndarray
+        ``(rows, cols)`` grey or ``(rows, cols, channels)`` (RGB, RGBA), any
+        numeric dtype.
+    spacing : (float, float), default: (1.0, 1.0)
+        Length of a pixel step along columns (x) and rows (y); a negative
+        y spacing means rows run downwards (RECONSTRUCT's images, y up).
+    origin : (float, float), default: (0.0, 0.0)
+        Image-frame position of the centre of pixel ``(0, 0)``.
+
+    Examples
+    --------
+    >>> image = SectionImage(np.zeros((4, 6), np.uint8), spacing=(0.5, 0.5))
+    >>> image.shape, image.channels, image.extent()
+    ((4, 6), 1, (-0.25, 2.75, -0.25, 1.75))
+    """
+
+    pixels: np.ndarray
+    spacing: tuple[float, float] = (1.0, 1.0)
+    origin: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self):
+        pixels = np.asarray(self.pixels)
+        if pixels.ndim not in (2, 3) or pixels.shape[0] < 1 or pixels.shape[1] < 1:
+            msg = f"pixels must have shape (rows, cols) or (rows, cols, channels), got {pixels.shape}"
+            raise ValueError(msg)
+        if pixels.dtype.kind not in "uifb":
+            msg = f"pixels must be numeric, got dtype {pixels.dtype}"
+            raise TypeError(msg)
+        object.__setattr__(self, "pixels", pixels)
+        object.__setattr__(self, "spacing", _pair("spacing", self.spacing, nonzero=True))
+        object.__setattr__(self, "origin", _pair("origin", self.origin))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(rows, cols)``."""
+        return self.pixels.shape[:2]
+
+    @property
+    def channels(self) -> int:
+        """1 for grey images, else the length of the last axis."""
+        return 1 if self.pixels.ndim == 2 else self.pixels.shape[2]
+
+    @property
+    def dtype(self) -> np.dtype:
+        """The pixels' dtype."""
+        return self.pixels.dtype
+
+    def load(self) -> SectionImage:
+        """This image (the lazy images of :mod:`sectiontps.io.images` read their file here)."""
+        return self
+
+    def extent(self) -> tuple[float, float, float, float]:
+        """``(xmin, xmax, ymin, ymax)`` of the area the pixels cover, image frame."""
+        return image_extent(self)
+
+    def index_matrix(self) -> np.ndarray:
+        """3x3 map pixel index ``(col, row, 1)`` -> image frame ``(x, y, 1)``."""
+        return _index_matrix(self)
+
+
+def _index_matrix(image) -> np.ndarray:
+    (sx, sy), (ox, oy) = image.spacing, image.origin
+    return np.array([[sx, 0.0, ox], [0.0, sy, oy], [0.0, 0.0, 1.0]])
+
+
+def image_extent(image) -> tuple[float, float, float, float]:
+    """``(xmin, xmax, ymin, ymax)`` covered by `image` (a :class:`SectionImage` or lazy image)."""
+    rows, cols = image.shape
+    corners = _index_matrix(image) @ np.array([[-0.5, cols - 0.5, -0.5, cols - 0.5],
+                                               [-0.5, -0.5, rows - 0.5, rows - 0.5],
+                                               [1.0, 1.0, 1.0, 1.0]])
+    return (float(corners[0].min()), float(corners[0].max()),
+            float(corners[1].min()), float(corners[1].max()))
+
+
+@dataclass(frozen=True)
+class VolumeGrid:
+    """The output volume's lattice: voxel ``(i, j, k)`` at ``origin + (i, j, k) * spacing``.
+
+    Parameters
+    ----------
+    origin : (float, float, float)
+    spacing : (float, float, float)
+        Pixel size in x and y, section spacing in z (all > 0).
+    shape : (int, int, int)
+        ``(nz, ny, nx)``, the numpy shape of the volume (channels apart).
+
+    Examples
+    --------
+    >>> grid = VolumeGrid((0.0, 0.0, 0.0), (0.5, 0.5, 2.0), (3, 100, 200))
+    >>> grid.nbytes(np.uint8, channels=3), grid.bounds()
+    (180000, (0.0, 99.5, 0.0, 49.5, 0.0, 4.0))
+    """
+
+    origin: tuple[float, float, float]
+    spacing: tuple[float, float, float]
+    shape: tuple[int, int, int]
+
+    def __post_init__(self):
+        origin = tuple(float(v) for v in np.ravel(self.origin))
+        spacing = tuple(float(v) for v in np.ravel(self.spacing))
+        shape = tuple(int(v) for v in np.ravel(self.shape))
+        if len(origin) != 3 or not all(map(math.isfinite, origin)):
+            msg = f"origin must be 3 finite numbers, got {self.origin!r}"
+            raise ValueError(msg)
+        if len(spacing) != 3 or not all(math.isfinite(s) and s > 0 for s in spacing):
+            msg = f"spacing must be 3 finite numbers > 0, got {self.spacing!r}"
+            raise ValueError(msg)
+        if len(shape) != 3 or min(shape) < 1:
+            msg = f"shape must be 3 integers >= 1 (nz, ny, nx), got {self.shape!r}"
+            raise ValueError(msg)
+        object.__setattr__(self, "origin", origin)
+        object.__setattr__(self, "spacing", spacing)
+        object.__setattr__(self, "shape", shape)
+
+    def nbytes(self, dtype, channels: int = 1) -> int:
+        """Bytes of the whole volume for `dtype` and `channels`."""
+        return math.prod(self.shape) * channels * np.dtype(dtype).itemsize
+
+    def bounds(self) -> tuple[float, ...]:
+        """``(xmin, xmax, ymin, ymax, zmin, zmax)`` of the voxel centres, as VTK reports them."""
+        ends = [o + (n - 1) * s for o, s, n in zip(self.origin, self.spacing, self.shape[::-1], strict=True)]
+        return (self.origin[0], ends[0], self.origin[1], ends[1], self.origin[2], ends[2])
+
+    def z(self, k: int) -> float:
+        """z of slice `k`."""
+        return self.origin[2] + k * self.spacing[2]
+
+    def index_matrix(self) -> np.ndarray:
+        """3x3 map in-plane voxel index ``(i, j, 1)`` -> aligned frame ``(x, y, 1)``."""
+        return np.array([[self.spacing[0], 0.0, self.origin[0]],
+                         [0.0, self.spacing[1], self.origin[1]], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class ResampledStack:
+    """What :func:`resample_sections` made.
+
+    Attributes
+    ----------
+    volume : ndarray or the `out` given
+        ``(nz, ny, nx)`` or ``(nz, ny, nx, channels)``.
+    grid : VolumeGrid
+    slices : tuple of int
+        The slice of each section (-1: outside the grid, skipped).
+    missing : tuple of int
+        Sections without an image (their slice holds the background).
+    uncovered : tuple of int
+        Sections whose image does not cover their contours.
+    warnings : tuple of str
+        The messages of the :class:`ResampleWarning` issued.
+    """
+
+    volume: object
+    grid: VolumeGrid
+    slices: tuple[int, ...]
+    missing: tuple[int, ...] = ()
+    uncovered: tuple[int, ...] = ()
+    warnings: tuple[str, ...] = field(default=())
+
+
+def _pair(name: str, value, *, nonzero: bool = False) -> tuple[float, float]:
+    values = np.asarray(value, dtype=float).ravel()
+    if values.size != 2 or not np.all(np.isfinite(values)) or (nonzero and np.any(values == 0)):
+        kind = "non-zero finite" if nonzero else "finite"
+        msg = f"{name} must be 2 {kind} numbers, got {value!r}"
+        raise ValueError(msg)
+    return (float(values[0]), float(values[1]))
+
+
+def _affine(matrix, what: str) -> np.ndarray:
+    m = np.asarray(matrix, dtype=float)
+    if m.shape == (4, 4):  # VTK's 4x4 of an in-plane map (AlignedMatrix)
+        m = m[np.ix_([0, 1, 3], [0, 1, 3])]
+    if m.shape == (2, 3):
+        m = np.vstack([m, [0.0, 0.0, 1.0]])
+    if m.shape != (3, 3) or not np.all(np.isfinite(m)):
+        msg = f"{what} must be a finite 3x3 (or 2x3, 4x4) affine matrix, got shape {m.shape}"
+        raise ValueError(msg)
+    if not np.allclose(m[2], [0.0, 0.0, 1.0]) or abs(np.linalg.det(m[:2, :2])) < 1e-300:
+        msg = f"{what} must be an invertible affine matrix (last row 0, 0, 1), got {m.tolist()}"
+        raise ValueError(msg)
+    return m
+
+
+def _interpolation(value) -> str:
+    if value not in INTERPOLATIONS:
+        msg = f"interpolation must be one of {', '.join(map(repr, INTERPOLATIONS))}, got {value!r}"
+        raise ValueError(msg)
+    return value
+
+
+# ---- one section ------------------------------------------------------------------------
+
+
+def resample_section(pixels, matrix, shape, *, interpolation: str = "linear", background=0,
+                     out=None, engine: str = "auto") -> np.ndarray:
+    """Resample one image onto an output lattice through an affine map of indices.
+
+    Parameters
+    ----------
+    pixels : (rows, cols) or (rows, cols, channels) array_like
+        The source image, any numeric dtype.
+    matrix : (3, 3) or (2, 3) array_like of float
+        Output index ``(col, row, 1)`` -> source index ``(col, row, 1)``
+        (pixel centres at integer indices; the pull direction, as
+        ``scipy.ndimage.affine_transform`` but with x first).
+    shape : (int, int)
+        ``(rows, cols)`` of the output.
+    interpolation : {"linear", "nearest", "cubic"}, default: "linear"
+    background : number or sequence, default: 0
+        Value outside the source's pixels (one per channel, or one for all).
+    out : ndarray, optional
+        Written in place: ``shape`` (+ channels), the source's dtype.
+    engine : {"auto", "numba", "numpy"}, default: "auto"
+        numba when installed (``"auto"``), or the numpy fallback.
+
+    Returns
+    -------
+    ndarray
+        ``shape`` (+ channels), the source's dtype; integer results rounded.
+
+    Examples
+    --------
+    Shift a ramp by half a pixel to the right (the output pulls from x - 0.5;
+    the image covers half a pixel beyond its last pixel centre):
+
+    >>> ramp = np.array([[0, 10, 20, 30]], dtype=np.uint8)
+    >>> resample_section(ramp, [[1, 0, -0.5], [0, 1, 0], [0, 0, 1]], (1, 6))
+    array([[ 0,  5, 15, 25, 30,  0]], dtype=uint8)
+    >>> resample_section(ramp, np.eye(3), (1, 4), interpolation="cubic").tolist()
+    [[0, 10, 20, 30]]
+    """
+    source = np.asarray(pixels)
+    if source.ndim not in (2, 3):
+        msg = f"pixels must have shape (rows, cols) or (rows, cols, channels), got {source.shape}"
+        raise ValueError(msg)
+    grey = source.ndim == 2
+    src = source[:, :, None] if grey else source
+    channels = src.shape[2]
+    rows, cols = (int(v) for v in shape)
+    m = _affine(matrix, "matrix")[:2].copy()
+    bg = _background(background, channels)
+    kind = _interpolation(interpolation)
+    if out is None:
+        out = np.empty((rows, cols, channels), dtype=source.dtype)
+        result = out[:, :, 0] if grey else out
+    else:
+        want = (rows, cols) if grey else (rows, cols, channels)
+        if out.shape != want or out.dtype != source.dtype:
+            msg = f"out must have shape {want} and dtype {source.dtype}, got {out.shape} {out.dtype}"
+            raise ValueError(msg)
+        result = out
+        out = out[:, :, None] if grey else out
+    bounds = _dtype_range(source.dtype)
+    if _use_numba(engine):
+        kernel = _numba_kernels()[kind]
+        for k in range(channels):  # one plane at a time: the same code for grey and RGB
+            kernel(src[:, :, k], m, out[:, :, k], bg[k], bounds[0], bounds[1], bounds[2])
+    else:
+        _numpy_kernel(src, m, out, bg, kind, bounds)
+    return result
+
+
+# ---- a stack ------------------------------------------------------------------------------
+
+
+def _check_transforms(transforms, count: int) -> list[np.ndarray]:
+    transforms = list(transforms)
+    if len(transforms) != count:
+        msg = f"transforms: got {len(transforms)} for {count} sections; give one per section"
+        raise ValueError(msg)
+    return [_affine(t, f"transforms[{k}]") for k, t in enumerate(transforms)]
+
+
+def _pixel_size(images, pixel_size) -> tuple[float, float]:
+    if pixel_size is not None:
+        size = _pair("pixel_size", np.broadcast_to(np.asarray(pixel_size, dtype=float).ravel(), (2,))
+                     if np.size(pixel_size) == 1 else pixel_size, nonzero=True)
+        if min(size) <= 0:
+            msg = f"pixel_size must be > 0, got {pixel_size!r}"
+            raise ValueError(msg)
+        return size
+    sizes = {}
+    for k, image in enumerate(images):
+        if image is not None:
+            sizes.setdefault(tuple(abs(v) for v in image.spacing), []).append(k)
+    if not sizes:
+        msg = "no section has an image: nothing to resample"
+        raise ValueError(msg)
+    if len(sizes) > 1:
+        listed = "; ".join(f"{size[0]:g} x {size[1]:g} (sections {_ids(ks)})" for size, ks in sizes.items())
+        msg = f"the images have different pixel sizes: {listed}; state the output pixel_size"
+        raise ValueError(msg)
+    return next(iter(sizes))
+
+
+def _ids(ids, limit: int = 10) -> str:
+    ids = list(ids)
+    shown = ", ".join(str(i) for i in ids[:limit])
+    return shown + (f" and {len(ids) - limit} more" if len(ids) > limit else "")
+
+
+def _section_spacing(z: np.ndarray, section_spacing) -> float:
+    if section_spacing is not None:
+        if not (math.isfinite(section_spacing) and section_spacing > 0):
+            msg = f"section_spacing must be a finite number > 0, got {section_spacing!r}"
+            raise ValueError(msg)
+        return float(section_spacing)
+    steps = np.diff(np.sort(z))
+    steps = steps[steps > 1e-9 * max(1.0, float(np.abs(z).max()))]
+    return float(np.median(steps)) if steps.size else 1.0
+
+
+def covering_grid(images, transforms, z, *, pixel_size=None, section_spacing=None,
+                  box=None) -> VolumeGrid:
+    """The output lattice that covers every aligned section image (or a given box).
+
+    Parameters
+    ----------
+    images : sequence of SectionImage, lazy image or None
+        One per section (None: no image); only their shapes, spacings and
+        origins are read.
+    transforms : sequence of (3, 3) array_like
+        Per section: image frame -> aligned frame (2x3 and VTK's 4x4 too).
+    z : sequence of float
+        The sections' positions along the cutting axis.
+    pixel_size : float or (float, float), optional
+        Output pixel size in x and y; by default the images' own, which must
+        then all be the same.
+    section_spacing : float, optional
+        Output z spacing; by default the median step between the sections.
+    box : (xmin, xmax, ymin, ymax) or (xmin, xmax, ymin, ymax, zmin, zmax), optional
+        The region of the aligned frame to cover instead (voxel centres from
+        the minimum corner on).
+
+    Returns
+    -------
+    VolumeGrid
+
+    Raises
+    ------
+    ValueError
+        Images of different pixel sizes without `pixel_size` (naming the sizes
+        and their sections), no image at all, a bad box.
+
+    Examples
+    --------
+    Two 100 x 200 images of 0.5 units per pixel, the second turned 90 degrees
+    about the origin, 2 units apart:
+
+    >>> image = SectionImage(np.zeros((100, 200), np.uint8), spacing=(0.5, 0.5))
+    >>> turn = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
+    >>> grid = covering_grid([image, image], [np.eye(3), turn], [0.0, 2.0])
+    >>> grid.shape, grid.origin, grid.spacing
+    ((2, 200, 299), (-49.5, 0.0, 0.0), (0.5, 0.5, 2.0))
+    """
+    images = list(images)
+    matrices = _check_transforms(transforms, len(images))
+    z = np.asarray(z, dtype=float).ravel()
+    if z.size != len(images) or not np.all(np.isfinite(z)):
+        msg = f"z must hold one finite position per section ({len(images)}), got {z.size} values"
+        raise ValueError(msg)
+    size = _pixel_size(images, pixel_size)
+    dz = _section_spacing(z, section_spacing)
+    if box is not None:
+        box = np.asarray(box, dtype=float).ravel()
+        if box.size not in (4, 6) or not np.all(np.isfinite(box)) or np.any(box[1::2] < box[::2]):
+            msg = f"box must be (xmin, xmax, ymin, ymax[, zmin, zmax]) with min <= max, got {box.tolist()}"
+            raise ValueError(msg)
+        lo, hi = box[0:4:2], box[1:4:2]
+        zlo, zhi = (box[4], box[5]) if box.size == 6 else (z.min(), z.max())
+    else:
+        corners = []
+        for image, matrix in zip(images, matrices, strict=True):
+            if image is None:
+                continue
+            x0, x1, y0, y1 = image_extent(image)
+            square = np.array([[x0, x1, x0, x1], [y0, y0, y1, y1], [1, 1, 1, 1]])
+            corners.append((matrix @ square)[:2].T)
+        if not corners:
+            msg = "no section has an image: nothing to resample"
+            raise ValueError(msg)
+        points = np.vstack(corners)
+        # the first and last voxel centres half a pixel inside the covered area
+        lo, hi = points.min(axis=0) + 0.5 * np.asarray(size), points.max(axis=0) - 0.5 * np.asarray(size)
+        hi = np.maximum(hi, lo)
+        zlo, zhi = z.min(), z.max()
+    counts = [(math.floor((h - l) / s + 1e-9)) + 1 for l, h, s in zip(lo, hi, size, strict=True)]
+    nz = (math.floor((zhi - zlo) / dz + 1e-9)) + 1
+    lo = np.round(lo, 12) + 0.0  # -0.0 -> 0.0, and no 1e-17 noise in the origin
+    return VolumeGrid((float(lo[0]), float(lo[1]), float(zlo)), (size[0], size[1], dz),
+                      (nz, counts[1], counts[0]))
+
+
+def resample_sections(images, transforms, z=None, *, grid: VolumeGrid | None = None, pixel_size=None,
+                      section_spacing=None, box=None, interpolation: str = "linear", background=0,
+                      contours=None, out=None, max_bytes: int = MEMORY_BUDGET,
+                      progress: Callable[[float], None] | None = None,
+                      engine: str = "auto") -> ResampledStack:
+    """Resample every section's image through its alignment into one 3D volume.
+
+    Sections are read and resampled one at a time (a lazy image is loaded
+    only when its section's turn comes), so the memory used is the output
+    volume, or with `out` one output slice, plus one section image.
+
+    Parameters
+    ----------
+    images : sequence of SectionImage, lazy image or None
+        One per section. A lazy image has ``shape``, ``channels``, ``dtype``,
+        ``spacing``, ``origin`` and a ``load()`` returning the
+        :class:`SectionImage` (:class:`sectiontps.io.images.ImageFile`).
+        None: the section has no image; its slice is filled with the
+        background and it is reported (:class:`ResampleWarning`,
+        :attr:`ResampledStack.missing`).
+    transforms : sequence of (3, 3) array_like
+        Per section: image frame -> aligned frame (VTK's 4x4 ``AlignedMatrix``
+        accepted too).
+    z : sequence of float, optional
+        The sections' positions; default 0, 1, 2, ... (then slice k is section k).
+    grid : VolumeGrid, optional
+        The output lattice; default :func:`covering_grid` of the images with
+        `pixel_size`, `section_spacing` and `box`.
+    interpolation : {"linear", "nearest", "cubic"}, default: "linear"
+        ``"nearest"`` for label images: labels are never blended.
+    background : number or sequence, default: 0
+        Value outside the images and in slices without a section.
+    contours : sequence of (m, 2) array_like or None, optional
+        Per section, its contour points in the image frame: a section whose
+        image does not cover them is reported (warning naming it).
+    out : array-like, optional
+        Where to write, slice by slice (``out[k] = plane``, k increasing):
+        :class:`sectiontps.io.images.NrrdSlabWriter`, a zarr array, a
+        ``numpy.memmap``; shape ``grid.shape`` (+ channels).
+    max_bytes : int, default: MEMORY_BUDGET (4 GiB)
+        Bound on the memory used; a volume that would need more is refused
+        before any work (write it with `out` instead).
+    progress : callable, optional
+        ``progress(fraction)`` after each slice.
+    engine : {"auto", "numba", "numpy"}, default: "auto"
+
+    Returns
+    -------
+    ResampledStack
+        The volume (or `out`), the grid, the slice of each section, the
+        sections reported.
+
+    Raises
+    ------
+    ValueError
+        Grey and colour images mixed (naming the sections of each), images of
+        different pixel sizes without `pixel_size`, a volume over `max_bytes`
+        (with the size it would need), two sections on one slice, an image
+        whose dtype or channels differ from the first's.
+
+    Warns
+    -----
+    ResampleWarning
+        A section without an image; an image that does not cover the
+        section's contours.
+
+    Examples
+    --------
+    Three sections of a bar, each shifted by a known amount, shifted back:
+
+    >>> bar = np.zeros((20, 30), np.uint8)
+    >>> bar[8:12, 5:25] = 200
+    >>> shifts = [0, 3, -2]
+    >>> images = [SectionImage(np.roll(bar, s, axis=1)) for s in shifts]
+    >>> align = [[[1, 0, -s], [0, 1, 0], [0, 0, 1]] for s in shifts]
+    >>> grid = VolumeGrid((0, 0, 0), (1, 1, 1), (3, 20, 30))
+    >>> stack = resample_sections(images, align, grid=grid)
+    >>> bool(np.all(stack.volume == bar))
+    True
+    """
+    images = list(images)
+    matrices = _check_transforms(transforms, len(images))
+    z = np.arange(len(images), dtype=float) if z is None else np.asarray(z, dtype=float).ravel()
+    if grid is None:
+        grid = covering_grid(images, matrices, z, pixel_size=pixel_size,
+                             section_spacing=section_spacing, box=box)
+    elif not isinstance(grid, VolumeGrid):
+        msg = f"grid must be a VolumeGrid, got {type(grid).__name__}"
+        raise TypeError(msg)
+    channels, dtype = _image_kind(images)
+    slices = _slices(grid, z)
+    need = 2 * max((math.prod(im.shape) * channels * dtype.itemsize for im in images if im is not None),
+                   default=0)
+    plane = grid.shape[1] * grid.shape[2] * channels * dtype.itemsize
+    need += plane if out is not None else grid.nbytes(dtype, channels)
+    if need > max_bytes:
+        msg = (f"the output volume {' x '.join(map(str, grid.shape))} x {channels} channel(s) of {dtype} "
+               f"needs {_size(need)} with two section images, over the memory budget of "
+               f"{_size(max_bytes)}: write it slab by slab (out=, e.g. an NrrdSlabWriter), crop it (box=) "
+               f"or raise max_bytes")
+        raise ValueError(msg)
+    shape = grid.shape + ((channels,) if channels > 1 else ())
+    if out is None:
+        volume = np.empty(shape, dtype=dtype)
+    else:
+        if tuple(out.shape) != shape:
+            msg = f"out must have shape {shape} (the grid, channels last), got {tuple(out.shape)}"
+            raise ValueError(msg)
+        volume = out
+    notes, missing, uncovered = [], [], []
+    by_slice = {k: s for s, k in enumerate(slices) if k >= 0}
+    bg = _background(background, channels)
+    buffer = np.empty(shape[1:], dtype=dtype)
+    to_grid = grid.index_matrix()
+    for k in range(grid.shape[0]):
+        s = by_slice.get(k)
+        image = images[s] if s is not None else None
+        if image is None:
+            buffer[...] = bg if channels > 1 else bg[0]
+            if s is not None:
+                missing.append(s)
+        else:
+            image = image.load()
+            _check_same(image, s, channels, dtype)
+            if contours is not None and contours[s] is not None and not _covers(image, contours[s]):
+                uncovered.append(s)
+            pull = np.linalg.inv(image.index_matrix()) @ np.linalg.inv(matrices[s]) @ to_grid
+            resample_section(image.pixels, pull, grid.shape[1:], interpolation=interpolation,
+                             background=background, out=buffer, engine=engine)
+        volume[k] = buffer
+        if progress is not None:
+            progress((k + 1) / grid.shape[0])
+    if missing:
+        notes.append(f"sections {_ids(missing)} have no image: their slices hold the background")
+    if uncovered:
+        notes.append(f"the images of sections {_ids(uncovered)} do not cover their contours "
+                     "(wrong image, pixel size or origin?)")
+    outside = [s for s, k in enumerate(slices) if k < 0]
+    if outside:
+        notes.append(f"sections {_ids(outside)} lie outside the output box in z: skipped")
+    for note in notes:
+        warnings.warn(note, ResampleWarning, stacklevel=2)
+    return ResampledStack(volume, grid, tuple(slices), tuple(missing), tuple(uncovered), tuple(notes))
+
+
+def _size(nbytes: float) -> str:
+    for unit in ("bytes", "KiB", "MiB", "GiB"):
+        if nbytes < 1024 or unit == "GiB":
+            return f"{nbytes:.0f} {unit}" if unit == "bytes" else f"{nbytes:.1f} {unit}"
+        nbytes /= 1024
+    return ""
+
+
+def _image_kind(images) -> tuple[int, np.dtype]:
+    present = [(k, im) for k, im in enumerate(images) if im is not None]
+    if not present:
+        msg = "no section has an image: nothing to resample"
+        raise ValueError(msg)
+    grey = [k for k, im in present if im.channels == 1]
+    colour = [k for k, im in present if im.channels > 1]
+    if grey and colour:
+        msg = (f"grey and colour images are mixed: sections {_ids(grey)} are grey, sections "
+               f"{_ids(colour)} have {sorted({images[k].channels for k in colour})} channels; "
+               "convert them to one kind")
+        raise ValueError(msg)
+    counts = {im.channels for _, im in present}
+    if len(counts) > 1:
+        msg = f"the images have different numbers of channels: {sorted(counts)}"
+        raise ValueError(msg)
+    dtypes = {np.dtype(im.dtype) for _, im in present}
+    if len(dtypes) > 1:
+        listed = ", ".join(f"{d} (sections {_ids(k for k, im in present if im.dtype == d)})" for d in dtypes)
+        msg = f"the images have different dtypes: {listed}; convert them to one"
+        raise ValueError(msg)
+    return counts.pop(), dtypes.pop()
+
+
+def _check_same(image, s: int, channels: int, dtype) -> None:
+    if image.channels != channels or image.dtype != dtype:
+        msg = (f"section {s}: its image read as {image.channels} channel(s) of {image.dtype}, "
+               f"its header said {channels} of {dtype}")
+        raise ValueError(msg)
+
+
+def _covers(image, points) -> bool:
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    if pts.size == 0:
+        return True
+    x0, x1, y0, y1 = image_extent(image)
+    tol = 1e-9 * max(1.0, abs(x1 - x0), abs(y1 - y0))
+    return bool(np.all((pts[:, 0] >= x0 - tol) & (pts[:, 0] <= x1 + tol)
+                       & (pts[:, 1] >= y0 - tol) & (pts[:, 1] <= y1 + tol)))
+
+
+def _slices(grid: VolumeGrid, z: np.ndarray) -> list[int]:
+    """The output slice of each section (-1: outside); two sections on one slice is an error."""
+    position = (z - grid.origin[2]) / grid.spacing[2]
+    slices = np.floor(position + 0.5).astype(int)
+    slices[(slices < 0) | (slices >= grid.shape[0])] = -1
+    taken: dict[int, int] = {}
+    for s, k in enumerate(slices.tolist()):
+        if k >= 0 and k in taken:
+            msg = (f"sections {taken[k]} and {s} (z {z[taken[k]]:g} and {z[s]:g}) fall on the same "
+                   f"output slice {k} (spacing {grid.spacing[2]:g}): give a smaller section_spacing")
+            raise ValueError(msg)
+        taken[k] = s
+    return slices.tolist()
+
+
+def _background(background, channels: int) -> np.ndarray:
+    values = np.asarray(background, dtype=np.float64).ravel()
+    if values.size not in (1, channels) or not np.all(np.isfinite(values)):
+        msg = f"background must be one finite value or {channels} (one per channel), got {background!r}"
+        raise ValueError(msg)
+    return np.broadcast_to(values, (channels,)).copy()
+
+
+def _dtype_range(dtype) -> tuple[float, float, bool]:
+    dtype = np.dtype(dtype)
+    if dtype.kind in "ui":
+        info = np.iinfo(dtype)
+        return float(info.min), float(info.max), True
+    if dtype.kind == "b":
+        return 0.0, 1.0, True
+    return -np.inf, np.inf, False
+
+
+def _use_numba(engine: str) -> bool:
+    if engine not in ("auto", "numba", "numpy"):
+        msg = f"engine must be 'auto', 'numba' or 'numpy', got {engine!r}"
+        raise ValueError(msg)
+    if engine == "numpy":
+        return False
+    try:
+        _numba_kernels()
+    except ImportError:
+        if engine == "numba":
+            raise
+        return False
+    return True
+
+
+def _cubic_weights(t):
+    t2, t3 = t * t, t * t * t
+    return (-0.5 * t3 + t2 - 0.5 * t, 1.5 * t3 - 2.5 * t2 + 1.0,
+            -1.5 * t3 + 2.0 * t2 + 0.5 * t, 0.5 * t3 - 0.5 * t2)
+
+
+def _numpy_kernel(src, m, out, bg, kind, bounds, block: int = 64):
+    """The fallback: the same arithmetic as the compiled kernels, on blocks of rows."""
+    h, w, channels = src.shape
+    rows, cols = out.shape[:2]
+    c = np.arange(cols, dtype=np.float64)
+    lo, hi, integer = bounds
+    for start in range(0, rows, block):
+        r = np.arange(start, min(start + block, rows), dtype=np.float64)[:, None]
+        x = m[0, 0] * c + m[0, 1] * r + m[0, 2]
+        y = m[1, 0] * c + m[1, 1] * r + m[1, 2]
+        inside = (x >= -0.5) & (x <= w - 0.5) & (y >= -0.5) & (y <= h - 0.5)
+        x, y = np.where(inside, x, 0.0), np.where(inside, y, 0.0)
+        if kind == "nearest":
+            ix = np.clip(np.floor(x + 0.5).astype(np.intp), 0, w - 1)
+            iy = np.clip(np.floor(y + 0.5).astype(np.intp), 0, h - 1)
+            values = src[iy, ix].astype(np.float64)
+        else:
+            xf, yf = np.floor(x), np.floor(y)
+            fx, fy = (x - xf)[..., None], (y - yf)[..., None]
+            ix, iy = xf.astype(np.intp), yf.astype(np.intp)
+            taps = (0, 1) if kind == "linear" else (-1, 0, 1, 2)
+            wx = (1 - fx, fx) if kind == "linear" else _cubic_weights(fx)
+            wy = (1 - fy, fy) if kind == "linear" else _cubic_weights(fy)
+            values = 0.0
+            for a, ty in zip(wy, taps, strict=True):
+                yy = np.clip(iy + ty, 0, h - 1)
+                line = 0.0
+                for b, tx in zip(wx, taps, strict=True):
+                    line = line + b * src[yy, np.clip(ix + tx, 0, w - 1)]
+                values = values + a * line
+        if integer:
+            values = np.clip(np.floor(values + 0.5), lo, hi)
+        values = np.where(inside[..., None], values, bg)
+        out[start:start + len(r)] = values.astype(out.dtype).reshape(len(r), cols, channels)
+
+
+@functools.cache
+def _numba_kernels() -> dict[str, Callable]:
+    """Compile (once per process, cached on disk by numba) the three row-parallel kernels.
+
+    Each fills one plane: per output row the source position is ``b + d * c``
+    in the column index ``c``. Integer planes are rounded to the nearest
+    integer, and clipped to ``[lo, hi]`` where a blend can overshoot. ``fastmath``
+    doubles the speed (no NaN can occur: coordinates are finite, values
+    numbers).
+    """
+    from numba import njit, prange
+
+    @njit(inline="always")
+    def outside(x, y, w, h):
+        return x < -0.5 or x > w - 0.5 or y < -0.5 or y > h - 0.5
+
+    @njit(inline="always")
+    def rounded(v, lo, hi, integer):
+        if integer:
+            return min(max(math.floor(v + 0.5), lo), hi)
+        return v
+
+    @njit(parallel=True, nogil=True, fastmath=True, cache=True)
+    def linear(src, m, out, bg, lo, hi, integer):
+        h, w = src.shape
+        rows, cols = out.shape
+        for r in prange(rows):
+            bx, by = m[0, 1] * r + m[0, 2], m[1, 1] * r + m[1, 2]
+            for c in range(cols):
+                x, y = bx + m[0, 0] * c, by + m[1, 0] * c
+                if outside(x, y, w, h):
+                    out[r, c] = bg
+                    continue
+                xf, yf = math.floor(x), math.floor(y)
+                ix, iy = int(xf), int(yf)
+                fx, fy = x - xf, y - yf
+                x0, x1 = max(ix, 0), min(ix + 1, w - 1)
+                y0, y1 = max(iy, 0), min(iy + 1, h - 1)
+                a, b = np.float64(src[y0, x0]), np.float64(src[y0, x1])
+                top = a + fx * (b - a)
+                a, b = np.float64(src[y1, x0]), np.float64(src[y1, x1])
+                v = top + fy * (a + fx * (b - a) - top)
+                if integer and lo >= 0:  # a blend of unsigned values: no clip, truncation rounds
+                    out[r, c] = v + 0.5
+                else:
+                    out[r, c] = rounded(v, lo, hi, integer)
+
+    @njit(parallel=True, nogil=True, fastmath=True, cache=True)
+    def nearest(src, m, out, bg, lo, hi, integer):
+        h, w = src.shape
+        rows, cols = out.shape
+        for r in prange(rows):
+            bx, by = m[0, 1] * r + m[0, 2], m[1, 1] * r + m[1, 2]
+            for c in range(cols):
+                x, y = bx + m[0, 0] * c, by + m[1, 0] * c
+                if outside(x, y, w, h):
+                    out[r, c] = bg
+                    continue
+                ix = min(max((math.floor(x + 0.5)), 0), w - 1)
+                iy = min(max((math.floor(y + 0.5)), 0), h - 1)
+                out[r, c] = src[iy, ix]
+
+    @njit(inline="always")
+    def keys(t, k):
+        # Keys (1981) cubic convolution weights, a = -1/2, of taps -1, 0, 1, 2
+        if k == 0:
+            return ((-0.5 * t + 1.0) * t - 0.5) * t
+        if k == 1:
+            return (1.5 * t - 2.5) * t * t + 1.0
+        if k == 2:
+            return ((-1.5 * t + 2.0) * t + 0.5) * t
+        return (0.5 * t - 0.5) * t * t
+
+    @njit(parallel=True, nogil=True, fastmath=True, cache=True)
+    def cubic(src, m, out, bg, lo, hi, integer):
+        h, w = src.shape
+        rows, cols = out.shape
+        for r in prange(rows):
+            bx, by = m[0, 1] * r + m[0, 2], m[1, 1] * r + m[1, 2]
+            for c in range(cols):
+                x, y = bx + m[0, 0] * c, by + m[1, 0] * c
+                if outside(x, y, w, h):
+                    out[r, c] = bg
+                    continue
+                xf, yf = math.floor(x), math.floor(y)
+                fx, fy = x - xf, y - yf
+                v = 0.0
+                for a in range(4):
+                    yy = min(max(int(yf) + a - 1, 0), h - 1)
+                    line = 0.0
+                    for b in range(4):
+                        line += keys(fx, b) * src[yy, min(max(int(xf) + b - 1, 0), w - 1)]
+                    v += keys(fy, a) * line
+                out[r, c] = rounded(v, lo, hi, integer)
+
+    return {"linear": linear, "nearest": nearest, "cubic": cubic}
