@@ -258,7 +258,8 @@ class _Output:
             parent.mkdir(parents=True, exist_ok=True)
             self._created = missing  # deepest first, to be removed again if nothing is written
             self._take_lock()
-            self._remove_leftovers()
+            if self._remove_leftovers():
+                self._check(overwrite, inputs)  # a restored earlier output is not replaced unasked
             self.staging = Path(tempfile.mkdtemp(prefix=self._hidden("staging-"), dir=parent))
             mask = os.umask(0)
             os.umask(mask)
@@ -300,8 +301,10 @@ class _Output:
                 raise UsageError(msg)
 
     def _take_lock(self) -> None:
-        import fcntl
-
+        try:
+            import fcntl
+        except ImportError:  # Windows: no POSIX locks; runs are not kept apart there
+            return
         path = self.target.parent / self._hidden("lock")
         while True:
             handle = path.open("a+")
@@ -328,14 +331,23 @@ class _Output:
         handle.flush()
         self._lock = (path, handle)
 
-    def _remove_leftovers(self) -> None:
+    def _remove_leftovers(self) -> bool:
+        """Remove what killed runs left beside OUT; True if an earlier OUT was put back."""
         # only a run holding the lock writes staging folders: these are of runs that were killed
-        parent = self.target.parent
-        for kind in ("staging-", "old-"):
+        parent, restored = self.target.parent, False
+        for kind in ("old-", "staging-"):
             for left in sorted(parent.glob(self._hidden(kind) + "*")):
+                if kind == "old-" and not self.target.exists():
+                    # killed between its two renames: the earlier output goes back in place
+                    left.rename(self.target)
+                    print(f"sectiontps: restored {self.folder} from {left}, left by an earlier run "
+                          "that was killed while replacing it", file=sys.stderr)
+                    restored = True
+                    continue
                 shutil.rmtree(left, ignore_errors=True)
                 print(f"sectiontps: removed {left}, left by an earlier run on {self.folder} that "
                       "was killed", file=sys.stderr)
+        return restored
 
     def path(self, name: str) -> Path:
         return self.staging / name
@@ -432,7 +444,8 @@ def _with_output(args, work) -> int:
     blocked = None
     try:
         code = work(out)
-        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, set(_STOPPING))  # the renames finish
+        if hasattr(signal, "pthread_sigmask"):  # not on Windows
+            blocked = signal.pthread_sigmask(signal.SIG_BLOCK, set(_STOPPING))  # the renames finish
         out.commit()
     except BaseException:
         out.discard()

@@ -288,6 +288,7 @@ RUNNING = {
     "SIGTERM during a run": 143,
     "a second run on a folder that a run holds": 2,
     "the run after one killed with SIGKILL": 0,
+    "the run after one killed between the two renames of --overwrite": 2,
 }
 
 
@@ -336,3 +337,17 @@ def test_a_second_run_is_refused_and_a_killed_runs_staging_is_removed_by_the_nex
     assert third.returncode == RUNNING["the run after one killed with SIGKILL"], third.stderr
     assert f"removed {left[0]}, left by an earlier run on {out} that was killed" in third.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["demo"]
+
+
+def test_an_output_that_a_killed_overwrite_had_moved_aside_is_put_back(tmp_path):
+    # --overwrite renames OUT aside, then the new output into place: killed in between
+    aside = tmp_path / ".pair.sectiontps-old-x1y2z3"
+    aside.mkdir()
+    (aside / "parameters.json").write_text("{}\n")
+    out = tmp_path / "pair"
+    done = run("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out, "--no-png")
+    assert done.returncode == RUNNING["the run after one killed between the two renames of --overwrite"]
+    assert f"restored {out} from {aside}" in done.stderr
+    assert f"output folder {out} is not empty (1 entries: parameters.json)" in done.stderr
+    assert (out / "parameters.json").read_text() == "{}\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pair"]
