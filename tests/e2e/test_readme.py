@@ -1,4 +1,4 @@
-"""The README as a newcomer reads it: the set-up commands, and the Python examples run as written."""
+"""The README as a newcomer reads it: the set-up commands; the manual's examples print what they say."""
 
 from __future__ import annotations
 
@@ -11,12 +11,13 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 README = (ROOT / "README.md").read_text()
+MANUAL = (ROOT / "docs" / "manual.md").read_text()
 INSTALL = 'pip install ".[vtk,fast,test]" && sectiontps reconstruct -o out'
 TEST = "python -m pytest"
 
 
 def _blocks(heading: str) -> list[str]:
-    section = README.split(f"## {heading}", 1)[1].split("\n## ", 1)[0]
+    section = MANUAL.split(f"## {heading}", 1)[1].split("\n## ", 1)[0]
     return re.findall(r"```python\n(.*?)```", section, re.S)
 
 
@@ -28,11 +29,12 @@ def _run(code: str, where: Path, monkeypatch) -> str:
     return out.getvalue()
 
 
-def test_the_two_set_up_commands_are_there_and_ci_runs_exactly_the_test_command():
+def test_the_two_set_up_commands_are_there_and_ci_runs_both_as_written():
     assert f"```bash\n{INSTALL}\n```" in README
     assert f"```bash\n{TEST}\n```" in README
     ci = (ROOT / ".ci" / "run").read_text().strip().splitlines()
     assert ci[-1] == TEST
+    assert any(f"( {INSTALL} )" in line for line in ci), "CI runs the README's first command as written"
 
 
 def test_the_core_example_runs_and_recovers_the_rotation(tmp_path, monkeypatch):

@@ -44,7 +44,7 @@ aligned.save("aligned.vtp")
 render_registration(fixed, moving, aligned, glyphs, params, "registration.png")
 '''
 
-README = Path(__file__).resolve().parents[2] / "README.md"
+README = Path(__file__).resolve().parents[2] / "docs" / "manual.md"
 
 
 def run(code: str, where: Path, monkeypatch) -> str:

@@ -163,6 +163,30 @@ def test_uninstall_shim_removes_what_install_wrote(tmp_path):
         assert "removed" in removed.stdout
 
 
+def _documented_paraview_blocks() -> list[tuple[str, str]]:
+    out = []
+    for page in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        blocks = re.findall(r"```python\n(.*?)```", page.read_text(encoding="utf-8"), re.S)
+        out += [(f"{page.relative_to(ROOT)}#{k}", b) for k, b in enumerate(blocks)
+                if b.startswith("from paraview")]
+    return out
+
+
+@pytest.mark.parametrize(("where", "code"), _documented_paraview_blocks())
+def test_the_documented_paraview_examples_run_in_pvbatch_as_written(user_base, tmp_path, where, code):
+    """The docs' ParaView blocks, from the repository root as they say, in Debian's pvbatch."""
+    base, _ = user_base
+    script = tmp_path / "example.py"
+    script.write_text(code, encoding="utf-8")
+    done = subprocess.run([PVBATCH, "--force-offscreen-rendering", str(script)], cwd=ROOT,
+                          env=_environment(PYTHONUSERBASE=str(base)), capture_output=True, text=True,
+                          timeout=TIMEOUT, check=False)
+    assert done.returncode == 0, f"{where}:\n{done.stdout}\n{done.stderr[-3000:]}"
+    printed = [float(v) for v in re.findall(r"^(-?\d+\.\d+)\s*$", done.stdout, re.M)]
+    assert printed, f"{where} printed no rotation: {done.stdout}"
+    assert abs(printed[-1] - 60.0) < 1.0
+
+
 def test_plain_loadplugin_loads_the_filters_from_the_checkout(run):
     result = run["result"]
     assert run["returncode"] == 0
