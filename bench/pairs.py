@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import json
 import sys
 import time
 from pathlib import Path
@@ -65,6 +66,10 @@ MIN_AREA = 300
 FAIL_DEG, FAIL_PX = 10.0, 20.0
 #: ... and the turn an aligned pair may come back with unflagged.
 ALIGNED_DEG = 5.0
+#: Outlines of neighbouring slices that overlap less than this in place are not one structure
+#: seen twice (the largest component is one leg on one slice and the other on the next, an organ
+#: split): their "truth" means nothing, and they are reported on their own (bench/stack.py's rule).
+SAME_OUTLINE = 0.5
 #: The misalignments drawn (issue 17): (name, largest turn, largest shift per axis, max_rotation).
 CASES = (
     ("aligned", 0.0, 0.0, None),
@@ -88,6 +93,18 @@ def _outline(tissue: str, z: int):
         return section_outline(tissue, z)
     except ValueError:
         return None
+
+
+def overlap(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of the regions of two closed outlines (on a half-pixel grid)."""
+    from matplotlib.path import Path as Region
+
+    lo = np.minimum(a.min(axis=0), b.min(axis=0)) - 1
+    hi = np.maximum(a.max(axis=0), b.max(axis=0)) + 1
+    axes = np.arange(lo[0], hi[0], 0.5), np.arange(lo[1], hi[1], 0.5)
+    grid = np.stack(np.meshgrid(*axes), -1).reshape(-1, 2)
+    in_a, in_b = Region(a).contains_points(grid), Region(b).contains_points(grid)
+    return float((in_a & in_b).sum() / max((in_a | in_b).sum(), 1))
 
 
 def frog_pairs(step: int) -> list[tuple[str, int, np.ndarray, np.ndarray]]:
@@ -125,6 +142,7 @@ def ours(fixed, moving, prior):
         "ambiguity": corr.ambiguity,
         "residual": corr.residual,
         "1 - determinacy": 1.0 - getattr(corr, "determinacy", 1.0),
+        "reasons": [r.split(":")[0].split(" ")[0] for r in corr.reasons],
     }
     return _homogeneous(corr.linear, corr.translation), corr.failed, confidence
 
@@ -214,6 +232,7 @@ METHODS = {
 def run(pairs, methods, rng) -> list[dict]:
     """Every case, every pair, every method: errors, flags, confidences and times."""
     rows = []
+    same = {(tissue, z): overlap(fixed, neighbour) >= SAME_OUTLINE for tissue, z, fixed, neighbour in pairs}
     for case, turn, shift, prior in CASES:
         for tissue, z, fixed, neighbour in pairs:
             mount = RigidTransform(rng.uniform(-turn, turn), rng.uniform(-shift, shift, 2))
@@ -227,7 +246,9 @@ def run(pairs, methods, rng) -> list[dict]:
                 rows.append(
                     {
                         "case": case,
-                        "kind": "body" if tissue == "body" else "organ",
+                        "kind": ("body" if tissue == "body" else "organ")
+                        if same[tissue, z]
+                        else "not the same outline",
                         "tissue": tissue,
                         "z": z,
                         "method": name,
@@ -251,7 +272,7 @@ def _table(rows) -> list[str]:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for case, *_ in CASES:
-        for kind in ("body", "organ"):
+        for kind in ("body", "organ", "not the same outline"):
             for name in METHODS:
                 sel = [r for r in rows if r["case"] == case and r["kind"] == kind and r["method"] == name]
                 if not sel:
@@ -283,7 +304,7 @@ def auc(scores: np.ndarray, wrong: np.ndarray) -> float:
 
 
 def _roc(rows) -> list[str]:
-    mine = [r for r in rows if r["method"].startswith("ours")]
+    mine = [r for r in rows if r["method"].startswith("ours") and r["kind"] != "not the same outline"]
     if not mine:
         return []
     wrong = np.array([r["wrong"] for r in mine])
@@ -331,6 +352,7 @@ def main(argv=None) -> None:
     parser.add_argument("--step", type=int, default=1, help="every n-th slice (default: all)")
     parser.add_argument("--ours-only", action="store_true", help="only match_contours")
     parser.add_argument("--organs", action=argparse.BooleanOptionalAction, default=True)
+    parser.add_argument("--json", type=Path, help="also write every match here")
     args = parser.parse_args(argv)
     pairs = frog_pairs(args.step)
     if not args.organs:
@@ -338,6 +360,8 @@ def main(argv=None) -> None:
     methods = ["ours (match_contours)"] if args.ours_only else list(METHODS)
     rows = run(pairs, methods, np.random.default_rng(SEED))
     print("\n".join(_table(rows) + _roc(rows)))
+    if args.json:
+        args.json.write_text(json.dumps(rows, default=str))
     bad = [r for r in rows if r["method"].startswith("ours") and r["wrong"] and not r["flagged"]]
     if bad:
         print("\nours, wrong and not flagged:")

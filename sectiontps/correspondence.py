@@ -300,11 +300,13 @@ class Correspondence:
         clearly better than any rotation. The pairs are then those of the
         reflection.
     ambiguity : float
-        Residual of the best refined answer over that of the best refined
-        answer rotated more than 10 degrees away from it (refinements start
-        from the 8 best distinct global matches), in ``[0, 1]``; near 1 the
-        shape does not tell its rotation (a near-circle, a symmetric outline).
-        1 also when matching the other way round found a different answer.
+        Trimmed cost (both directions, :func:`sectiontps.icp.trimmed_cost`)
+        of the answer over that of the best answer or rigid-search placement
+        more than 10 degrees away from it (within ``max_rotation``), in
+        ``[0, 1]``; near 1 the shape does not tell its rotation (a
+        near-circle, a symmetric outline). 1 also when matching the other
+        way round found a different answer. With hand landmarks or for a
+        mirror image, the ratio of the refinement's own scores.
     iterations : int
         Refinement iterations run.
     converged : bool
@@ -752,7 +754,7 @@ def match_sections(
         Flag the pairs as failed when the final relative residual is larger.
     max_ambiguity : float, default: 0.7
         Flag the pairs as failed when an answer rotated more than 10 degrees
-        away fits almost as well (residual ratio above this).
+        away fits almost as well (ratio of the trimmed costs above this).
     model : {"similarity", "affine"}, default: "similarity"
         The map fitted while refining (the global search is always a
         similarity). ``"affine"`` follows a compression along the cutting
@@ -796,21 +798,50 @@ def match_sections(
     the fixed contours conjugated tests a reflection: a section flipped over
     fits a reflection much better than any rotation (``mirrored``).
 
+    Beside these, a rigid search (:func:`sectiontps.icp.rigid_search`)
+    proposes placements that do not rely on arc length: a trimmed ICP of
+    all the structures jointly (off-centre structures fix the turn that a
+    round one leaves open), started every 10 degrees (within
+    ``max_rotation`` when it is given) with the centroids matched, the
+    worst 20 % of closest points ignored in each direction. Its 3 best
+    distinct placements and the one started at no turn seed refinements
+    too.
+
     The refinement follows the paper: register, re-match by proximity along
     the contour, repeat until stable. It starts from the 8 best global
-    answers at distinct rotations (8 iterations each, then the best one to
-    convergence). For 3 iterations a sample re-matches within a window
-    along the contour; after that to the nearest moving point whose normal
-    is within 70 degrees of its own (mapped) normal, anywhere on the
-    contour, so it cannot cross a thin limb but is not tied to arc length
-    where outline was inserted or lost. The fits are least squares on
-    point-to-line distances (pairs may slide along the outline; the
-    interpolating spline's linear part would amplify landmark noise many
-    times, MATH.md section 2), with Tukey biweights after 3 iterations.
-    Answers are ranked by a truncated quadratic of the distances, on a scale
-    of 3 times the best answer's median distance per structure;
-    ``ambiguity`` is the ratio of the best score to the best score of an
-    answer more than 10 degrees away.
+    answers at distinct rotations and the rigid search's (8 iterations
+    each, then the chosen one to convergence). For 3 iterations a sample
+    re-matches within a window along the contour; after that to the nearest
+    moving point whose normal is within 70 degrees of its own (mapped)
+    normal, anywhere on the contour, so it cannot cross a thin limb but is
+    not tied to arc length where outline was inserted or lost. The fits are
+    least squares on point-to-line distances (pairs may slide along the
+    outline; the interpolating spline's linear part would amplify landmark
+    noise many times, MATH.md section 2), with Tukey biweights after 3
+    iterations.
+
+    All refined answers compete on one cost, the trimmed relative RMS
+    distance between the outlines measured both ways round
+    (:func:`sectiontps.icp.trimmed_cost`: outline that only one section
+    has cannot decide). ``ambiguity`` is the best cost over the best cost
+    of an answer or rigid placement more than 10 degrees away; the
+    determinacies (:func:`sectiontps.icp.rotation_determinacy`,
+    :func:`sectiontps.icp.translation_determinacy`) also probe the cost
+    turned 10 degrees and shifted a fifth of the radius about the answer.
+    When the rotation is not determined the answer turning least among
+    those that fit as well is returned, and flagged. With hand landmarks or
+    for a mirror image the rigid search does not run and the refinement's
+    own score ranks (a truncated quadratic of the distances, on a scale of
+    3 times the best answer's median distance per structure).
+
+    **The rule for** ``failed``: set when the residual is above
+    ``max_residual``, the ambiguity above ``max_ambiguity``, the rotation
+    or the translation is not determined (``rotation_determined`` or
+    ``translation_determined`` False), the section is a mirror image, no
+    answer keeps within ``max_rotation`` or one beyond it fits clearly
+    better, or no structure pairs. A caller that keeps its prior for an
+    undetermined component (no relative turn) may still use the pairs and
+    the other component; everything else about a failed match is a guess.
 
     The scores are taken on the fixed samples, so outline only the fixed
     section has (an arm that appears) counts against every answer. A match
@@ -1084,11 +1115,12 @@ def _ranked(outcomes: list[dict], pairs, reflected) -> tuple[dict, float]:
     return best, (best["robust"] / min(others) if others and min(others) > 0 else 0.0)
 
 
-def _placement(outcome: dict) -> tuple[complex, complex]:
-    """The similarity nearest a refined answer's map, ``z -> alpha z + t`` (complex)."""
+def _placement(outcome: dict) -> tuple[complex, complex, complex]:
+    """A refined answer's map as ``z -> alpha z + beta conj(z) + t``: ``(alpha, t, beta)``."""
     lin, shift = outcome["linear"], outcome["shift"]
     alpha = 0.5 * complex(lin[0, 0] + lin[1, 1], lin[1, 0] - lin[0, 1])
-    return alpha, complex(shift[0], shift[1])
+    beta = 0.5 * complex(lin[0, 0] - lin[1, 1], lin[1, 0] + lin[0, 1])
+    return alpha, complex(shift[0], shift[1]), beta
 
 
 def _icp_starts(hypotheses) -> list:
@@ -1127,7 +1159,8 @@ def _chosen(outcomes, samples, hypotheses, pairs, reflected, limit) -> tuple[dic
     if samples is None:
         return _ranked(allowed, pairs, reflected)
     placements = np.array([_placement(o) for o in allowed])
-    for o, c in zip(allowed, trimmed_cost(samples, placements[:, 0], placements[:, 1]), strict=True):
+    costs = trimmed_cost(samples, placements[:, 0], placements[:, 1], placements[:, 2])
+    for o, c in zip(allowed, costs, strict=True):
         o["cost"] = float(c)
     best = min(allowed, key=lambda o: o["cost"])
     _rescore(outcomes, best, pairs, reflected)  # the refinement's score on one scale, for the limit test
@@ -1147,11 +1180,11 @@ def _other_costs(allowed, hypotheses, best, limit) -> np.ndarray:
 
 def _determinacy(samples, hypotheses, outcomes, best, limit) -> tuple[float, float]:
     """How well the outlines fix the rotation and the translation of ``best`` (:mod:`sectiontps.icp`)."""
-    alpha, shift = _placement(best)
+    alpha, shift, beta = _placement(best)
     others = _other_costs(_allowed(outcomes, limit), hypotheses, best, limit)
     return (
-        rotation_determinacy(samples, alpha, shift, best["cost"], others),
-        translation_determinacy(samples, alpha, shift, best["cost"]),
+        rotation_determinacy(samples, alpha, shift, best["cost"], others, beta),
+        translation_determinacy(samples, alpha, shift, best["cost"], beta),
     )
 
 

@@ -17,8 +17,10 @@ the best placement says how well the outlines fix the rotation
 (:func:`rotation_determinacy`) and the translation
 (:func:`translation_determinacy`).
 
-Points are complex numbers ``x + iy``; a placement is ``z -> alpha z + t``
-(fixed to moving), ``|alpha| = 1`` for a rigid one.
+Points are complex numbers ``x + iy``; a placement is
+``z -> alpha z + beta conj(z) + t`` (fixed to moving): ``beta = 0`` for a
+similarity, and also ``|alpha| = 1`` for a rigid one; any affine map of the
+plane has this form.
 
 References
 ----------
@@ -285,22 +287,42 @@ def _trimmed_mean_square(distance: np.ndarray) -> np.ndarray:
     return np.mean(np.partition(distance**2, kept - 1, axis=1)[:, :kept], axis=1)
 
 
-def trimmed_cost(samples: SectionSamples, alpha, shift) -> np.ndarray:
-    """Trimmed relative RMS distance between the sections under similarities, both directions.
+def _forward(alpha, beta, shift, z):
+    """``(h, n)``: points ``z`` mapped by ``(h,)`` placements."""
+    return alpha[:, None] * z + beta[:, None] * np.conj(z) + shift[:, None]
+
+
+def _backward(alpha, beta, shift, w):
+    """``(h, n)``: points ``w`` mapped back by the inverses of ``(h,)`` placements."""
+    d = w - shift[:, None]
+    det = (np.abs(alpha) ** 2 - np.abs(beta) ** 2)[:, None]
+    return (np.conj(alpha)[:, None] * d - beta[:, None] * np.conj(d)) / det
+
+
+def _scale(alpha, beta):
+    """``sqrt|det|`` of placements: how much they stretch lengths on average."""
+    return np.sqrt(np.abs(np.abs(alpha) ** 2 - np.abs(beta) ** 2))
+
+
+def trimmed_cost(samples: SectionSamples, alpha, shift, beta=0.0) -> np.ndarray:
+    """Trimmed relative RMS distance between the sections under placements, both directions.
 
     Parameters
     ----------
     samples : SectionSamples
     alpha, shift : array_like
-        ``(h,)`` complex: placements ``z -> alpha z + shift``, fixed to moving.
+        ``(h,)`` complex: placements ``z -> alpha z + beta conj(z) + shift``,
+        fixed to moving.
+    beta : array_like, default: 0
+        ``(h,)`` complex: the placements' anti-linear part (0: similarities).
 
     Returns
     -------
     numpy.ndarray
         ``(h,)``: ``sqrt(2 D_f D_m / (D_f + D_m)) / radius``, where ``D_f``
         is the mean of the smallest 80 % of the squared distances from the
-        mapped fixed points to the moving outline (divided by ``|alpha|^2``,
-        so both are in fixed units) and ``D_m`` the same from the moving
+        mapped fixed points to the moving outline (divided by the
+        placement's ``|det|``, so both are in fixed units) and ``D_m`` the same from the moving
         points mapped back to the fixed outline; each structure's points
         are measured to their own counterpart only.
 
@@ -325,15 +347,12 @@ def trimmed_cost(samples: SectionSamples, alpha, shift) -> np.ndarray:
     """
     alpha = np.atleast_1d(np.asarray(alpha, dtype=complex))
     shift = np.atleast_1d(np.asarray(shift, dtype=complex))
+    beta = np.broadcast_to(np.asarray(beta, dtype=complex), alpha.shape)
     f, m = samples.fixed, samples.moving
-    d_f = m.distance(alpha[:, None] * f.points + shift[:, None], f.owner)
-    d_m = f.distance((m.points[None, :] - shift[:, None]) / alpha[:, None], m.owner)
-    return (
-        np.sqrt(
-            _harmonic(_trimmed_mean_square(d_f / np.abs(alpha)[:, None]), _trimmed_mean_square(d_m), samples)
-        )
-        / samples.radius
-    )
+    d_f = m.distance(_forward(alpha, beta, shift, f.points), f.owner)
+    d_m = f.distance(_backward(alpha, beta, shift, m.points[None, :]), m.owner)
+    forward = _trimmed_mean_square(d_f / _scale(alpha, beta)[:, None])
+    return np.sqrt(_harmonic(forward, _trimmed_mean_square(d_m), samples)) / samples.radius
 
 
 def _harmonic(forward: np.ndarray, backward: np.ndarray, samples: SectionSamples) -> np.ndarray:
@@ -387,8 +406,10 @@ def start_angles(max_rotation: float | None = None, step_deg: float = START_STEP
     return step_deg * np.arange(-k, k + 1, dtype=float)
 
 
-def _icp(samples: SectionSamples, alpha, shift, free: np.ndarray, iterations: int):
+def _icp(samples: SectionSamples, alpha, shift, free: np.ndarray, iterations: int, beta=None):
     """Symmetric trimmed ICP of many placements at once; ``free`` ones turn, the others only shift.
+
+    ``beta`` (default 0) is the placements' anti-linear part, turned with them.
 
     Point-to-line (Chen & Medioni): every pair's misfit is its distance
     along the outline's normal, so pairs slide along the outline and the
@@ -396,20 +417,22 @@ def _icp(samples: SectionSamples, alpha, shift, free: np.ndarray, iterations: in
     One Gauss-Newton step per iteration, a 3 x 3 system per placement.
     """
     alpha, shift = alpha.astype(complex).copy(), shift.astype(complex).copy()
+    beta = np.zeros(len(alpha), dtype=complex) if beta is None else beta.astype(complex).copy()
     done = np.zeros(len(alpha), dtype=int)
     active = np.arange(len(alpha))
     fixed, moving, radius = samples.fixed, samples.moving, samples.radius
     for _ in range(iterations):
-        a, t = alpha[active], shift[active]
-        placed = a[:, None] * fixed.points + t[:, None]
+        a, b, t = alpha[active], beta[active], shift[active]
+        placed = _forward(a, b, t, fixed.points)
         near_m = moving.nearest(placed, fixed.owner)
-        near_f = fixed.nearest((moving.points - t[:, None]) / a[:, None], moving.owner)
+        near_f = fixed.nearest(_backward(a, b, t, moving.points[None, :]), moving.owner)
         source = fixed.dense[near_f]
+        mapped = _forward(a, b, t, source)
         d_f = np.abs(moving.dense[near_m] - placed)
-        d_m = np.abs(a[:, None] * source + t[:, None] - moving.points)
+        d_m = np.abs(mapped - moving.points)
         # pairs from both directions in the moving frame, the closest 80 % of each:
         # a mapped point, the outline normal at its partner, the partner
-        point = np.concatenate([placed, a[:, None] * source + t[:, None]], axis=1)
+        point = np.concatenate([placed, mapped], axis=1)
         normal = np.concatenate(
             [moving.normals[near_m], fixed.normals[near_f] * (a / np.abs(a))[:, None]], axis=1
         )
@@ -439,15 +462,14 @@ def _icp(samples: SectionSamples, alpha, shift, free: np.ndarray, iterations: in
         lhs[:, 2, 2] += damping
         step = np.linalg.solve(lhs, rhs[..., None])[..., 0]
         turn = np.exp(1j * step[:, 0])
-        new_a = turn * a
         new_t = turn * (t - centre) + centre + step[:, 1] + 1j * step[:, 2]
         moved = np.abs(step[:, 0]) + np.abs(step[:, 1] + 1j * step[:, 2]) / radius
-        alpha[active], shift[active] = new_a, new_t
+        alpha[active], beta[active], shift[active] = turn * a, turn * b, new_t
         done[active] += 1
         active = active[moved > TOLERANCE]
         if not active.size:
             break
-    return alpha, shift, done
+    return alpha, beta, shift, done
 
 
 def rigid_search(
@@ -493,7 +515,7 @@ def rigid_search(
     angles = start_angles(max_rotation, step_deg)
     alpha0 = np.exp(1j * np.radians(angles))
     shift0 = samples.moving.points.mean() - alpha0 * samples.fixed.points.mean()
-    alpha, shift, done = _icp(samples, alpha0, shift0, np.ones(len(angles), dtype=bool), MAX_ITERATIONS)
+    alpha, _, shift, done = _icp(samples, alpha0, shift0, np.ones(len(angles), dtype=bool), MAX_ITERATIONS)
     cost = trimmed_cost(samples, alpha, shift)
     order = np.argsort(cost, kind="stable")
     return RigidHypotheses(
@@ -514,7 +536,7 @@ def _ratio(best: float, other: float, floor: float) -> float:
 
 
 def rotation_determinacy(
-    samples: SectionSamples, alpha: complex, shift: complex, cost: float, others=()
+    samples: SectionSamples, alpha: complex, shift: complex, cost: float, others=(), beta: complex = 0.0
 ) -> float:
     """How well the outlines fix the turn of a placement: ``1 - cost / alternative`` in [0, 1].
 
@@ -522,10 +544,12 @@ def rotation_determinacy(
     ----------
     samples : SectionSamples
     alpha, shift : complex
-        The placement (a similarity, fixed to moving) and its :func:`trimmed_cost` ``cost``.
+        The placement (fixed to moving) and its :func:`trimmed_cost` ``cost``.
     others : iterable of float
         Costs of other placements more than 10 degrees away (the search's
         other hypotheses, within the prior).
+    beta : complex, default: 0
+        The placement's anti-linear part (an affine fit: a compressed section).
 
     Returns
     -------
@@ -552,21 +576,25 @@ def rotation_determinacy(
     True
     """
     turns = np.exp(1j * np.radians([-PROBE_TURN_DEG, PROBE_TURN_DEG]))
-    centre = alpha * samples.fixed.points.mean() + shift
-    a = turns * alpha
-    t = centre - a * samples.fixed.points.mean()
-    a, t, _ = _icp(samples, a, t, np.zeros(len(a), dtype=bool), SHIFT_ITERATIONS)
-    alternative = min([float(trimmed_cost(samples, a, t).min()), *map(float, others)])
+    middle = samples.fixed.points.mean()
+    centre = alpha * middle + beta * np.conj(middle) + shift
+    a, b = turns * alpha, turns * beta
+    t = centre - a * middle - b * np.conj(middle)
+    a, b, t, _ = _icp(samples, a, t, np.zeros(len(a), dtype=bool), SHIFT_ITERATIONS, b)
+    alternative = min([float(trimmed_cost(samples, a, t, b).min()), *map(float, others)])
     return _ratio(cost, alternative, samples.resolution)
 
 
-def translation_determinacy(samples: SectionSamples, alpha: complex, shift: complex, cost: float) -> float:
+def translation_determinacy(
+    samples: SectionSamples, alpha: complex, shift: complex, cost: float, beta: complex = 0.0
+) -> float:
     """How well the outlines fix the shift of a placement: ``1 - cost / alternative`` in [0, 1].
 
-    The alternative is the best of the placement shifted by a fifth of the
-    section's RMS radius in 8 directions (the rotation kept): near 0 when
-    the outlines can slide (a long straight-sided outline whose ends are
-    trimmed away), near 1 for any compact closed outline.
+    The alternative is the best of the placement (:func:`rotation_determinacy`'s
+    arguments) shifted by a fifth of the section's RMS radius in 8
+    directions (the rotation kept): near 0 when the outlines can slide (a
+    long straight-sided outline whose ends are trimmed away), near 1 for
+    any compact closed outline.
 
     Examples
     --------
@@ -577,7 +605,7 @@ def translation_determinacy(samples: SectionSamples, alpha: complex, shift: comp
     >>> translation_determinacy(s, 1, 0, float(trimmed_cost(s, 1, 0)[0])) > 0.9
     True
     """
-    step = PROBE_SHIFT * samples.radius * abs(alpha)
+    step = PROBE_SHIFT * samples.radius * float(_scale(np.array([alpha]), np.array([beta]))[0])
     directions = np.exp(2j * np.pi * np.arange(PROBE_DIRECTIONS) / PROBE_DIRECTIONS)
-    costs = trimmed_cost(samples, np.full(PROBE_DIRECTIONS, alpha), shift + step * directions)
+    costs = trimmed_cost(samples, np.full(PROBE_DIRECTIONS, alpha), shift + step * directions, beta)
     return _ratio(cost, float(costs.min()), samples.resolution)
