@@ -70,6 +70,8 @@ ALL = "all"
 FLAGS = ("few-sections", "no-surface", "grid-coarsened", "overlapping-traces")
 #: Fewest sections a structure needs for a lofted shape rather than slabs.
 MIN_SECTIONS = 3
+#: Most contour points per structure measured for ``MaxContourDistance`` (evenly picked).
+MEASURED_POINTS = 5_000
 
 
 class LoftSectionsWarning(UserWarning):
@@ -129,7 +131,8 @@ class LoftSections(SectionAlgorithm):
     ``ruled``: triangle bands between paired contours, ends triangulated on
     the end contours; use ``implicit`` where structures branch.
     ``MaxContourDistance`` is the largest distance from an input contour
-    point to its structure's surface (``vtkImplicitPolyDataDistance``).
+    point to its structure's surface (``vtkImplicitPolyDataDistance``; at
+    most :data:`MEASURED_POINTS` points per structure, every k-th).
 
     Examples
     --------
@@ -348,9 +351,12 @@ class LoftSections(SectionAlgorithm):
         # The grid spans only the sections holding the piece (and their
         # neighbours, where the surface closes).
         first, last = max(present[0] - 1, 0), min(present[-1] + 1, len(z) - 1)
+        contours, z = contours[first : last + 1], z[first : last + 1]
+        # An oblique piece is lofted in a frame that follows it (a compact grid).
+        offsets = loft.path_offsets(contours, z)
         field = loft.signed_distance_stack(
-            contours[first : last + 1],
-            z[first : last + 1],
+            [[c - offsets[i] for c in section] for i, section in enumerate(contours)],
+            z,
             spacing=self._spacing or None,
             resolution=self._resolution,
             cells_across=self._cells_across,
@@ -371,6 +377,9 @@ class LoftSections(SectionAlgorithm):
         contour.Update()
         surface = vtkPolyData()
         surface.ShallowCopy(contour.GetOutput())
+        if surface.GetNumberOfPoints() and np.any(offsets):
+            moved = loft.follow_path(points_to_numpy(surface, "the lofted surface"), z, offsets)
+            surface.SetPoints(points_from_numpy(moved))
         return surface, field
 
 
@@ -493,6 +502,8 @@ def _measure(surface, contours, z, name, grid, overlapping) -> dict:
     mass = vtkMassProperties()
     mass.SetInputData(surface)
     mass.Update()
+    # Every contour point of a long series would cost more than the loft.
+    points = points[:: -(-len(points) // MEASURED_POINTS)]
     distance = vtkImplicitPolyDataDistance()
     distance.SetInput(surface)
     values = numpy_support.numpy_to_vtk(np.zeros(len(points)), deep=True)

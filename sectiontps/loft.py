@@ -35,7 +35,7 @@ from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
-from .contours import as_contour, listed, resample, signed_area
+from .contours import area_centroid, as_contour, listed, resample, signed_area
 from .correspondence import cyclic_correlations
 
 __all__ = [
@@ -45,9 +45,11 @@ __all__ = [
     "cavalieri_volume",
     "check_stack",
     "ear_clip",
+    "follow_path",
     "grid_spacing",
     "loft_ruled",
     "nesting",
+    "path_offsets",
     "ring_offset",
     "section_signed_distance",
     "separate_pieces",
@@ -911,6 +913,90 @@ def separate_pieces(sections) -> list[list[list[np.ndarray]]]:
             piece[i].append(contours[i][j])
         pieces.append(piece)
     return pieces
+
+
+def path_offsets(sections, z) -> np.ndarray:
+    """Where an oblique structure is on each section, to loft it in a frame that follows it.
+
+    Parameters
+    ----------
+    sections : sequence of sequence of array_like
+        ``sections[i]``: the ``(m, 2)`` contours of section ``i`` (may be empty).
+    z : array_like
+        ``(n,)`` strictly increasing section positions.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(n, 2)``: the area-weighted centroid of each section's contours
+        (holes weigh negative; sections without any: interpolated along z,
+        the ends held), or all
+        zeros when following it would not at least halve the area of the
+        grid (a structure that stays in place).
+
+    Notes
+    -----
+    A thin structure running obliquely through many sections has a long
+    bounding box and small contours: a grid over the box is mostly empty.
+    Subtracting each section's offset :math:`c_i` makes it compact; the
+    surface found there maps back by :math:`(x, y, z) \\to (x, y, z) +
+    c(z)` (:func:`follow_path`), :math:`c` linear in z between sections, a
+    translation of every plane: closed surfaces stay closed, orientation and
+    volume are kept. Interpolating between sections in that frame also
+    blends shapes lined up on their centroids, which loses less volume.
+
+    Examples
+    --------
+    >>> square = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=float)
+    >>> path_offsets([[square + [4 * i, 0]] for i in range(5)], np.arange(5.0))[:, 0].tolist()
+    [0.5, 4.5, 8.5, 12.5, 16.5]
+    >>> path_offsets([[square], [square + 0.1]], [0.0, 1.0]).tolist()   # stays in place
+    [[0.0, 0.0], [0.0, 0.0]]
+    """
+    contours, z = check_stack(sections, z)
+    present = [i for i, section in enumerate(contours) if section]
+    centres = np.zeros((len(contours), 2))
+    for i in present:
+        depth = nesting(contours[i])[0] if len(contours[i]) > 1 else np.zeros(1)
+        signs = (-1.0) ** np.asarray(depth)
+        areas = signs * np.array([abs(signed_area(c)) for c in contours[i]])
+        centres[i] = np.array([area_centroid(c) for c in contours[i]]).T @ areas / areas.sum()
+    for axis in range(2):
+        centres[:, axis] = np.interp(z, z[present], centres[present, axis])
+    every = np.vstack([c for section in contours for c in section])
+    moved = np.vstack([c - centres[i] for i, section in enumerate(contours) for c in section])
+    if np.prod(np.ptp(moved, axis=0)) > 0.5 * np.prod(np.ptp(every, axis=0)):
+        return np.zeros_like(centres)
+    return centres
+
+
+def follow_path(points, z, offsets) -> np.ndarray:
+    """Map points lofted in the frame of :func:`path_offsets` back: ``(x, y) + c(z)``.
+
+    Parameters
+    ----------
+    points : array_like
+        ``(p, 3)`` points.
+    z : array_like
+        ``(n,)`` section positions, increasing.
+    offsets : array_like
+        ``(n, 2)`` from :func:`path_offsets` (held constant beyond the ends).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(p, 3)`` float64 copy.
+
+    Examples
+    --------
+    >>> follow_path([[0.0, 0.0, 0.5]], [0.0, 1.0], [[0.0, 0.0], [2.0, 4.0]]).tolist()
+    [[1.0, 2.0, 0.5]]
+    """
+    out = np.array(points, dtype=float)
+    offsets = np.asarray(offsets, dtype=float)
+    for axis in range(2):
+        out[:, axis] += np.interp(out[:, 2], z, offsets[:, axis])
+    return out
 
 
 def _perimeter(contour) -> float:
