@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import functools
 import os
+import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -107,17 +108,45 @@ def kernel_matrix(points) -> np.ndarray:
     out = np.empty((n, n))
     if n == 0:
         return out
-    kernels = _numba_kernels()
-    if kernels is not None:
-        kernels.matrix(p[:, 0].copy(), p[:, 1].copy(), out)
-    else:
-        with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported below
-            _matrix_numpy(p, out)
+    _fill_matrix(p[:, 0].copy(), p[:, 1].copy(), out)
     # |p_i - p_j|^2 <= 8 max|p|^2: below the bound U cannot overflow, and the
     # full scan of n^2 values (13 ms at n = 3000) is skipped.
     if np.abs(p).max() < _SAFE_COORDINATE:
         return out
     return _check_finite(out, "kernel_matrix", "landmark coordinates")
+
+
+def landmark_kernel(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """:func:`kernel_matrix` of points already checked, given as two coordinate columns.
+
+    For the fit, whose normalised landmarks are finite and bounded by
+    construction (``|p| <= sqrt(n)``, so ``U`` cannot overflow): the checks
+    and copies of :func:`kernel_matrix` would be a third of its cost at
+    n = 31.
+
+    Parameters
+    ----------
+    x, y : numpy.ndarray, shape (n,), float64
+        Contiguous (or not: then copied) finite coordinates.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, n), float64
+        The same values as ``kernel_matrix(np.column_stack([x, y]))``.
+    """
+    out = np.empty((len(x), len(x)))
+    if len(x):
+        _fill_matrix(np.ascontiguousarray(x), np.ascontiguousarray(y), out)
+    return out
+
+
+def _fill_matrix(x: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
+    kernels = _numba_kernels()
+    if kernels is not None:
+        kernels.matrix(x, y, out)
+    else:
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow is the callers' to report
+            _matrix_numpy(x, y, out)
 
 
 def kernel_apply(points, centres, weights, *, out=None) -> np.ndarray:
@@ -282,11 +311,10 @@ def _r2_log_r2(px, py, cx, cy, d: np.ndarray, t: np.ndarray) -> np.ndarray:
     return d
 
 
-def _matrix_numpy(p: np.ndarray, out: np.ndarray) -> None:
-    n = p.shape[0]
+def _matrix_numpy(x: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
+    n = x.shape[0]
     b = min(n, _block_points(n))
     tmp = np.empty((b, n))
-    x, y = p[:, 0].copy(), p[:, 1].copy()
     for i0 in range(0, n, b):
         i1 = min(i0 + b, n)
         rows = out[i0:i1]
@@ -481,18 +509,24 @@ class _Kernels:
         if x.shape[0] ** 2 < _PARALLEL_MIN_PAIRS:
             self.matrix_serial(x, y, out)
             return
-        with self.chunksize(1):
+        with _PARALLEL_LAUNCH, self.chunksize(1):
             self.matrix_parallel(x, y, out)
 
     def apply(self, points, cx, cy, w, out, block):
         if points.shape[0] * cx.shape[0] < _PARALLEL_MIN_PAIRS:
             self.apply_serial(points, cx, cy, w, out, block)
             return
-        with self.chunksize(1):
+        with _PARALLEL_LAUNCH, self.chunksize(1):
             self.apply_parallel(points, cx, cy, w, out, block)
 
 
 _COMPILED: list[_Kernels] = []
+_COMPILING = threading.Lock()
+# numba's "workqueue" threading layer (the one left when neither TBB nor
+# OpenMP is available) aborts the process when two Python threads launch
+# parallel kernels at once; a launch already uses every core, so taking turns
+# costs nothing.
+_PARALLEL_LAUNCH = threading.Lock()
 
 
 def _numba_kernels() -> _Kernels | None:
@@ -504,7 +538,9 @@ def _numba_kernels() -> _Kernels | None:
             import numba  # noqa: F401  (optional dependency)
         except ImportError:
             return None
-        _COMPILED.append(_build_numba())
+        with _COMPILING:  # two threads must not fill in the _nb_* globals at once
+            if not _COMPILED:
+                _COMPILED.append(_build_numba())
     return _COMPILED[0]
 
 

@@ -14,14 +14,18 @@ __all__ = ["as_landmark_pairs"]
 # flatter than this (smallest / largest singular value) counts as a line.
 DUPLICATE_TOLERANCE = 1e-9
 COLLINEAR_TOLERANCE = 1e-8
+# Slack on the x-gap pre-test of the duplicate check, so that rounding in a
+# difference can never hide a pair the tree would find.
+_GAP_MARGIN = 1.0 + 1e-6
 
 
 def as_landmark_pairs(fixed, moving, *, minimum: int = 3) -> tuple[np.ndarray, np.ndarray]:
-    """Check two arrays of corresponding landmarks; return float64 ``(n, 2)`` copies.
+    """Check two arrays of corresponding landmarks; return them as float64 ``(n, 2)`` arrays.
 
     Row ``i`` of ``fixed`` corresponds to row ``i`` of ``moving``. Lists and
     integer arrays are accepted; a constant third column (the section's z)
-    is dropped.
+    is dropped. A C-contiguous float64 ``(n, 2)`` input is returned as it is
+    (not copied); nothing here or downstream writes to it.
 
     Raises
     ------
@@ -32,8 +36,8 @@ def as_landmark_pairs(fixed, moving, *, minimum: int = 3) -> tuple[np.ndarray, n
         Duplicate fixed landmarks (their indices are named), collinear fixed
         or moving landmarks, a mirrored correspondence.
     """
-    f = as_contour(fixed, name="fixed landmarks", minimum=1)
-    m = as_contour(moving, name="moving landmarks", minimum=1)
+    f = _as_points(fixed, "fixed landmarks")
+    m = _as_points(moving, "moving landmarks")
     if len(f) != len(m):
         msg = f"fixed and moving landmarks differ in number: {len(f)} fixed, {len(m)} moving"
         raise ValueError(msg)
@@ -41,18 +45,37 @@ def as_landmark_pairs(fixed, moving, *, minimum: int = 3) -> tuple[np.ndarray, n
         msg = f"at least {minimum} landmark pairs are needed, got {len(f)}"
         raise ValueError(msg)
     _check_duplicates(f, "fixed")
-    _check_spread(f, "fixed")
-    _check_spread(m, "moving")
-    _check_mirror(f, m)
+    pf, pm = _centred(f), _centred(m)
+    _check_spread(pf, "fixed")
+    _check_spread(pm, "moving")
+    _check_mirror(pf, pm)
     return f, m
 
 
-def _extent(points: np.ndarray) -> float:
-    return float(np.ptp(points, axis=0).max())
+def _as_points(points, name: str) -> np.ndarray:
+    # The common case, a finite float (n, 2) array, in four cheap calls;
+    # everything else (a z column, bad shapes or values and their messages)
+    # goes through as_contour.
+    arr = np.asarray(points, dtype=float)
+    if arr.ndim == 2 and arr.shape[1] == 2 and np.isfinite(arr).all():
+        return np.ascontiguousarray(arr)
+    return as_contour(points, name=name, minimum=1)
+
+
+def _centred(points: np.ndarray) -> np.ndarray:
+    return points - np.add.reduce(points, axis=0) / len(points)
 
 
 def _check_duplicates(points: np.ndarray, which: str) -> None:
-    pairs = cKDTree(points).query_pairs(DUPLICATE_TOLERANCE * max(_extent(points), 1e-300))
+    extent = float(np.max(np.maximum.reduce(points, axis=0) - np.minimum.reduce(points, axis=0)))
+    radius = DUPLICATE_TOLERANCE * max(extent, 1e-300)
+    # Two points within ``radius`` are within it in x, and then so are two
+    # neighbours in x order: when no x gap is that small (the usual case)
+    # there are no duplicates and the tree is not needed.
+    gaps = np.diff(np.sort(points[:, 0]))
+    if not (gaps <= _GAP_MARGIN * radius).any():
+        return
+    pairs = cKDTree(points).query_pairs(radius)
     if pairs:
         groups = sorted(pairs)[:10]
         shown = "; ".join(f"{i} and {j}" for i, j in groups)
@@ -61,10 +84,28 @@ def _check_duplicates(points: np.ndarray, which: str) -> None:
         raise RegistrationError(msg)
 
 
-def _check_spread(points: np.ndarray, which: str) -> None:
-    centred = points - points.mean(axis=0)
-    sv = np.linalg.svd(centred, compute_uv=False)
-    if sv[0] == 0 or sv[-1] <= COLLINEAR_TOLERANCE * sv[0]:
+def _singular_values(centred: np.ndarray) -> tuple[float, float]:
+    """Singular values of an ``(n, 2)`` array, largest first, without an SVD.
+
+    ``s0 s1 = |u| |v - (u.v / u.u) u|`` (u the longer column) is accurate to
+    ``eps s0^2`` in absolute terms, where ``s0^2 s1^2 = det(C^T C)`` formed
+    directly would lose half the digits; ``s0^2 + s1^2 = |C|_F^2``.
+    """
+    a, b = centred[:, 0], centred[:, 1]
+    aa, bb = float(a @ a), float(b @ b)
+    u, v, uu = (a, b, aa) if aa >= bb else (b, a, bb)
+    if uu == 0:
+        return 0.0, 0.0
+    perp = v - (float(u @ v) / uu) * u
+    area = np.sqrt(uu * float(perp @ perp))
+    total = aa + bb
+    s0 = np.sqrt(0.5 * (total + np.sqrt(max(total * total - 4 * area * area, 0.0))))
+    return float(s0), float(area / s0)
+
+
+def _check_spread(centred: np.ndarray, which: str) -> None:
+    s0, s1 = _singular_values(centred)
+    if s0 == 0 or s1 <= COLLINEAR_TOLERANCE * s0:
         msg = (
             f"all {which} landmarks are collinear (or coincide): a plane transform is not "
             "determined by points on one line"
@@ -72,11 +113,14 @@ def _check_spread(points: np.ndarray, which: str) -> None:
         raise RegistrationError(msg)
 
 
-def _check_mirror(fixed: np.ndarray, moving: np.ndarray) -> None:
-    # The least-squares affine map between the sets: a negative determinant
-    # means the correspondence is a reflection, which no rotation describes.
-    pf = fixed - fixed.mean(axis=0)
-    pm = moving - moving.mean(axis=0)
+def _check_mirror(pf: np.ndarray, pm: np.ndarray) -> None:
+    # The least-squares affine map between the (centred) sets is
+    # (pf^T pf)^-1 pf^T pm; pf^T pf is positive definite (not collinear), so
+    # its determinant has the sign of det(pf^T pm). Negative means the
+    # correspondence is a reflection, which no rotation describes.
+    cross = pf.T @ pm
+    if cross[0, 0] * cross[1, 1] - cross[0, 1] * cross[1, 0] >= 0:
+        return
     linear, *_ = np.linalg.lstsq(pf, pm, rcond=None)
     det = np.linalg.det(linear)
     if det < 0:

@@ -439,8 +439,8 @@ def _fit_with_choice(fixed, moving, options) -> tuple[Fit, float, str]:
         kind = "affine" if aniso > ANISOTROPY_AFFINE and not folds else "similarity"
     if kind == "affine":
         return affine, aniso, kind
-    lam = affine.spline.smoothing  # "auto" resolved once, for both fits
-    return _fit(norm, fixed, "similarity", lam, kernel=affine.kernel), aniso, kind
+    lam = affine.spline.smoothing  # "auto" resolved once, for both fits, and X = K^-1 R shared
+    return _fit(norm, fixed, "similarity", lam, kernel=affine.kernel, same_system=affine), aniso, kind
 
 
 def anisotropy(linear) -> float:

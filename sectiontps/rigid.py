@@ -216,9 +216,11 @@ def polar_rotation(linear) -> float:
 
 def _centered(fixed, moving, weights):
     w = np.ones(len(fixed)) if weights is None else np.asarray(weights, dtype=float)
-    total = w.sum()
-    mf = (w[:, None] * fixed).sum(0) / total
-    mm = (w[:, None] * moving).sum(0) / total
+    total = np.add.reduce(w)
+    # add.reduce is ndarray.sum without its Python wrapper (IRLS calls this
+    # a few times per iteration).
+    mf = np.add.reduce(w[:, None] * fixed, axis=0) / total
+    mm = np.add.reduce(w[:, None] * moving, axis=0) / total
     return w, total, mf, mm, fixed - mf, moving - mm
 
 
@@ -232,13 +234,13 @@ def fit_similarity(fixed, moving, *, scaling: bool = True, weights=None):
     mirrored input separately).
     """
     w, _total, mf, mm, pf, pm = _centered(fixed, moving, weights)
-    sxx = (w[:, None] * pf * pm).sum(0)  # (sum x u, sum y v)
-    cross = (w * (pf[:, 0] * pm[:, 1] - pf[:, 1] * pm[:, 0])).sum()
-    dot = sxx.sum()
+    sxx = np.add.reduce(w[:, None] * pf * pm, axis=0)  # (sum x u, sum y v)
+    cross = np.add.reduce(w * (pf[:, 0] * pm[:, 1] - pf[:, 1] * pm[:, 0]))
+    dot = np.add.reduce(sxx)
     angle = np.arctan2(cross, dot)
     scale = 1.0
     if scaling:
-        var = (w * (pf**2).sum(1)).sum()
+        var = np.add.reduce(w * np.add.reduce(pf * pf, axis=1))
         scale = float(np.hypot(cross, dot) / var)
     r = _rotation(np.rad2deg(angle))
     translation = mm - scale * (r @ mf)
@@ -266,13 +268,17 @@ class LinearFit:
 
 
 LINEAR_MODELS = {"rigid": 3, "similarity": 4, "affine": 6}  # parameters of each
+# IRLS stops when no weight changes by more than this (np.allclose's test).
+_IRLS_ATOL = 1e-10
+_IRLS_RTOL = 1e-5
 
 
 def _weighted_linear(fixed, moving, weights, model: str):
     if model == "affine":
         w, _, mf, mm, pf, pm = _centered(fixed, moving, weights)
-        cov = np.einsum("i,ij,ik->jk", w, pf, pf)
-        cross = np.einsum("i,ij,ik->jk", w, pm, pf)
+        weighted = w[:, None] * pf
+        cov = weighted.T @ pf  # sum_i w_i p_i p_i^T
+        cross = pm.T @ weighted  # sum_i w_i q_i p_i^T
         linear = cross @ np.linalg.inv(cov)
         return linear, mm - linear @ mf
     scale, angle, offset = fit_similarity(fixed, moving, scaling=model == "similarity", weights=weights)
@@ -301,13 +307,14 @@ def tukey_fit(fixed, moving, *, model: str = "rigid", c: float = 4.685, max_iter
     moving = np.asarray(moving, dtype=float)
     weights = np.ones(len(fixed))
     linear, offset = _weighted_linear(fixed, moving, weights, model)
-    spread = max(float(np.abs(moving - moving.mean(0)).max()), 1e-300)
+    spread = max(float(np.max(np.abs(moving - np.add.reduce(moving, axis=0) / len(moving)))), 1e-300)
     for _ in range(max_iter):
-        res = np.hypot(*(moving - fixed @ linear.T - offset).T)
-        s = max(np.median(res) / 0.6745, 1e-9 * spread)
+        res = _residual_norms(moving, fixed, linear, offset)
+        s = max(_median(res) / 0.6745, 1e-9 * spread)
         u = res / (c * s)
-        new = np.where(u < 1, (1 - u**2) ** 2, 0.0)
-        if np.count_nonzero(new) < 4 or np.allclose(new, weights, atol=1e-10):
+        new = np.where(u < 1, np.square(1 - np.square(u)), 0.0)
+        # np.allclose(new, weights, atol=1e-10) (its rtol 1e-5 included), minus its overhead.
+        if np.count_nonzero(new) < 4 or (np.abs(new - weights) <= _IRLS_ATOL + _IRLS_RTOL * weights).all():
             break
         weights = new
         linear, offset = _weighted_linear(fixed, moving, weights, model)
@@ -315,6 +322,22 @@ def tukey_fit(fixed, moving, *, model: str = "rigid", c: float = 4.685, max_iter
     dof = 2 * (weights.sum() - LINEAR_MODELS[model] / 2)
     variance = float((weights * res2).sum() / dof) if dof > 0 else 0.0
     return LinearFit(linear, offset, weights, variance, model)
+
+
+def _residual_norms(moving, fixed, linear, offset) -> np.ndarray:
+    """``|q_i - (L p_i + t)|`` for every landmark."""
+    r = moving - fixed @ linear.T - offset
+    return np.hypot(r[:, 0], r[:, 1])
+
+
+def _median(values: np.ndarray) -> float:
+    """``np.median`` of a finite 1-D array, the same arithmetic without its checks."""
+    n = len(values)
+    half = n // 2
+    if n % 2:
+        return float(np.partition(values, half)[half])
+    low, high = np.partition(values, [half - 1, half])[half - 1 : half + 1]
+    return float((low + high) / 2)
 
 
 def nonsimilarity_chi2(fit: LinearFit, fixed) -> float:

@@ -26,13 +26,14 @@ grid in ``O(n)`` each.
 from __future__ import annotations
 
 import contextlib
+import threading
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import eigvalsh_tridiagonal, lapack, solve_banded
 
 from .errors import RegistrationError
-from .kernel import kernel_apply, kernel_matrix
+from .kernel import kernel_apply, landmark_kernel
 
 __all__ = ["ThinPlateSpline", "fit_tps"]
 
@@ -44,6 +45,12 @@ GCV_GRID = np.logspace(-6, 4, 41)
 # (PEERS.md: a 200-landmark LU went from 1.2 ms to 152 ms); above it, two
 # threads pay for themselves.
 SINGLE_THREAD_BELOW = 1500
+# Below this many landmarks OpenBLAS runs sytrf/sycon/sytri and the
+# products of a fit on the calling thread whatever its thread count
+# (measured: no work reaches its worker threads up to n = 200, it does at
+# 250), so these fits need no thread limit and never wait for one. Not so
+# eigh: see _blas_threads.
+BLAS_SERIAL_BELOW = 200
 _RCOND_MIN = 1e-13
 
 # Column selections of R = [1, x, y, u, v] (normalised coordinates).
@@ -53,6 +60,20 @@ _E_A = np.array([[1, 0, 0, 0], [0, 0, 0, 1], [0, 0, -1, 0], [0, 0, 0, 0], [0, 0,
 _E_B = np.array([[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [0, 0, 0, 0], [0, 0, 0, 0]], float)
 _E_P = np.eye(5)[:, :3]
 _E_U, _E_V = np.eye(5)[:, 3], np.eye(5)[:, 4]
+# The same selections as flat indices into the 5x5 Gram matrix G = R^T X and
+# signs (0: no entry), for the similarity Schur complement
+#   S = E_A^T G E_A + E_B^T G E_B  and  E_A^T G e_u + E_B^T G e_v,
+# each entry a sum of at most two signed Gram entries.
+_S_FIRST = np.array([[0, 0, 2, 1], [0, 0, 0, 0], [10, 0, 12, 11], [5, 0, 7, 6]])
+_S_FIRST_SIGN = np.array([[1, 0, -1, 1], [0, 0, 0, 0], [-1, 0, 1, -1], [1, 0, -1, 1]], float)
+_S_SECOND = np.array([[0, 0, 0, 0], [0, 0, 1, 2], [0, 5, 6, 7], [0, 10, 11, 12]])
+_S_SECOND_SIGN = np.array([[0, 0, 0, 0], [0, 1, 1, 1], [0, 1, 1, 1], [0, 1, 1, 1]], float)
+_RHS_FIRST, _RHS_FIRST_SIGN = np.array([3, 0, 13, 8]), np.array([1, 0, -1, 1], float)
+_RHS_SECOND, _RHS_SECOND_SIGN = np.array([0, 4, 9, 14]), np.array([0, 1, 1, 1], float)
+_IDENTITY_2 = np.eye(2)
+# A Schur complement (4x4 or 3x3) with a larger 2-norm condition number is
+# treated as singular: the full saddle system is solved densely instead.
+_SCHUR_COND_MAX = 1e12
 
 
 @dataclass(frozen=True)
@@ -134,14 +155,17 @@ class _Normalised:
     origin: np.ndarray  # fixed centroid
     radius: float  # fixed RMS radius
     moving_origin: np.ndarray  # moving centroid
-    fixed: np.ndarray  # (n, 2)
-    moving: np.ndarray  # (n, 2)
+    columns: np.ndarray  # R = [1, x, y, u, v], shape (n, 5), Fortran order
 
     @property
-    def columns(self) -> np.ndarray:
-        """``R = [1, x, y, u, v]``, shape (n, 5)."""
-        n = len(self.fixed)
-        return np.column_stack([np.ones(n), self.fixed, self.moving])
+    def fixed(self) -> np.ndarray:
+        """Normalised fixed landmarks, (n, 2)."""
+        return self.columns[:, 1:3]
+
+    @property
+    def moving(self) -> np.ndarray:
+        """Normalised moving landmarks, (n, 2)."""
+        return self.columns[:, 3:5]
 
 
 def normalise(fixed: np.ndarray, moving: np.ndarray) -> _Normalised:
@@ -150,32 +174,172 @@ def normalise(fixed: np.ndarray, moving: np.ndarray) -> _Normalised:
     MATH.md centres both on the fixed centroid; centring the moving set on its
     own is the same solution (the constant columns absorb it) and keeps stage
     coordinates (a shift of 1e6 between sections) from costing precision.
+    The results land in the columns ``R = [1, x, y, u, v]`` directly; stored
+    in Fortran order, each is contiguous (what the kernel builder and
+    LAPACK read without a copy).
     """
-    origin = fixed.mean(axis=0)
-    moving_origin = moving.mean(axis=0)
-    radius = float(np.sqrt(((fixed - origin) ** 2).sum(axis=1).mean()))
-    return _Normalised(
-        origin, radius, moving_origin, (fixed - origin) / radius, (moving - moving_origin) / radius
-    )
+    n = len(fixed)
+    # add.reduce / n is what ndarray.mean computes, without its wrapper.
+    origin = np.add.reduce(fixed, axis=0) / n
+    moving_origin = np.add.reduce(moving, axis=0) / n
+    centred = fixed - origin
+    radius = float(np.sqrt(np.add.reduce(np.add.reduce(centred * centred, axis=1)) / n))
+    columns = np.empty((5, n)).T
+    columns[:, 0] = 1.0
+    np.divide(centred, radius, out=columns[:, 1:3])
+    np.subtract(moving, moving_origin, out=columns[:, 3:5])
+    columns[:, 3:5] /= radius
+    return _Normalised(origin, radius, moving_origin, columns)
 
 
-_THREADPOOL = None
+def _kernel_of(norm: _Normalised) -> np.ndarray:
+    """``K`` of the normalised fixed landmarks (checked already, and bounded: |p| <= sqrt(n))."""
+    return landmark_kernel(norm.columns[:, 1], norm.columns[:, 2])
 
 
-def _blas_threads(n: int):
-    """Context that runs BLAS single-threaded for small and medium systems."""
-    if n >= SINGLE_THREAD_BELOW:
-        return contextlib.nullcontext()
-    global _THREADPOOL
-    if _THREADPOOL is None:
+class _BlasThreads:
+    """Process-wide BLAS thread count shared safely by every calling thread.
+
+    OpenBLAS (pthreads build) keeps one thread count for the whole process,
+    so a per-call ``threadpool_limits`` from several threads at once undoes
+    itself in the wrong order (after overlapping calls the process stays at
+    one thread) and a large solve can run with whatever count another
+    thread's small solve set. Here calls are grouped instead:
+
+    - ``single()``: medium systems, one BLAS thread (PEERS.md: threaded
+      BLAS collapses when another process keeps a core busy). The first
+      call to enter lowers the count, the last to leave restores what it
+      found; calls in between only count themselves.
+    - ``default()``: large systems, the process's own thread count.
+
+    The two groups exclude each other (a waiting ``default()`` call stops new
+    ``single()`` calls from entering, so neither starves), which makes every
+    result independent of what other threads are doing: the same as in a
+    fresh single-threaded process. Small systems take neither: OpenBLAS runs
+    them on the calling thread whatever the count (measured below
+    ``BLAS_SERIAL_BELOW``), so they never wait. A thread already inside a
+    group re-enters it without waiting. Libraries whose limit is per thread
+    (OpenMP builds) are set and restored by each call on its own thread.
+    While a ``single()`` group is active, other BLAS users in the process see
+    one thread too; the count is back as it was when the group ends.
+    """
+
+    def __init__(self):
+        self._cond = threading.Condition()
+        self._active = {"single": 0, "default": 0}
+        self._waiting_default = 0
+        self._held = threading.local()
+        self._controllers: list | None = None
+        self._saved: list[tuple[object, int]] = []
+
+    def _libraries(self) -> list:
+        # Scanning the loaded libraries costs milliseconds: once, under the lock.
+        if self._controllers is None:
+            try:
+                from threadpoolctl import ThreadpoolController
+            except ImportError:  # e.g. ParaView's or Slicer's own Python
+                self._controllers = []
+            else:
+                found = ThreadpoolController().lib_controllers
+                self._controllers = [c for c in found if c.user_api == "blas"]
+        return self._controllers
+
+    @staticmethod
+    def _per_thread(controller) -> bool:
+        return getattr(controller, "threading_layer", None) == "openmp"
+
+    @staticmethod
+    def _set(controller, threads: int) -> None:
+        # threadpoolctl's public setter ignores calls from any thread but the
+        # first one that used it (its guard against fighting threads); the
+        # lock here is that guard, so call the library itself.
+        setter = getattr(controller, "_real_set_num_threads", controller.set_num_threads)
+        setter(threads)
+
+    @contextlib.contextmanager
+    def single(self):
+        """Run the block with one BLAS thread."""
+        depth = getattr(self._held, "single", 0)
+        if depth or getattr(self._held, "default", 0):
+            # Nested in a group this thread holds: waiting would deadlock.
+            self._held.single = depth + 1
+            try:
+                yield
+            finally:
+                self._held.single = depth
+            return
+        with self._cond:
+            while self._active["default"] or self._waiting_default:
+                self._cond.wait()
+            if self._active["single"] == 0:
+                self._saved = []
+                for c in self._libraries():
+                    threads = c.get_num_threads()
+                    if not self._per_thread(c) and threads is not None and threads > 1:
+                        self._saved.append((c, threads))
+                        self._set(c, 1)
+            self._active["single"] += 1
+        local = [(c, c.get_num_threads()) for c in self._libraries() if self._per_thread(c)]
+        for c, threads in local:
+            if threads is not None and threads > 1:
+                self._set(c, 1)
+        self._held.single = 1
         try:
-            from threadpoolctl import ThreadpoolController
-        except ImportError:  # e.g. ParaView's or Slicer's own Python
-            return contextlib.nullcontext()
-        # Scanning the loaded libraries costs milliseconds: do it once, then
-        # each limit() is a few C calls.
-        _THREADPOOL = ThreadpoolController()
-    return _THREADPOOL.limit(limits=1, user_api="blas")
+            yield
+        finally:
+            self._held.single = 0
+            for c, threads in local:
+                if threads is not None and threads > 1:
+                    self._set(c, threads)
+            with self._cond:
+                self._active["single"] -= 1
+                if self._active["single"] == 0:
+                    for c, threads in self._saved:
+                        self._set(c, threads)
+                    self._saved = []
+                    self._cond.notify_all()
+
+    @contextlib.contextmanager
+    def default(self):
+        """Run the block with the process's own BLAS thread count."""
+        if getattr(self._held, "single", 0) or getattr(self._held, "default", 0):
+            yield
+            return
+        with self._cond:
+            self._waiting_default += 1
+            try:
+                while self._active["single"]:
+                    self._cond.wait()
+            finally:
+                self._waiting_default -= 1
+            self._active["default"] += 1
+        self._held.default = 1
+        try:
+            yield
+        finally:
+            self._held.default = 0
+            with self._cond:
+                self._active["default"] -= 1
+                if self._active["default"] == 0:
+                    self._cond.notify_all()
+
+
+_BLAS = _BlasThreads()
+
+
+def _blas_threads(n: int, *, spectral: bool = False):
+    """The BLAS thread group for a system of ``n`` landmarks (see :class:`_BlasThreads`).
+
+    ``spectral``: the work includes an eigendecomposition or its products with
+    the eigenvectors, which OpenBLAS does thread at any size (numpy's
+    ``eigh`` of a 31 x 31 matrix took 15 ms under load), so the limit is
+    taken below ``BLAS_SERIAL_BELOW`` too.
+    """
+    if n < BLAS_SERIAL_BELOW and not spectral:
+        return contextlib.nullcontext()
+    if n < SINGLE_THREAD_BELOW:
+        return _BLAS.single()
+    return _BLAS.default()
 
 
 class _Factor:
@@ -196,7 +360,8 @@ class _Factor:
         # Overwritten by the factors. The transpose of a C-ordered copy is the
         # Fortran-ordered array LAPACK wants (K is symmetric), so f2py copies nothing.
         a = kernel.copy().T
-        a.flat[:: n + 1] += smoothing
+        if smoothing:
+            a.flat[:: n + 1] += smoothing
         # n max|a_ij| bounds the 1-norm (by at most a factor n) without an
         # n x n temporary; the condition estimate only has to catch singularity.
         anorm = n * max(float(a.max()), -float(a.min()))
@@ -251,26 +416,35 @@ class _LinearSolution:
 
 
 def _linear_part(gram: np.ndarray, kind: str) -> _LinearSolution | None:
-    """Solve the Schur complement on the linear unknowns; None when singular."""
+    """Solve the Schur complement on the linear unknowns; None when singular.
+
+    ``S = E_A^T G E_A + E_B^T G E_B`` and its right-hand side pick (signed)
+    entries of the Gram matrix ``G``, so they are gathered by index rather
+    than multiplied out (the same numbers, a tenth of the calls).
+    """
+    g = gram.reshape(-1)
     if kind == "similarity":
-        s = _E_A.T @ gram @ _E_A + _E_B.T @ gram @ _E_B
-        rhs = _E_A.T @ gram @ _E_U + _E_B.T @ gram @ _E_V
+        s = g[_S_FIRST] * _S_FIRST_SIGN + g[_S_SECOND] * _S_SECOND_SIGN
+        rhs = g[_RHS_FIRST] * _RHS_FIRST_SIGN + g[_RHS_SECOND] * _RHS_SECOND_SIGN
         theta = _solve_small(s, rhs)
         if theta is None:
             return None
         ax, ay, sn, cs = theta
-        alpha = np.column_stack([_E_U - _E_A @ theta, _E_V - _E_B @ theta])
+        alpha = np.array([[-ax, -ay], [-cs, -sn], [sn, -cs], [1.0, 0.0], [0.0, 1.0]])
         return _LinearSolution(alpha, np.array([[cs, -sn], [sn, cs]]), np.array([ax, ay]), s)
-    s = _E_P.T @ gram @ _E_P
-    coef = _solve_small(s, _E_P.T @ gram @ np.column_stack([_E_U, _E_V]))
+    s = gram[:3, :3].copy()
+    coef = _solve_small(s, gram[:3, 3:5])
     if coef is None:
         return None
-    alpha = np.column_stack([_E_U, _E_V]) - _E_P @ coef
+    alpha = np.concatenate([-coef, _IDENTITY_2])
     return _LinearSolution(alpha, coef[1:].T.copy(), coef[0].copy(), s)
 
 
 def _solve_small(s: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
-    if not np.isfinite(s).all() or np.linalg.cond(s) > 1e12:
+    if not np.isfinite(s).all():
+        return None
+    singular = np.linalg.svd(s, compute_uv=False)
+    if not singular[0] <= _SCHUR_COND_MAX * singular[-1]:  # the 2-norm condition number
         return None
     return np.linalg.solve(s, rhs)
 
@@ -378,23 +552,39 @@ def check_smoothing(smoothing):
 
 @dataclass(frozen=True)
 class Fit:
-    """A spline with what its diagnostics need (internal to sectiontps)."""
+    """A spline with what its diagnostics need (internal to sectiontps).
+
+    ``factor``, ``spectrum`` and ``columns_solved`` describe how
+    ``(K + lambda I)^-1 R`` was obtained (a factorisation, or the spectral
+    form that chose lambda; both None when ``K + lambda I`` was singular);
+    ``solution`` is None when the full saddle system was solved densely.
+    """
 
     spline: ThinPlateSpline
     norm: _Normalised
     kernel: np.ndarray
-    factor: _Factor | None  # None when solved densely or through the spectral form
+    factor: _Factor | None
     columns_solved: np.ndarray | None  # X = (K + lambda I)^-1 R
     solution: _LinearSolution | None
+    spectrum: _Eigen | _Tridiagonal | None = None
 
 
-def _fit(norm: _Normalised, fixed: np.ndarray, kind: str, smoothing, *, kernel=None) -> Fit:
+def _fit(norm: _Normalised, fixed: np.ndarray, kind: str, smoothing, *, kernel=None, same_system=None) -> Fit:
+    """Fit ``kind``; ``same_system``: a fit of the other kind on the same K, R and lambda.
+
+    The fits of the two linear parts share ``X = (K + lambda I)^-1 R``, so
+    with ``same_system`` the second costs only its 5x5 algebra.
+    """
     n = len(fixed)
-    kernel = kernel_matrix(norm.fixed) if kernel is None else kernel
-    with _blas_threads(n):
+    spectral = smoothing == "auto" or (same_system is not None and same_system.spectrum is not None)
+    with _blas_threads(n, spectral=spectral):
+        kernel = _kernel_of(norm) if kernel is None else kernel
         r = norm.columns
-        factor = None
-        if smoothing == "auto":
+        factor = spectrum = None
+        if same_system is not None:
+            factor, spectrum, x = same_system.factor, same_system.spectrum, same_system.columns_solved
+            smoothing = same_system.spline.smoothing
+        elif smoothing == "auto":
             # The spectral form that chose lambda also solves at it; the
             # factorisation is made only if leave-one-out drops are asked for.
             smoothing, spectrum = gcv_smoothing(kernel, norm, kind)
@@ -407,18 +597,15 @@ def _fit(norm: _Normalised, fixed: np.ndarray, kind: str, smoothing, *, kernel=N
             if sol is not None:
                 weights = x @ sol.alpha
                 # (K + lambda I) w = R alpha, so w^T K w needs no n x n product.
-                quad = float(np.sum(weights * (r @ sol.alpha)) - smoothing * np.sum(weights**2))
-                return Fit(
-                    _spline(norm, fixed, kind, smoothing, quad, weights, sol.linear, sol.offset),
-                    norm,
-                    kernel,
-                    factor,
-                    x,
-                    sol,
-                )
+                quad = float(np.add.reduce(weights * (r @ sol.alpha), axis=None))
+                if smoothing:
+                    quad -= smoothing * float(np.add.reduce(weights * weights, axis=None))
+                spline = _spline(norm, fixed, kind, smoothing, quad, weights, sol.linear, sol.offset)
+                return Fit(spline, norm, kernel, factor, x, sol, spectrum)
         weights, lin, off = solve_dense(kernel, norm, kind, smoothing)
         quad = float(np.sum(weights * (kernel @ weights)))
-    return Fit(_spline(norm, fixed, kind, smoothing, quad, weights, lin, off), norm, kernel, None, None, None)
+    spline = _spline(norm, fixed, kind, smoothing, quad, weights, lin, off)
+    return Fit(spline, norm, kernel, factor, x, None, spectrum)
 
 
 def _spline(norm, fixed, kind, smoothing, quad, weights, lin, off) -> ThinPlateSpline:
@@ -503,27 +690,36 @@ def leave_one_out_drop(fit: Fit) -> np.ndarray:
     where leaving a landmark out makes the system singular (too few left).
     """
     factor, x, sol = fit.factor, fit.columns_solved, fit.solution
-    if factor is None and x is not None:  # solved through the spectral form (GCV)
-        with _blas_threads(len(x)):
-            factor = _Factor(fit.kernel, fit.spline.smoothing, fit.norm.columns)
-        if not factor.ok:
-            factor = None
-    if factor is None:
-        # Solved densely because K + lambda I itself is singular.
+    if sol is None:
+        # Solved densely (K + lambda I or the Schur complement is singular).
         m, _ = saddle_matrix(fit.kernel, fit.norm, fit.spline.linear_kind, fit.spline.smoothing)
         return _drop_dense(np.linalg.inv(m), fit)
-    with _blas_threads(factor.n):
-        kinv = factor.inverse_diagonal()
+    if factor is not None:
+        with _blas_threads(factor.n):
+            kinv = factor.inverse_diagonal()
+    elif isinstance(fit.spectrum, _Eigen):
+        # diag((K + lambda I)^-1) = sum_k V_ik^2 / (mu_k + lambda): O(n^2)
+        # from the eigenvectors that chose lambda, no factorisation.
+        with _blas_threads(len(x), spectral=True):
+            kinv = fit.spectrum.inverse_diagonal(fit.spline.smoothing)
+    else:  # the tridiagonal form (large n): factorise once, at the chosen lambda
+        with _blas_threads(len(x)):
+            factor = _Factor(fit.kernel, fit.spline.smoothing, fit.norm.columns)
+            if not factor.ok:
+                m, _ = saddle_matrix(fit.kernel, fit.norm, fit.spline.linear_kind, fit.spline.smoothing)
+                return _drop_dense(np.linalg.inv(m), fit)
+            kinv = factor.inverse_diagonal()
     w = fit.spline.weights
     sinv = np.linalg.inv(sol.schur)
     if fit.spline.linear_kind == "similarity":
         za, zb = x @ _E_A, x @ _E_B  # rows: (K^-1 A)_i, (K^-1 B)_i
-        gxx = kinv - np.einsum("ij,jk,ik->i", za, sinv, za)
-        gyy = kinv - np.einsum("ij,jk,ik->i", zb, sinv, zb)
-        gxy = -np.einsum("ij,jk,ik->i", za, sinv, zb)
+        za_s = za @ sinv
+        gxx = kinv - (za_s * za).sum(axis=1)
+        gyy = kinv - ((zb @ sinv) * zb).sum(axis=1)
+        gxy = -(za_s * zb).sum(axis=1)
     else:
-        zp = x @ _E_P
-        gxx = gyy = kinv - np.einsum("ij,jk,ik->i", zp, sinv, zp)
+        zp = x[:, :3]
+        gxx = gyy = kinv - ((zp @ sinv) * zp).sum(axis=1)
         gxy = np.zeros_like(gxx)
     return _drop_from_blocks(w, gxx, gxy, gyy)
 
@@ -588,37 +784,51 @@ def gcv_scores(spectrum, kind: str, lambdas) -> np.ndarray:
     lam = lambdas[regular]
     g1, g2 = spectrum.grams(lam)
     trace_k = (1.0 / (spectrum.eigenvalues[None, :] + lam[:, None])).sum(axis=1)
-    if kind == "similarity":
-        s = _sandwich(_E_A, g1) + _sandwich(_E_B, g1)
-        rhs = np.einsum("ia,lij,j->la", _E_A, g1, _E_U) + np.einsum("ia,lij,j->la", _E_B, g1, _E_V)
-        zz = _sandwich(_E_A, g2) + _sandwich(_E_B, g2)
-    else:
-        s = _sandwich(_E_P, g1)
-        rhs = np.einsum("ia,lij,jc->lac", _E_P, g1, np.column_stack([_E_U, _E_V]))
-        zz = _sandwich(_E_P, g2)
+    s, rhs, zz = _schur_stack(g1, kind), _schur_rhs_stack(g1, kind), _schur_stack(g2, kind)
     ok = np.isfinite(s).all(axis=(1, 2))
-    ok[ok] = np.linalg.cond(s[ok]) < 1e12
+    ok[ok] = np.linalg.cond(s[ok]) < _SCHUR_COND_MAX
     scores = np.full(len(lam), np.inf)
     if ok.any():
         s, rhs, zz, g2, trace_k = s[ok], rhs[ok], zz[ok], g2[ok], trace_k[ok]
-        if kind == "similarity":
-            theta = np.linalg.solve(s, rhs[..., None])[..., 0]
-            alpha = np.stack([_E_U - theta @ _E_A.T, _E_V - theta @ _E_B.T], axis=-1)
-            trace = 2 * trace_k - np.trace(np.linalg.solve(s, zz), axis1=1, axis2=2)
-        else:
-            coef = np.linalg.solve(s, rhs)
-            alpha = np.column_stack([_E_U, _E_V])[None] - np.einsum("ia,lac->lic", _E_P, coef)
-            trace = 2 * (trace_k - np.trace(np.linalg.solve(s, zz), axis1=1, axis2=2))
-        w2 = np.einsum("lik,lij,ljk->l", alpha, g2, alpha)
+        coef = np.linalg.solve(s, rhs)
+        alpha = _alpha_stack(coef, kind)
+        trace = np.trace(np.linalg.solve(s, zz), axis1=1, axis2=2)
+        trace = 2 * trace_k - trace if kind == "similarity" else 2 * (trace_k - trace)
+        w2 = (np.matmul(g2, alpha) * alpha).sum(axis=(1, 2))
         with np.errstate(divide="ignore", invalid="ignore"):
             scores[ok] = np.where(trace > 0, 2 * len(spectrum.eigenvalues) * w2 / trace**2, np.inf)
     out[regular] = scores
     return out
 
 
-def _sandwich(e: np.ndarray, g: np.ndarray) -> np.ndarray:
-    """``E^T G E`` for a stack of Gram matrices ``G``."""
-    return np.einsum("ia,lij,jb->lab", e, g, e)
+def _schur_stack(g: np.ndarray, kind: str) -> np.ndarray:
+    """The Schur complement of :func:`_linear_part` for a stack of Gram matrices, (L, 4, 4) or (L, 3, 3)."""
+    if kind == "similarity":
+        flat = g.reshape(len(g), -1)
+        return flat[:, _S_FIRST] * _S_FIRST_SIGN + flat[:, _S_SECOND] * _S_SECOND_SIGN
+    return g[:, :3, :3]
+
+
+def _schur_rhs_stack(g: np.ndarray, kind: str) -> np.ndarray:
+    """Its right-hand sides: (L, 4, 1) or (L, 3, 2)."""
+    if kind == "similarity":
+        flat = g.reshape(len(g), -1)
+        return (flat[:, _RHS_FIRST] * _RHS_FIRST_SIGN + flat[:, _RHS_SECOND] * _RHS_SECOND_SIGN)[..., None]
+    return g[:, :3, 3:5]
+
+
+def _alpha_stack(coef: np.ndarray, kind: str) -> np.ndarray:
+    """``alpha`` (L, 5, 2) of :func:`_linear_part` from the solved linear unknowns."""
+    alpha = np.zeros((len(coef), 5, 2))
+    alpha[:, 3, 0] = alpha[:, 4, 1] = 1.0
+    if kind == "similarity":
+        ax, ay, sn, cs = coef[:, :, 0].T
+        alpha[:, 0, 0], alpha[:, 0, 1] = -ax, -ay
+        alpha[:, 1, 0], alpha[:, 1, 1] = -cs, -sn
+        alpha[:, 2, 0], alpha[:, 2, 1] = sn, -cs
+    else:
+        alpha[:, :3] = -coef
+    return alpha
 
 
 #: Up to this many landmarks a full eigendecomposition of K is cheap and lets
@@ -641,15 +851,22 @@ class _Eigen:
         self.eigenvalues, self.vectors = np.linalg.eigh(kernel)
         self.spread = max(float(np.abs(self.eigenvalues).max()), 1e-300)
         self.projected = self.vectors.T @ columns  # (n, 5)
+        self.outer = self.projected[:, :, None] * self.projected[:, None, :]  # (n, 5, 5)
+        self.outer_flat = self.outer.reshape(len(self.outer), -1)
 
     def solve(self, lam: float) -> np.ndarray:
         """``(K + lambda I)^-1 R``."""
         return self.vectors @ (self.projected / (self.eigenvalues + lam)[:, None])
 
+    def inverse_diagonal(self, lam: float) -> np.ndarray:
+        """``diag((K + lambda I)^-1)``."""
+        return np.square(self.vectors) @ (1.0 / (self.eigenvalues + lam))
+
     def grams(self, lambdas: np.ndarray):
+        """``R^T (K + lambda I)^-k R`` for k = 1, 2 and every lambda: two products with ``P_n P_n^T``."""
         inv = 1.0 / (self.eigenvalues[None, :] + lambdas[:, None])
-        p = self.projected
-        return np.einsum("ln,na,nb->lab", inv, p, p), np.einsum("ln,na,nb->lab", inv**2, p, p)
+        shape = (len(lambdas), *self.outer.shape[1:])
+        return (inv @ self.outer_flat).reshape(shape), (np.square(inv) @ self.outer_flat).reshape(shape)
 
 
 class _Tridiagonal:

@@ -182,7 +182,7 @@ def test_leave_one_out_drops_equal_refitting_without_each_landmark(linear):
         keep = np.arange(len(p)) != i
         # The same normalisation: the similarity-constrained energy depends on
         # the unit of length (MATH.md section 2), the drop formula keeps it.
-        sub = replace(norm, fixed=norm.fixed[keep], moving=norm.moving[keep])
+        sub = replace(norm, columns=norm.columns[keep])
         refit = _fit(sub, p[keep], linear, 0.0).spline
         assert drops[i] == pytest.approx(full - refit.bending_energy, rel=1e-8, abs=1e-10 * abs(full))
 
