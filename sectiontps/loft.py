@@ -27,6 +27,7 @@ This module is numpy and scipy only.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -778,8 +779,21 @@ CELLS_ACROSS = 12
 MAX_REFINEMENT = 8
 #: Volume fraction that the caps of a structure may lose to the grid (sets the third rule of grid_spacing).
 CAP_LOSS = 0.005
-#: Largest signed-distance grid (float64 values) built: 800 MB.
-MAX_GRID_VALUES = 100_000_000
+
+
+def _memory_budget() -> int:
+    # An eighth of the machine's memory (the values, the VTK image and the
+    # isosurface coexist), at most 800 MB of float64 values.
+    try:
+        physical = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):  # not on every platform
+        return 100_000_000
+    return int(min(100_000_000, max(1_000_000, physical // 64)))
+
+
+#: Largest signed-distance grid (float64 values) built: an eighth of the
+#: machine's memory, at most 100 million values (800 MB).
+MAX_GRID_VALUES = _memory_budget()
 #: Most grid planes per section gap that the automatic z step uses.
 MAX_Z_STEPS = 8
 #: Volume fraction that the automatic z step lets the blending between sections lose.
@@ -1050,8 +1064,9 @@ def signed_distance_stack(
     preserve_area : bool, default: True
         Offset the level of every grid plane between two sections so that its
         area is the linear interpolation of theirs (see Notes).
-    max_values : int, default: 100_000_000
-        Memory budget: the most grid values (float64) to build.
+    max_values : int, default: MAX_GRID_VALUES
+        Memory budget: the most grid values (float64) to build (an eighth
+        of the machine's memory, at most 100 million).
     progress : callable, optional
         ``progress(fraction)`` called per section.
 

@@ -25,7 +25,7 @@ pv = pytest.importorskip("pyvista")
 from sectiontps.filters.loft import FLAGS, LoftSectionsWarning, loft_sections  # noqa: E402
 from sectiontps.io import read_pyreconstruct, read_reconstruct_series  # noqa: E402
 from sectiontps.io.series import SeriesWarning  # noqa: E402
-from sectiontps.loft import TriangleMesh  # noqa: E402
+from sectiontps.loft import TriangleMesh, follow_path, path_offsets, signed_distance_stack  # noqa: E402
 
 DATASETS = Path(__file__).resolve().parents[3] / "shared" / "datasets"
 SERIES = {
@@ -229,3 +229,39 @@ def test_overlapping_traces_are_joined_and_flagged():
     union = (2 * np.pi * r**2 - lens) * 5
     volume = row["ratio"] * row["cavalieri"]
     assert volume == pytest.approx(union, rel=0.01)
+
+
+def test_a_dendrite_crossing_the_stack_obliquely_keeps_a_fine_compact_grid():
+    # 60 units sideways over 40 sections (56 degrees off the z axis), 2 wide: its
+    # bounding box is 30 times its width.
+    layers = [[("dendrite", circle(1.0, (-30.0 + 1.5 * i, 0.0), 32))] for i in range(41)]
+    surface = lofted(stack(layers))
+    row = rows(surface)["dendrite"]
+    assert row["ratio"] == pytest.approx(1.0, abs=0.01)
+    assert row["flags"] == []
+    assert float(surface.field_data["GridSpacing"][0]) < 2.0 / 12
+    assert int(surface.field_data["Pieces"][0]) == 1
+    assert surface.bounds[0] == pytest.approx(-31.0, abs=0.05)
+    assert surface.bounds[1] == pytest.approx(31.0, abs=0.05)
+    assert_closed_and_outward(surface)
+
+
+def test_path_offsets_follow_an_oblique_structure_and_keep_the_volume():
+    sections = [[circle(1.0, (3.0 * i, 0.0))] for i in range(6)]
+    z = np.arange(6.0)
+    offsets = path_offsets(sections, z)
+    np.testing.assert_allclose(offsets[:, 0], 3.0 * np.arange(6), atol=1e-9)
+    moved = follow_path(np.array([[0.0, 0.0, 2.5], [0.0, 0.0, -7.0]]), z, offsets)
+    np.testing.assert_allclose(moved, [[7.5, 0.0, 2.5], [0.0, 0.0, -7.0]], atol=1e-9)
+    assert not np.any(path_offsets([[circle(5.0)], [circle(5.0, (0.5, 0.0))]], [0.0, 1.0]))
+
+
+def test_an_automatic_grid_over_the_memory_budget_is_coarsened_and_says_so():
+    sections = [[circle(50.0, count=256)]] * 10
+    fine = signed_distance_stack(sections, np.arange(10.0))
+    tight = signed_distance_stack(sections, np.arange(10.0), max_values=200_000)
+    assert tight.values.size <= 200_000
+    assert tight.spacing[0] > fine.spacing[0]
+    assert "to stay within 200,000 grid values" in tight.notes[0]
+    with pytest.raises(ValueError, match=r"would hold [\d,]+ values .* more than 200,000"):
+        signed_distance_stack(sections, np.arange(10.0), spacing=0.1, max_values=200_000)
