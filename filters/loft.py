@@ -7,7 +7,12 @@ polyline or polygon cell; a cell array (default ``StructureName``, string or
 integer) tells the structures apart. Output 0: the surface (triangles, point
 ``Normals`` facing outwards, cell array ``StructureId``, field data with the
 measurements and ``StructureName`` indexed by ``StructureId``); output 1: a
-``vtkTable``, one row per structure.
+``vtkTable``, one row per structure. The implicit method sizes its grid to
+each structure, so small and thin ones keep their volume (``VolumeRatio``
+within 3 % of ``CavalieriVolume`` on 3 sections or more); ``StructureFlags``
+says which structures are on fewer sections, overlap or were coarsened.
+:mod:`sectiontps.filters.export` writes the surface per structure (STL, OBJ,
+PLY, glTF).
 """
 
 from __future__ import annotations

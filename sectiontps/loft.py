@@ -11,16 +11,27 @@ organ on every section; a section may hold several or none):
   reported and the pieces are capped separately.
 * :func:`signed_distance_stack` samples, on a regular grid, the signed
   distance of every section to its contours (negative inside), interpolated
-  linearly between sections along z. Its zero level set, extracted by an
-  isosurface filter (``vtkFlyingEdges3D`` in :mod:`sectiontps.filters`), is a
-  closed surface that handles branching and any number of contours per
+  linearly between sections along z with each plane's area kept on the
+  linear interpolation of the sections' areas. Its zero level set, extracted
+  by an isosurface filter (``vtkFlyingEdges3D`` in :mod:`sectiontps.filters`),
+  is a closed surface that handles branching and any number of contours per
   section.
 
 Both produce, for the same contours, surfaces that agree in the interior of
 the stack; at the ends :func:`loft_ruled` stops on the end contours while
 the implicit surface treats each section as a slab one section spacing
-thick, so its caps lie half a spacing beyond the end contours (its volume is
-``sum(area x spacing)``, the Cavalieri estimate).
+thick, so its caps lie half a spacing beyond the end contours: its volume is
+the Cavalieri estimate :func:`cavalieri_volume` (section areas times half
+the gap to each neighbour, the full gap at the ends: the section thickness
+of an evenly cut series), within 3 % for a structure on 3 sections or more.
+
+The implicit grid is sized to each structure (:func:`grid_spacing`: a
+fraction of its own extent, finer across thin contours and for structures
+on few sections, within a memory budget), pieces that do not meet get a grid
+each (:func:`separate_pieces`), and an oblique piece is lofted in a frame
+that follows it (:func:`path_offsets`, :func:`follow_path`), so a thin
+dendrite or a blob on three sections keeps its volume. Contours held whole
+by another are holes in it; overlapping ones are joined (:func:`nesting`).
 
 This module is numpy and scipy only.
 """
