@@ -117,7 +117,11 @@ class LoftSections(SectionAlgorithm):
     each structure its own, :func:`sectiontps.loft.grid_spacing`),
     ``Resolution`` (128 cells along each structure's larger side),
     ``CellsAcross`` (12 cells at least across the median width of its
-    contours), ``ZSpacing`` (implicit grid step along z; 0: automatic, the
+    contours), ``PreserveArea`` (True: the planes between two sections
+    keep the linear interpolation of their areas, so the volume is the
+    Cavalieri estimate; False: plain interpolation of distances, which
+    shrinks shapes that move or change size between sections), ``ZSpacing``
+    (implicit grid step along z; 0: automatic, the
     section spacing or a fraction of it where shapes change between
     sections), ``SectionSpacing`` (0: z from the points), ``RingPoints``
     (ruled points per ring; 0: the most any contour of the tube has).
@@ -168,6 +172,7 @@ class LoftSections(SectionAlgorithm):
         self._spacing = 0.0
         self._resolution = loft.RESOLUTION
         self._cells_across = float(loft.CELLS_ACROSS)
+        self._preserve_area = True
         self._z_spacing = 0.0
         self._section_spacing = 0.0
         self._ring_points = 0
@@ -207,6 +212,12 @@ class LoftSections(SectionAlgorithm):
 
     def GetCellsAcross(self):
         return self._cells_across
+
+    def SetPreserveArea(self, value):
+        self.set_property("_preserve_area", check_bool("PreserveArea", value))
+
+    def GetPreserveArea(self):
+        return self._preserve_area
 
     def SetZSpacing(self, value):
         self.set_property("_z_spacing", check_number("ZSpacing", value, minimum=0))
@@ -366,6 +377,7 @@ class LoftSections(SectionAlgorithm):
             resolution=self._resolution,
             cells_across=self._cells_across,
             z_spacing=self._z_spacing or None,
+            preserve_area=self._preserve_area,
             progress=self.progress(start, start + 0.8 * (stop - start), "Signed distance"),
         )
         image = vtkImageData()
@@ -603,6 +615,7 @@ def loft_sections(
     spacing: float = 0.0,
     resolution: int = 128,
     cells_across: float = 12.0,
+    preserve_area: bool = True,
     z_spacing: float = 0.0,
     section_spacing: float = 0.0,
     ring_points: int = 0,
@@ -619,7 +632,7 @@ def loft_sections(
         One surface per value of `structure_array`.
     structure_array : str, default: "StructureName"
         Cell array (string or integer) naming each contour's structure.
-    spacing, resolution, cells_across, z_spacing, section_spacing, ring_points : optional
+    spacing, resolution, cells_across, preserve_area, z_spacing, section_spacing, ring_points : optional
         As the filter's properties; 0 means automatic.
     progress_bar : bool, default: False
         Show a tqdm bar driven by the filter's ``ProgressEvent``.
@@ -686,6 +699,7 @@ def loft_sections(
         ("Spacing", spacing),
         ("Resolution", resolution),
         ("CellsAcross", cells_across),
+        ("PreserveArea", preserve_area),
         ("ZSpacing", z_spacing),
         ("SectionSpacing", section_spacing),
         ("RingPoints", ring_points),

@@ -22,7 +22,7 @@ import pytest
 
 pv = pytest.importorskip("pyvista")
 
-from sectiontps.filters.loft import FLAGS, LoftSectionsWarning, loft_sections  # noqa: E402
+from sectiontps.filters.loft import FLAGS, LoftSections, LoftSectionsWarning, loft_sections  # noqa: E402
 from sectiontps.io import read_pyreconstruct, read_reconstruct_series  # noqa: E402
 from sectiontps.io.series import SeriesWarning  # noqa: E402
 from sectiontps.loft import TriangleMesh, follow_path, path_offsets, signed_distance_stack  # noqa: E402
@@ -265,3 +265,22 @@ def test_an_automatic_grid_over_the_memory_budget_is_coarsened_and_says_so():
     assert "to stay within 200,000 grid values" in tight.notes[0]
     with pytest.raises(ValueError, match=r"would hold [\d,]+ values .* more than 200,000"):
         signed_distance_stack(sections, np.arange(10.0), spacing=0.1, max_values=200_000)
+
+
+def test_plain_interpolation_is_still_there_and_loses_volume_where_shapes_grow():
+    layers = [[("blob", circle(r, count=96))] for r in (2.0, 6.0, 10.0, 6.0, 2.0)]
+    kept = rows(lofted(stack(layers)))["blob"]["ratio"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", LoftSectionsWarning)
+        plain = rows(loft_sections(stack(layers), preserve_area=False))["blob"]["ratio"]
+    assert kept == pytest.approx(1.0, abs=0.01)
+    assert plain < 0.95, "distances interpolated linearly make the radius linear, not the area"
+    algorithm = LoftSections()
+    with pytest.raises(ValueError, match="CellsAcross must be a positive number, got 0"):
+        algorithm.SetCellsAcross(0)
+    mtime = algorithm.GetMTime()
+    algorithm.SetPreserveArea(True)
+    assert algorithm.GetMTime() == mtime, "no change, no Modified()"
+    algorithm.SetPreserveArea(False)
+    assert algorithm.GetMTime() > mtime
+    assert algorithm.GetPreserveArea() is False
