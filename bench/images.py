@@ -1,0 +1,264 @@
+"""Section images -> aligned volume: accuracy, speed, memory, agreement with SimpleITK.
+
+Run (from the repository root)::
+
+    python bench/images.py            # about two minutes on 2 idle cores
+    python bench/images.py --quick    # smoke run: smaller stacks
+    python bench/images.py --full     # memory measured on the whole 1000 x 1024 x 1024 stack too
+
+1. **Accuracy.** pyvista's ``frog_tissues`` label volume (500 x 470 x 136,
+   26 labels) is cut into z-slices; each slice is misaligned by a known
+   rigid transform (turn uniform in [-10, 10] degrees, shift up to 20 px,
+   nearest neighbour onto a padded canvas, as a mounting would) and
+   resampled back with the true alignment (``interpolation="nearest"``,
+   ``box`` = the original volume). Per-label Dice against the original,
+   and the voxel fraction that differs. Nearest is applied twice
+   (misalignment, then alignment), so a boundary voxel may move by one.
+2. **Speed.** A stack of 1024 x 1024 uint8 sections under rigid transforms
+   (turns up to 10 degrees, shifts up to 30 px), onto a 1024 x 1024 output
+   grid: :func:`sectiontps.resample.resample_sections` (linear, nearest,
+   cubic; numba and the numpy fallback), ``scipy.ndimage.affine_transform``
+   (order 1, one slice at a time) and SimpleITK's ``Resample`` (linear, 2D,
+   one slice at a time, its own threads) on the same sections. Mpixel/s of
+   output, medians of interleaved repeats, ratios within the run.
+3. **Memory.** N generated 1024 x 1024 uint8 sections (made on the fly,
+   never all in memory) resampled, linear, slab by slab into an NRRD file
+   (:class:`sectiontps.io.images.NrrdSlabWriter`), each N in a fresh
+   subprocess: peak resident set (``resource.getrusage(RUSAGE_SELF).ru_maxrss``)
+   and the same process's peak after the imports alone.
+4. **Agreement with SimpleITK.** The speed stack's linear resampling against
+   SimpleITK's ``Resample`` (``sitkLinear``, same output lattice): the
+   fraction of pixels within one grey level, and the largest difference.
+   Pixel-centre convention for both: index i is the pixel centre, at
+   ``origin + i * spacing`` (ITK's and VTK's); sectiontps treats a point
+   within half a pixel outside the outer pixel centres as inside (edge
+   pixels repeated), as ITK's ``IsInsideBuffer`` does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from sectiontps.resample import SectionImage, VolumeGrid, resample_section, resample_sections  # noqa: E402
+
+
+def rigid(angle_deg: float, shift, centre) -> np.ndarray:
+    """3x3: turn by `angle_deg` about `centre`, then shift."""
+    a = np.radians(angle_deg)
+    rotation = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    m = np.eye(3)
+    m[:2, :2] = rotation
+    m[:2, 2] = np.asarray(centre) + np.asarray(shift) - rotation @ np.asarray(centre)
+    return m
+
+
+# ---- 1. accuracy -----------------------------------------------------------------------------
+
+
+def accuracy(step: int = 1) -> None:
+    from pyvista import examples
+
+    frog = examples.load_frog_tissues()
+    nx, ny, nz = frog.dimensions
+    labels = np.asarray(frog.active_scalars).reshape(nz, ny, nx)[::step]
+    rng = np.random.default_rng(16)
+    pad = 60
+    centre = np.array([(nx - 1) / 2, (ny - 1) / 2])
+    images, align = [], []
+    canvas = (ny + 2 * pad, nx + 2 * pad)
+    for plane in labels:
+        mounting = rigid(rng.uniform(-10, 10), rng.uniform(-20, 20, 2), centre)
+        # the acquired image: pixel (c, r) of the canvas is the point (c - pad, r - pad)
+        to_canvas = np.array([[1.0, 0, -pad], [0, 1.0, -pad], [0, 0, 1]])
+        pull = np.linalg.inv(mounting) @ to_canvas  # canvas index -> original index
+        acquired = resample_section(plane, pull, canvas, interpolation="nearest")
+        images.append(SectionImage(acquired, origin=(-pad, -pad)))
+        align.append(np.linalg.inv(mounting))
+    t = time.perf_counter()
+    stack = resample_sections(images, align, box=(0, nx - 1, 0, ny - 1), interpolation="nearest")
+    elapsed = time.perf_counter() - t
+    volume = stack.volume
+    assert volume.shape == labels.shape, (volume.shape, labels.shape)
+    print(f"\n## 1. Accuracy: frog_tissues labels ({nx} x {ny} x {len(labels)}), "
+          f"misaligned and aligned back with the true transforms ({elapsed:.1f} s)\n")
+    print("| label | voxels | Dice |\n|---:|---:|---:|")
+    dice = {}
+    for label in np.unique(labels):
+        if label == 0:
+            continue
+        a, b = labels == label, volume == label
+        dice[int(label)] = 2 * np.count_nonzero(a & b) / (np.count_nonzero(a) + np.count_nonzero(b))
+        print(f"| {label} | {np.count_nonzero(a)} | {dice[int(label)]:.4f} |")
+    worst = min(dice, key=dice.get)
+    print(f"\nminimum per-label Dice {dice[worst]:.4f} (label {worst}); voxels differing "
+          f"{np.mean(volume != labels):.4%}; target >= 0.98")
+
+
+# ---- 2. speed and 4. agreement ---------------------------------------------------------------
+
+
+def speed_stack(count: int, size: int = 1024):
+    rng = np.random.default_rng(1)
+    yy, xx = np.mgrid[0:size, 0:size]
+    base = (127 + 60 * np.sin(xx / 37.0) * np.cos(yy / 23.0) + 40 * np.sin((xx + yy) / 91.0))
+    sections, transforms = [], []
+    for _ in range(count):
+        noisy = base + rng.normal(0, 12, base.shape)
+        sections.append(np.clip(noisy, 0, 255).astype(np.uint8))
+        centre = ((size - 1) / 2, (size - 1) / 2)
+        transforms.append(rigid(rng.uniform(-10, 10), rng.uniform(-30, 30, 2), centre))
+    return sections, transforms
+
+
+def _sitk_resample(sitk, pixels, matrix, size):
+    image = sitk.GetImageFromArray(pixels)
+    inverse = np.linalg.inv(matrix)  # ITK pulls: output point -> input point
+    transform = sitk.AffineTransform(2)
+    transform.SetMatrix(inverse[:2, :2].ravel().tolist())
+    transform.SetTranslation(inverse[:2, 2].tolist())
+    reference = sitk.Image(size, size, sitk.sitkUInt8)
+    return sitk.GetArrayFromImage(sitk.Resample(image, reference, transform, sitk.sitkLinear, 0.0))
+
+
+def speed(count: int, repeats: int) -> None:
+    import scipy.ndimage as ndi
+
+    try:
+        import SimpleITK as sitk
+    except ImportError:
+        sitk = None
+    size = 1024
+    sections, transforms = speed_stack(count, size)
+    images = [SectionImage(p) for p in sections]
+    grid = VolumeGrid((0, 0, 0), (1, 1, 1), (count, size, size))
+    out = np.empty(grid.shape, np.uint8)
+
+    def ours(kind, engine="auto"):
+        return lambda: resample_sections(images, transforms, grid=grid, interpolation=kind, out=out,
+                                         engine=engine)
+
+    def scipy_affine():
+        for k, (p, m) in enumerate(zip(sections, transforms, strict=True)):
+            inverse = np.linalg.inv(m)  # ndimage pulls too, in (row, col) order
+            swap = np.array([[0, 1, 0], [1, 0, 0], [0, 0, 1]])
+            pull = swap @ inverse @ swap
+            out[k] = ndi.affine_transform(p, pull[:2, :2], pull[:2, 2], order=1, cval=0)
+
+    def simpleitk():
+        for k, (p, m) in enumerate(zip(sections, transforms, strict=True)):
+            out[k] = _sitk_resample(sitk, p, m, size)
+
+    cases = {"sectiontps linear (numba)": ours("linear"), "sectiontps nearest (numba)": ours("nearest"),
+             "sectiontps cubic (numba)": ours("cubic"), "sectiontps linear (numpy fallback)":
+             ours("linear", "numpy"), "scipy.ndimage.affine_transform order=1": scipy_affine}
+    if sitk is not None:
+        cases["SimpleITK Resample linear"] = simpleitk
+    ours("linear")()  # compile (numba caches on disk after the first run)
+    ours("nearest")()
+    ours("cubic")()
+    times = {name: [] for name in cases}
+    for _ in range(repeats):  # interleaved, so a busy moment hits every case alike
+        for name, run in cases.items():
+            t = time.perf_counter()
+            run()
+            times[name].append(time.perf_counter() - t)
+    pixels = count * size * size / 1e6
+    rates = {name: pixels / np.median(ts) for name, ts in times.items()}
+    peers = [rates[n] for n in rates if not n.startswith("sectiontps")]
+    fastest_peer = max(peers)
+    load = os.getloadavg()[0]
+    print(f"\n## 2. Speed: {count} rigid sections of {size} x {size} uint8, median of {repeats} "
+          f"(load average {load:.1f} on {os.cpu_count()} cores)\n")
+    print("| method | Mpixel/s | / fastest peer |\n|---|---:|---:|")
+    for name, rate in rates.items():
+        print(f"| {name} | {rate:.1f} | {rate / fastest_peer:.2f} |")
+    if sitk is None:
+        print("\n(SimpleITK not installed: no peer comparison with it, no agreement check)")
+        return
+    ours("linear")()
+    mine = out.copy()
+    theirs = np.stack([_sitk_resample(sitk, p, m, size) for p, m in zip(sections, transforms, strict=True)])
+    diff = np.abs(mine.astype(int) - theirs)
+    print(f"\n## 4. Agreement with SimpleITK Resample (linear), same {count} sections\n")
+    print(f"pixels within one grey level: {np.mean(diff <= 1):.5%}; identical {np.mean(diff == 0):.3%}; "
+          f"largest difference {diff.max()}; target >= 99.9 %")
+
+
+# ---- 3. memory -------------------------------------------------------------------------------
+
+_MEMORY_CHILD = textwrap.dedent("""
+    import resource, sys, tempfile
+    from pathlib import Path
+    import numpy as np
+    sys.path.insert(0, {root!r})
+    from sectiontps.resample import SectionImage, VolumeGrid, resample_sections
+    from sectiontps.io.images import NrrdSlabWriter
+    count, size = {count}, 1024
+    resample_sections([SectionImage(np.zeros((8, 8), np.uint8))], [np.eye(3)],
+                      grid=VolumeGrid((0, 0, 0), (1, 1, 1), (1, 8, 8)))  # compile, warm up
+    imports = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+    class Generated:  # a lazy image: its pixels made when its section's turn comes
+        shape, channels, dtype, spacing, origin = (size, size), 1, np.dtype(np.uint8), (1.0, 1.0), (0.0, 0.0)
+        def __init__(self, k):
+            self.k = k
+        def load(self):
+            rng = np.random.default_rng(self.k)
+            return SectionImage(rng.integers(0, 256, self.shape, dtype=np.uint8))
+
+    rng = np.random.default_rng(0)
+    turns = []
+    for k in range(count):
+        a = np.radians(rng.uniform(-10, 10))
+        turns.append([[np.cos(a), -np.sin(a), 20], [np.sin(a), np.cos(a), -15], [0, 0, 1]])
+    grid = VolumeGrid((0, 0, 0), (1, 1, 1), (count, size, size))
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "stack.nrrd"
+        with NrrdSlabWriter(path, grid, np.uint8) as out:
+            resample_sections([Generated(k) for k in range(count)], turns, grid=grid, out=out)
+        written = path.stat().st_size
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(imports, peak, written)
+""")
+
+
+def memory(counts) -> None:
+    print("\n## 3. Memory: N sections of 1024 x 1024 uint8 resampled slab by slab into NRRD "
+          "(fresh subprocess each)\n")
+    print("| sections | volume | file written | peak RSS after imports | peak RSS | time |")
+    print("|---:|---:|---:|---:|---:|---:|")
+    for count in counts:
+        code = _MEMORY_CHILD.format(root=str(ROOT), count=count)
+        t = time.perf_counter()
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        elapsed = time.perf_counter() - t
+        imports, peak, written = (float(v) for v in out.stdout.split())
+        print(f"| {count} | {count * 2**20 / 2**30:.2f} GiB | {written / 2**30:.2f} GiB | "
+              f"{imports:.0f} MiB | {peak:.0f} MiB | {elapsed:.0f} s |")
+    print("\ntarget: peak under 1.5 GB for 1000 sections; it does not grow with the count")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="smaller stacks, fewer repeats")
+    parser.add_argument("--full", action="store_true", help="also measure memory on 1000 sections")
+    args = parser.parse_args()
+    print(f"# bench/images.py ({'quick' if args.quick else 'full' if args.full else 'default'} run)")
+    accuracy(step=4 if args.quick else 1)
+    speed(count=4 if args.quick else 16, repeats=3 if args.quick else 5)
+    memory([20, 60] if args.quick else [50, 200, 1000] if args.full else [50, 200])
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,206 @@
+"""sectiontps.resample: sections pulled through their alignment into one volume."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sectiontps.resample import (
+    ResampleWarning,
+    SectionImage,
+    VolumeGrid,
+    covering_grid,
+    resample_section,
+    resample_sections,
+)
+
+from .sections import rigid, texture
+
+
+def test_a_section_turned_30_degrees_and_shifted_comes_back_within_two_grey_levels():
+    truth = texture()
+    centre = (80, 60)
+    mounting = rigid(30, (12, -7), centre)  # truth frame -> acquired image
+    to_canvas = np.array([[1.0, 0, -40], [0, 1.0, -50], [0, 0, 1]])  # the slide: 280 x 220 px from (-40, -50)
+    acquired = resample_section(truth, np.linalg.inv(mounting) @ to_canvas, (220, 280))
+    grid = VolumeGrid((0, 0, 0), (1, 1, 1), (1, 120, 160))
+    image = SectionImage(acquired, origin=(-40, -50))
+    back = resample_sections([image], [np.linalg.inv(mounting)], grid=grid).volume[0]
+    inner = (slice(20, -20), slice(20, -20))
+    assert np.percentile(np.abs(back[inner].astype(int) - truth[inner]), 99) <= 2
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.int16, np.float32, np.float64])
+@pytest.mark.parametrize("interpolation", ["linear", "nearest", "cubic"])
+def test_the_numba_kernels_and_the_numpy_fallback_give_the_same_pixels(dtype, interpolation):
+    pytest.importorskip("numba", reason="the compiled kernels need numba")
+    rng = np.random.default_rng(3)
+    source = (rng.random((40, 50, 3)) * 200 - (50 if np.dtype(dtype).kind == "i" else 0)).astype(dtype)
+    pull = np.linalg.inv(rigid(17, (3.3, -4.1), (25, 20)))
+    for pixels in (source[:, :, 0], source):  # grey and colour
+        fast = resample_section(pixels, pull, (45, 55), interpolation=interpolation, background=7,
+                                engine="numba")
+        slow = resample_section(pixels, pull, (45, 55), interpolation=interpolation, background=7,
+                                engine="numpy")
+        assert fast.dtype == pixels.dtype
+        np.testing.assert_allclose(fast.astype(float), slow.astype(float), atol=1e-4 if dtype == np.float32
+                                   else 1e-9 if np.dtype(dtype).kind == "f" else 1)
+        if np.dtype(dtype).kind != "f":  # integers: a rounding tie may go either way, rarely
+            assert np.mean(fast != slow) < 1e-3
+
+
+def test_labels_resampled_nearest_are_never_blended():
+    rng = np.random.default_rng(0)
+    labels = rng.choice(np.array([0, 3, 9, 200], np.uint8), size=(60, 60))
+    out = resample_section(labels, np.linalg.inv(rigid(13, (2.5, 1.5), (30, 30))), (60, 60),
+                           interpolation="nearest")
+    assert set(np.unique(out)) <= {0, 3, 9, 200}
+
+
+def test_cubic_keeps_uint8_in_range_at_a_sharp_edge():
+    step = np.zeros((20, 20), np.uint8)
+    step[:, 10:] = 255
+    out = resample_section(step, [[1, 0, 0.3], [0, 1, 0], [0, 0, 1]], (20, 20), interpolation="cubic")
+    assert out.min() == 0
+    assert out.max() == 255
+
+
+def test_rgb_is_kept_channel_by_channel_with_a_background_per_channel():
+    rgb = np.stack([texture(), 255 - texture(), np.full((120, 160), 40, np.uint8)], axis=-1)
+    grid = VolumeGrid((-20, 0, 0), (1, 1, 1), (1, 120, 200))
+    out = resample_sections([SectionImage(rgb)], [np.eye(3)], grid=grid, background=(1, 2, 3)).volume
+    assert out.shape == (1, 120, 200, 3)
+    assert out[0, 50, 0].tolist() == [1, 2, 3]
+    np.testing.assert_array_equal(out[0, :, 20:180], rgb)
+
+
+def test_a_labelled_frog_misaligned_and_aligned_back_keeps_every_organ_dice_098(frog_labels):
+    rng = np.random.default_rng(16)
+    _nz, ny, nx = frog_labels.shape
+    centre, pad = ((nx - 1) / 2, (ny - 1) / 2), 50
+    to_canvas = np.array([[1.0, 0, -pad], [0, 1.0, -pad], [0, 0, 1]])
+    images, align = [], []
+    for plane in frog_labels:
+        mounting = rigid(rng.uniform(-10, 10), rng.uniform(-20, 20, 2), centre)
+        acquired = resample_section(plane, np.linalg.inv(mounting) @ to_canvas, (ny + 2 * pad, nx + 2 * pad),
+                                    interpolation="nearest")
+        images.append(SectionImage(acquired, origin=(-pad, -pad)))
+        align.append(np.linalg.inv(mounting))
+    volume = resample_sections(images, align, box=(0, nx - 1, 0, ny - 1), interpolation="nearest").volume
+    assert volume.shape == frog_labels.shape
+    for label in np.unique(frog_labels)[1:]:
+        a, b = frog_labels == label, volume == label
+        if a.sum() < 500:  # a few voxels: one boundary voxel moved by nearest twice is a large share
+            continue
+        dice = 2 * np.sum(a & b) / (a.sum() + b.sum())
+        assert dice >= 0.98, (label, dice)
+
+
+def test_the_same_rigid_resampling_agrees_with_simpleitk_within_one_grey_level():
+    sitk = pytest.importorskip("SimpleITK", reason="SimpleITK is the peer compared with")
+    image = texture(200, 240)
+    align = rigid(8, (6.4, -3.3), (120, 100))
+    grid = VolumeGrid((0, 0, 0), (1, 1, 1), (1, 200, 240))
+    ours = resample_sections([SectionImage(image)], [align], grid=grid).volume[0]
+    inverse = np.linalg.inv(align)
+    transform = sitk.AffineTransform(2)
+    transform.SetMatrix(inverse[:2, :2].ravel().tolist())
+    transform.SetTranslation(inverse[:2, 2].tolist())
+    reference = sitk.Image(240, 200, sitk.sitkUInt8)
+    theirs = sitk.GetArrayFromImage(sitk.Resample(sitk.GetImageFromArray(image), reference, transform,
+                                                  sitk.sitkLinear, 0.0))
+    assert np.mean(np.abs(ours.astype(int) - theirs) <= 1) >= 0.999
+
+
+def test_the_covering_grid_holds_every_aligned_image_and_uses_the_section_spacing():
+    image = SectionImage(np.zeros((10, 20), np.uint8), spacing=(0.5, 0.5))
+    grid = covering_grid([image, image, image], [np.eye(3), rigid(90, (0, 0)), np.eye(3)], [0.0, 3.0, 6.0])
+    assert grid.spacing == (0.5, 0.5, 3.0)
+    assert grid.shape == (3, 20, 29)
+    assert grid.origin == (-4.5, 0.0, 0.0)
+
+
+def test_images_of_different_pixel_sizes_need_a_stated_size():
+    fine = SectionImage(np.zeros((10, 10), np.uint8), spacing=(0.5, 0.5))
+    coarse = SectionImage(np.zeros((5, 5), np.uint8), spacing=(1.0, 1.0))
+    sizes = r"different pixel sizes: 0.5 x 0.5 \(sections 0\); 1 x 1 \(sections 1\)"
+    with pytest.raises(ValueError, match=sizes):
+        resample_sections([fine, coarse], [np.eye(3)] * 2)
+    stack = resample_sections([fine, coarse], [np.eye(3)] * 2, pixel_size=0.5)
+    assert stack.grid.spacing[:2] == (0.5, 0.5)
+
+
+def test_a_section_without_an_image_is_kept_filled_with_the_background_and_reported():
+    image = SectionImage(np.full((10, 10), 50, np.uint8))
+    with pytest.warns(ResampleWarning, match="sections 1 have no image"):
+        stack = resample_sections([image, None, image], [np.eye(3)] * 3, background=9)
+    assert stack.missing == (1,)
+    assert stack.volume.shape == (3, 10, 10)
+    assert np.all(stack.volume[1] == 9)
+    assert np.all(stack.volume[0] == 50)
+
+
+def test_an_image_that_does_not_cover_its_contours_is_reported_by_section():
+    image = SectionImage(np.zeros((10, 10), np.uint8))
+    inside, outside = np.array([[1.0, 1.0], [8.0, 8.0]]), np.array([[1.0, 1.0], [30.0, 8.0]])
+    with pytest.warns(ResampleWarning, match="the images of sections 1 do not cover their contours"):
+        stack = resample_sections([image, image], [np.eye(3)] * 2, contours=[inside, outside])
+    assert stack.uncovered == (1,)
+
+
+def test_grey_and_colour_images_mixed_are_an_error_naming_the_sections():
+    grey = SectionImage(np.zeros((10, 10), np.uint8))
+    colour = SectionImage(np.zeros((10, 10, 3), np.uint8))
+    with pytest.raises(ValueError, match=r"sections 0, 2 are grey, sections 1 have \[3\] channels"):
+        resample_sections([grey, colour, grey], [np.eye(3)] * 3)
+
+
+def test_an_output_over_the_memory_budget_is_refused_with_the_size_it_needs():
+    image = SectionImage(np.zeros((100, 100), np.uint8))
+    with pytest.raises(ValueError, match=r"needs 4.8 MiB with two section images, over the memory budget"):
+        resample_sections([image] * 500, [np.eye(3)] * 500, max_bytes=2**20)
+
+
+def test_two_sections_on_one_slice_are_an_error():
+    image = SectionImage(np.zeros((4, 4), np.uint8))
+    with pytest.raises(ValueError, match="fall on the same output slice"):
+        resample_sections([image] * 3, [np.eye(3)] * 3, [0.0, 1.0, 1.2], section_spacing=1.0)
+
+
+def test_bad_transforms_and_backgrounds_are_named():
+    image = SectionImage(np.zeros((4, 4), np.uint8))
+    with pytest.raises(ValueError, match="got 1 for 2 sections"):
+        resample_sections([image, image], [np.eye(3)])
+    with pytest.raises(ValueError, match=r"transforms\[0\] must be an invertible affine"):
+        resample_sections([image], [np.zeros((3, 3))])
+    with pytest.raises(ValueError, match="background must be one finite value or 1"):
+        resample_sections([image], [np.eye(3)], background=(1, 2))
+    with pytest.raises(ValueError, match="interpolation must be one of"):
+        resample_sections([image], [np.eye(3)], interpolation="bicubic")
+
+
+def test_the_volume_can_go_to_any_array_slice_by_slice(tmp_path):
+    image = SectionImage(texture(30, 40))
+    grid = VolumeGrid((0, 0, 0), (1, 1, 1), (3, 30, 40))
+    target = np.lib.format.open_memmap(tmp_path / "v.npy", mode="w+", dtype=np.uint8, shape=grid.shape)
+    stack = resample_sections([image] * 3, [np.eye(3)] * 3, grid=grid, out=target)
+    assert stack.volume is target
+    np.testing.assert_array_equal(np.load(tmp_path / "v.npy")[2], texture(30, 40))
+
+
+def test_the_volume_can_go_to_a_zarr_array():
+    zarr = pytest.importorskip("zarr", reason="zarr arrays are one of the slab-by-slab targets")
+    image = SectionImage(texture(30, 40))
+    grid = VolumeGrid((0, 0, 0), (1, 1, 1), (2, 30, 40))
+    target = zarr.zeros(grid.shape, chunks=(1, 30, 40), dtype=np.uint8)
+    resample_sections([image] * 2, [np.eye(3)] * 2, grid=grid, out=target)
+    np.testing.assert_array_equal(target[1], texture(30, 40))
+
+
+def test_a_box_crops_the_output_and_sections_outside_it_in_z_are_skipped():
+    image = SectionImage(texture(30, 40))
+    with pytest.warns(ResampleWarning, match="sections 2 lie outside the output box"):
+        stack = resample_sections([image] * 3, [np.eye(3)] * 3, box=(10, 19, 5, 14, 0, 1))
+    assert stack.volume.shape == (2, 10, 10)
+    assert stack.slices == (0, 1, -1)
+    np.testing.assert_array_equal(stack.volume[0], texture(30, 40)[5:15, 10:20])
