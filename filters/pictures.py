@@ -1,7 +1,10 @@
 """Offscreen pictures of a stack: sections before and after alignment, the surface, a plot.
 
-All renders use pyvista with ``off_screen=True`` (VTK's EGL window here), so
-no display is needed.
+Every picture is a matplotlib figure (Agg backend); the 3D views in it are
+pyvista renders with ``off_screen=True`` (VTK's EGL window here), so no
+display is needed. Lengths carry the stack's unit (:func:`length_unit`),
+angles degrees; a structure has the same colour in every picture and export
+(:func:`~sectiontps.filters.export.structure_colours`), named in a legend.
 """
 
 from __future__ import annotations
@@ -10,10 +13,30 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_parameters", "render_stack", "render_surface"]
+from sectiontps.contours import area_centroid, signed_area
 
-# Colour-blind-safe (Okabe-Ito), one per structure name in order of appearance.
-PALETTE = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442", "#000000"]
+from .export import structure_colours
+from .render import _prefer_egl, length_unit
+
+__all__ = ["plot_parameters", "render_stack", "render_surface", "shown_sections", "true_misalignment"]
+
+#: Dots per inch of every figure: ``window_size`` pixels are ``window_size / DPI`` inches.
+DPI = 100
+
+#: Colours of the few sections drawn in a stack's view from above (matplotlib's
+#: ``tab10`` order without the greys), the reference black.
+SECTION_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b")
+
+
+# Key of the reference section's traces among the structure names (no name is empty).
+REFERENCE = ""
+
+
+def _sections(blocks):
+    for i in range(blocks.n_blocks):
+        b = blocks[i]
+        if b is not None and b.n_points:
+            yield b
 
 
 def _structures(blocks) -> list[str]:
@@ -26,38 +49,165 @@ def _structures(blocks) -> list[str]:
     return names or ["section"]
 
 
-def _legend(plotter, names, face: str) -> None:
-    """A legend in the upper right corner of the current panel, as wide as the longest name.
+def _enclosing(name: str, names) -> bool:
+    """The body outline around the organs: drawn translucent so it hides nothing."""
+    return name == "body" and len(names) > 1
 
-    Placed by hand: pyvista's ``loc="upper right"`` puts the box's left edge at
-    one minus its *height*, so a legend wider than tall runs off the panel.
+
+def _flags(block) -> set[str]:
+    if "StackFlags" not in block.field_data:
+        return set()
+    return {f.strip() for v in np.atleast_1d(block.field_data["StackFlags"]) for f in str(v).split(",")}
+
+
+def _z(block) -> float:
+    if "SectionZ" in block.field_data:
+        return float(np.asarray(block.field_data["SectionZ"]).reshape(-1)[0])
+    return float(np.asarray(block.points)[:, 2].mean())
+
+
+def _traces(block) -> list[tuple[str, np.ndarray]]:
+    """Every cell of a section as ``(structure name, (n, 2) points)``, closed."""
+    names = (
+        np.asarray(block.cell_data["StructureName"]).astype(str)
+        if "StructureName" in block.cell_data
+        else np.full(block.n_cells, "section")
+    )
+    points = np.asarray(block.points)[:, :2]
+    out = []
+    for i in range(block.n_cells):
+        ids = np.asarray(block.get_cell(i).point_ids)
+        if ids.size < 2:
+            continue
+        xy = points[ids]
+        if not np.allclose(xy[0], xy[-1]):
+            xy = np.vstack([xy, xy[:1]])
+        out.append((str(names[i]), xy))
+    return out
+
+
+def _centre(block) -> np.ndarray:
+    """Area-weighted mean of the traces' area centroids: where the table measures a shift."""
+    weights, centres = [], []
+    for _, xy in _traces(block):
+        area = abs(signed_area(xy[:-1])) if len(xy) > 3 else 0.0
+        weights.append(area)
+        centres.append(area_centroid(xy[:-1]) if area > 0 else xy.mean(axis=0))
+    if not weights:
+        return np.zeros(2)
+    if sum(weights) <= 0:
+        return np.mean(centres, axis=0)
+    return np.average(np.asarray(centres), axis=0, weights=weights)
+
+
+def _plane(values) -> np.ndarray:
+    m = np.asarray(values, dtype=float).reshape(4, 4)
+    return np.array([[m[0, 0], m[0, 1], m[0, 3]], [m[1, 0], m[1, 1], m[1, 3]], [0.0, 0.0, 1.0]])
+
+
+def true_misalignment(aligned) -> dict[float, tuple[float, float, float]]:
+    """The demo's true misalignment of each section, in the table's convention.
+
+    Parameters
+    ----------
+    aligned : pyvista.MultiBlock
+        The aligned stack (``StackRegistration`` output 0): blocks with the
+        field data ``TrueRigidMatrix`` (true frame -> acquired, 4x4
+        row-major, written by the demo) and ``StackFlags``, whose
+        ``reference`` section defines the aligned frame.
+
+    Returns
+    -------
+    dict
+        ``z -> (rotation_deg, shift_x, shift_y)``, like the table's
+        ``RotationDeg``, ``TranslationX``, ``TranslationY``; empty when no
+        block carries the truth or no block is the reference.
+
+    Notes
+    -----
+    The aligned frame is the reference section's acquired frame, so the true
+    map aligned frame -> section :math:`i` as acquired is
+    :math:`M_i = T_i T_r^{-1}` with :math:`T` the ``TrueRigidMatrix`` and
+    :math:`r` the reference. Its rotation is the angle of :math:`M_i`; its
+    shift is :math:`M_i c_i - c_i` at the section's aligned centroid
+    :math:`c_i` (area-weighted mean of its traces' centroids), where the
+    table measures it.
+
+    Examples
+    --------
+    >>> import numpy as np, pyvista as pv
+    >>> def section(z, true, flags):
+    ...     poly = pv.Circle(radius=1.0).translate((0, 0, z))
+    ...     poly.field_data["SectionZ"] = [z]
+    ...     poly.field_data["TrueRigidMatrix"] = np.asarray(true, float).reshape(-1)
+    ...     poly.field_data["StackFlags"] = [flags]
+    ...     return poly
+    >>> turned = [[0, -1, 0, 0], [1, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
+    >>> stack = pv.MultiBlock([section(0.0, np.eye(4), "reference"), section(1.0, turned, "")])
+    >>> rotation, *_ = true_misalignment(stack)[1.0]
+    >>> round(rotation, 6)
+    90.0
     """
-    width = min(0.45, 0.02 * max(len(n) for n in names) + 0.06)
-    height = 0.035 * len(names) + 0.02
-    legend = plotter.add_legend(bcolor="white", face=face, size=(width, height), loc="upper right")
-    legend.SetPosition(1.0 - width - 0.02, 1.0 - height - 0.02)
+    blocks = [b for b in _sections(aligned) if "TrueRigidMatrix" in b.field_data]
+    references = [b for b in blocks if "reference" in _flags(b)]
+    if not references:
+        return {}
+    to_true = np.linalg.inv(_plane(references[0].field_data["TrueRigidMatrix"]))
+    out = {}
+    for block in blocks:
+        m = _plane(block.field_data["TrueRigidMatrix"]) @ to_true
+        c = np.array([*_centre(block), 1.0])
+        shift = (m @ c - c)[:2]
+        out[_z(block)] = (float(np.degrees(np.arctan2(m[1, 0], m[0, 0]))), float(shift[0]), float(shift[1]))
+    return out
 
 
-def _sections(blocks):
-    for i in range(blocks.n_blocks):
-        b = blocks[i]
-        if b is not None and b.n_points:
-            yield b
+def shown_sections(blocks, count: int = 4) -> list[int]:
+    """Which sections a stack's view from above draws: ``count`` around the reference.
+
+    Parameters
+    ----------
+    blocks : pyvista.MultiBlock
+        The stack (the aligned one marks its reference with ``StackFlags``).
+    count : int, default: 4
+        How many sections.
+
+    Returns
+    -------
+    list of int
+        Block positions, by z: the reference (or the middle section) and its
+        nearest neighbours, whose outlines are alike, so that any
+        misalignment shows.
+
+    Examples
+    --------
+    >>> import pyvista as pv
+    >>> stack = pv.MultiBlock([pv.Circle().translate((0, 0, z)) for z in range(49)])
+    >>> shown_sections(stack)
+    [22, 23, 24, 25]
+    """
+    present = [i for i in range(blocks.n_blocks) if blocks[i] is not None and blocks[i].n_points]
+    present.sort(key=lambda i: _z(blocks[i]))
+    if not present:
+        return []
+    flagged = [k for k, i in enumerate(present) if "reference" in _flags(blocks[i])]
+    centre = flagged[0] if flagged else len(present) // 2
+    first = min(max(centre - count // 2, 0), max(len(present) - count, 0))
+    chosen = range(first, min(first + count, len(present)))
+    return [present[k] for k in chosen]
 
 
-def _plotter(window_size, shape=(1, 1)):
+def _plotter(window_size):
     import pyvista as pv
 
-    from .render import _prefer_egl
-
     _prefer_egl()
-    p = pv.Plotter(off_screen=True, window_size=window_size, shape=shape, border=False)
+    p = pv.Plotter(off_screen=True, window_size=list(window_size), border=False)
     p.set_background("white")
     return p
 
 
-def _side_view(p, bounds) -> None:
-    """An oblique view from the side, z (the cutting axis) up."""
+def _oblique_camera(p, bounds) -> None:
+    """An oblique parallel view from the side, z (the cutting axis) up, room left for the axes."""
     centre = np.array([(bounds[0] + bounds[1]) / 2, (bounds[2] + bounds[3]) / 2, (bounds[4] + bounds[5]) / 2])
     size = max(bounds[1] - bounds[0], bounds[3] - bounds[2], bounds[5] - bounds[4])
     p.enable_parallel_projection()
@@ -65,144 +215,259 @@ def _side_view(p, bounds) -> None:
     p.camera.position = centre + size * np.array([1.0, -1.0, 0.45])
     p.camera.up = (0.0, 0.0, 1.0)
     p.reset_camera(bounds=bounds)
-    p.camera.zoom(1.3)
+    p.camera.zoom(0.95)
 
 
-def _draw_sections(p, blocks, colour) -> None:
-    import pyvista as pv
+def _projector(p, width: int, height: int):
+    """World points (n, 3) -> image (column, row) in the plotter's current view, valid after it closes."""
+    m = p.camera.GetCompositeProjectionTransformMatrix(width / height, -1.0, 1.0)
+    matrix = np.array([[m.GetElement(i, j) for j in range(4)] for i in range(4)])
 
-    merged: dict[str, list] = {n: [] for n in colour}
-    for block in _sections(blocks):
-        if "StructureName" in block.cell_data:
-            names = np.asarray(block.cell_data["StructureName"]).astype(str)
-            for n in colour:
-                ids = np.flatnonzero(names == n)
-                if ids.size:
-                    merged[n].append(block.extract_cells(ids).extract_surface(algorithm=None))
-        else:
-            merged[next(iter(colour))].append(block)
-    for n, parts in merged.items():
-        if parts:
-            outline = n in ("body", "section") and len(colour) > 1
-            p.add_mesh(
-                pv.merge(parts),
-                color="#9a9a9a" if outline else colour[n],
-                line_width=1 if outline else 2,
-                opacity=0.45 if outline else 1.0,
-                label=n,
-            )
+    def project(points) -> np.ndarray:
+        points = np.atleast_2d(np.asarray(points, dtype=float))
+        view = np.column_stack([points, np.ones(len(points))]) @ matrix.T
+        view = view[:, :2] / view[:, 3:]
+        return np.column_stack([(view[:, 0] + 1) / 2 * width, (1 - view[:, 1]) / 2 * height])
+
+    return project
 
 
-def render_stack(panels, filename, *, window_size=(1800, 900)) -> Path:
-    """Sections in 3D, one panel per ``(blocks, title)``, side by side with one camera.
+def _box_axes(ax, project, bounds, unit: str) -> None:
+    """Axes with ticks in `unit` along three edges of the bounding box, drawn over a 3D render.
 
-    Structures are coloured by ``StructureName`` (an enclosing ``body``
-    outline in grey), seen obliquely from the side with the cutting axis up.
+    x and y run along the bottom edges nearest the viewer, z up the leftmost
+    vertical edge; ticks and labels point away from the box.
     """
-    panels = list(panels)
-    names = []
-    for blocks, _ in panels:
-        names += [n for n in _structures(blocks) if n not in names]
-    colour = {n: PALETTE[i % len(PALETTE)] for i, n in enumerate(names)}
-    p = _plotter(window_size, shape=(1, len(panels)))
-    bounds = None
-    for k, (blocks, title) in enumerate(panels):
-        p.subplot(0, k)
-        _draw_sections(p, blocks, colour)
-        p.add_text(title, font_size=14, color="black")
-        if k == len(panels) - 1:
-            _legend(p, names, "line")
-        b = np.asarray(blocks.bounds, dtype=float)
-        if bounds is not None:
-            b[::2], b[1::2] = np.minimum(bounds[::2], b[::2]), np.maximum(bounds[1::2], b[1::2])
-        bounds = b
-    for k in range(len(panels)):
-        p.subplot(0, k)
-        p.add_axes(color="black", line_width=2, labels_off=False)
-        _side_view(p, bounds)
-    p.screenshot(str(filename))
-    p.close()
-    return Path(filename)
+    from matplotlib.ticker import MaxNLocator
 
-
-def render_surface(surface, filename, *, window_size=(1400, 1000)) -> Path:
-    """The lofted surface, one colour per structure (an enclosing body translucent grey).
-
-    Reads LoftSections' cell array ``StructureId`` and field data
-    ``StructureName``, ``Volume`` and ``SurfaceArea`` (one value per structure).
-    """
-    p = _plotter(window_size)
-    fd = surface.field_data
-    names = [str(n) for n in fd["StructureName"]] if "StructureName" in fd else ["surface"]
-    ids = np.asarray(surface.cell_data["StructureId"]) if "StructureId" in surface.cell_data else None
-    lines = ["Lofted surface"]
-    for sid, name in enumerate(names):
-        part = surface if ids is None else surface.extract_cells(np.flatnonzero(ids == sid))
-        if part.n_cells == 0:
-            continue
-        body = name == "body" and len(names) > 1
-        p.add_mesh(
-            part.extract_surface(algorithm=None),
-            smooth_shading=True,
-            label=name,
-            color="#b0b0b0" if body else PALETTE[sid % len(PALETTE)],
-            opacity=0.18 if body else 1.0,
+    lo, hi = np.asarray(bounds[::2], float), np.asarray(bounds[1::2], float)
+    middle = project([(lo + hi) / 2])[0]
+    for axis, name in enumerate("xyz"):
+        others = [k for k in range(3) if k != axis]
+        edges = []
+        for a in (lo[others[0]], hi[others[0]]):
+            for b in (lo[others[1]], hi[others[1]]):
+                start, end = lo.copy(), lo.copy()
+                start[others], end[others] = (a, b), (a, b)
+                end[axis] = hi[axis]
+                if axis < 2 and start[2] != lo[2]:
+                    continue
+                edges.append((start, end))
+        # the nearest bottom edge is the lowest on screen; the z axis is the leftmost vertical one
+        mids = [project([(s + e) / 2])[0] for s, e in edges]
+        pick = int(np.argmax([m[1] for m in mids])) if axis < 2 else int(np.argmin([m[0] for m in mids]))
+        start, end = edges[pick]
+        ends = project([start, end])
+        outward = mids[pick] - middle
+        if axis == 2:
+            outward = np.array([-1.0, 0.0])
+        outward /= max(np.hypot(*outward), 1e-9)
+        ax.plot(*ends.T, color="0.35", lw=1, clip_on=False)
+        ha = "right" if outward[0] < -0.3 else "left" if outward[0] > 0.3 else "center"
+        va = "top" if outward[1] > 0.3 else "bottom" if outward[1] < -0.3 else "center"
+        for value in MaxNLocator(4).tick_values(lo[axis], hi[axis]):
+            if not lo[axis] - 1e-9 * (hi[axis] - lo[axis]) <= value <= hi[axis] * (1 + 1e-12) + 1e-12:
+                continue
+            point = start.copy()
+            point[axis] = value
+            at = project([point])[0]
+            ax.plot(*np.array([at, at + 7 * outward]).T, color="0.35", lw=1, clip_on=False)
+            ax.text(*(at + 11 * outward), f"{value:g}", ha=ha, va=va, fontsize=10, clip_on=False)
+        direction = ends[1] - ends[0]
+        angle = np.degrees(np.arctan2(-direction[1], direction[0]))
+        angle = (angle + 90) % 180 - 90
+        ax.text(
+            *((ends[0] + ends[1]) / 2 + (75 if axis == 2 else 55) * outward),
+            f"{name} ({unit})",
+            ha="center",
+            va="center",
+            rotation=90 if axis == 2 else angle,
+            rotation_mode="anchor",
+            fontsize=12,
+            clip_on=False,
         )
-        if "Volume" in fd and len(fd["Volume"]) == len(names):
-            lines.append(
-                f"{name}: volume {float(fd['Volume'][sid]):.4g}, area {float(fd['SurfaceArea'][sid]):.4g}"
-            )
-    _legend(p, names, "rectangle")
-    p.add_text("\n".join(lines), font_size=11, color="black")
-    p.add_axes(color="black", line_width=2)
-    _side_view(p, np.asarray(surface.bounds, dtype=float))
-    p.screenshot(str(filename))
-    p.close()
-    return Path(filename)
 
 
-def plot_parameters(rows: list[dict], filename) -> Path:
-    """Rotation, translation, scale and bending energy per section (matplotlib, Agg)."""
+def _union_bounds(blocks_list) -> np.ndarray:
+    bounds = np.array([np.inf, -np.inf] * 3)
+    for blocks in blocks_list:
+        b = np.asarray(blocks.bounds, dtype=float)
+        bounds[::2] = np.minimum(bounds[::2], b[::2])
+        bounds[1::2] = np.maximum(bounds[1::2], b[1::2])
+    return bounds
+
+
+def _figure(window_size, **kwargs):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    def column(*keys):
-        for k in keys:
-            if rows and k in rows[0]:
-                return np.array([_number(r[k]) for r in rows], dtype=float)
-        return np.full(len(rows), np.nan)
+    width, height = window_size
+    return plt, plt.figure(figsize=(width / DPI, height / DPI), dpi=DPI, layout="constrained", **kwargs)
 
-    index = column("Section", "Index")
-    if np.isnan(index).all():
-        index = np.arange(len(rows), dtype=float)
-    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True, constrained_layout=True)
-    panels = [
-        ("rotation to the\nreference (deg)", [("RotationDeg", None)]),
-        ("translation to the\nreference", [("TranslationX", "x"), ("TranslationY", "y")]),
-        ("scale", [("Scale", None)]),
-        ("bending energy", [("BendingEnergy", None)]),
-    ]
-    for ax, (label, series) in zip(axes, panels, strict=True):
-        for key, name in series:
-            ax.plot(index, column(key), marker="o", ms=3, lw=1.2, label=name)
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-        if label == "bending energy" and np.nanmin(np.abs(column("BendingEnergy"))) >= 0:
-            ax.set_yscale("symlog", linthresh=1e-3)
-        if any(name for _, name in series):
-            ax.legend(loc="best", fontsize=8)
-    failed = [str(r.get("Failed", "")).strip().lower() in ("true", "1") for r in rows]
-    flagged = index[np.asarray(failed, dtype=bool)]
-    for ax in axes:
-        for x in flagged:
-            ax.axvline(x, color="#D55E00", alpha=0.3, lw=3)
-    axes[-1].set_xlabel("section")
-    axes[0].set_title("Per-section alignment (sections with a failed correspondence shaded)")
-    fig.savefig(filename, dpi=110)
+
+def _by_z(blocks) -> dict[float, object]:
+    return {round(_z(b), 6): b for b in _sections(blocks)}
+
+
+def render_stack(panels, filename, *, units=None, window_size=(1800, 1500), shown=4) -> Path:
+    """The stack before and after alignment: side views above, views from above below.
+
+    Parameters
+    ----------
+    panels : iterable of (pyvista.MultiBlock, str)
+        ``(blocks, title)`` per column, e.g. the sections as acquired and the
+        aligned stack (whose ``StackFlags`` mark the reference section).
+    filename : str or Path
+        Where to write the PNG.
+    units : str, optional
+        The stack's length unit (a series' ``units``); default "units".
+    window_size : (int, int), default: (1800, 1500)
+        The picture's size in pixels.
+    shown : int, default: 4
+        How many sections the views from above overlay (:func:`shown_sections`).
+
+    Returns
+    -------
+    Path
+        `filename`.
+
+    Notes
+    -----
+    Top row: every trace, coloured by ``StructureName``
+    (:func:`~sectiontps.filters.export.structure_colours`), the reference
+    section black, seen obliquely in parallel projection with axes in the
+    stack's unit, the same box in every column (a stack less than a third
+    as high as wide stretched in z, said in the title). Bottom row: the outlines of
+    a few sections near the reference, seen down the cutting axis, one
+    colour per section: apart before the alignment, on top of each other
+    after it.
+
+    Examples
+    --------
+    >>> import pyvista as pv, tempfile, pathlib
+    >>> from sectiontps.data import DEMO_STACK
+    >>> stack = pv.read(DEMO_STACK)
+    >>> out = pathlib.Path(tempfile.mkdtemp()) / "stack.png"
+    >>> render_stack([(stack, "Sections as acquired")], out, window_size=(800, 700)).exists()
+    True
+    """
+    panels = list(panels)
+    names: list[str] = []
+    for blocks, _ in panels:
+        names += [n for n in _structures(blocks) if n not in names]
+    colours = structure_colours(names)
+    colours = {n: colours[n] for n in names}
+    unit = length_unit(units)
+    bounds = _union_bounds([b for b, _ in panels])
+    plt, fig = _figure(window_size)
+    grid = fig.add_gridspec(2, len(panels), height_ratios=[1.1, 1.0])
+    extent = np.maximum(bounds[1::2] - bounds[::2], 1e-12)
+    # a thin stack of wide sections would be a flat line: its height is stretched to a third of its width
+    stretch = max(1.0, extent[:2].max() / 3 / extent[2])
+    for k, (blocks, title) in enumerate(panels):
+        ax = fig.add_subplot(grid[0, k], projection="3d", proj_type="ortho")
+        _side_view(ax, blocks, colours, bounds, unit)
+        ax.set_box_aspect(extent * [1.0, 1.0, stretch], zoom=0.92)
+        ax.set_title(
+            f"{title}: side view" + (f", z stretched \u00d7{stretch:.3g}" if stretch > 1 else ""), fontsize=13
+        )
+    _stack_legend(fig, colours, any(_reference(b) is not None for b, _ in panels))
+    _views_from_above(fig, grid, panels, unit, shown)
+    fig.savefig(filename, dpi=DPI)
     plt.close(fig)
     return Path(filename)
+
+
+def _side_view(ax, blocks, colours, bounds, unit: str) -> None:
+    """Every trace in its structure's colour, the reference section black, in a true-scale box."""
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+    lines: dict[str, list] = {n: [] for n in [*colours, REFERENCE]}
+    for block in _sections(blocks):
+        z = _z(block)
+        reference = "reference" in _flags(block)
+        for name, xy in _traces(block):
+            key = REFERENCE if reference else name if name in colours else next(iter(colours))
+            lines[key].append(np.column_stack([xy, np.full(len(xy), z)]))
+    for name, segments in lines.items():
+        if not segments:
+            continue
+        if name == REFERENCE:
+            style = {"colors": "black", "linewidths": 2.2, "zorder": 3}
+        elif _enclosing(name, colours):
+            style = {"colors": [colours[name]], "linewidths": 0.6, "alpha": 0.45}
+        else:
+            style = {"colors": [colours[name]], "linewidths": 1.0}
+        ax.add_collection3d(Line3DCollection(segments, **style))
+    ax.set_xlim(bounds[0], bounds[1])
+    ax.set_ylim(bounds[2], bounds[3])
+    ax.set_zlim(bounds[4], bounds[5])
+    ax.view_init(elev=18, azim=-50)
+    ax.set_xlabel(f"x ({unit})")
+    ax.set_ylabel(f"y ({unit})")
+    ax.set_zlabel(f"z ({unit})")
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.pane.set_alpha(0.0)
+
+
+def _reference(blocks):
+    return next((b for b in _sections(blocks) if "reference" in _flags(b)), None)
+
+
+def _stack_legend(fig, colours, reference: bool) -> None:
+    from matplotlib.lines import Line2D
+
+    handles = [
+        Line2D(
+            [],
+            [],
+            color=c,
+            lw=1.5 if _enclosing(n, colours) else 2.5,
+            alpha=0.6 if _enclosing(n, colours) else 1,
+        )
+        for n, c in colours.items()
+    ]
+    labels = list(colours)
+    if reference:
+        handles.append(Line2D([], [], color="black", lw=3.5))
+        labels.append("reference section")
+    fig.legend(
+        handles, labels, loc="outside upper center", ncols=min(len(labels), 8), frameon=False, fontsize=11
+    )
+
+
+def _views_from_above(fig, grid, panels, unit: str, shown: int) -> None:
+    """The few sections' outlines seen down the cutting axis, one colour per section, shared axes."""
+    last = panels[-1][0]
+    chosen = [round(_z(last[i]), 6) for i in shown_sections(last, shown)]
+    reference = _reference(last)
+    ref_z = None if reference is None else round(_z(reference), 6)
+    axes = []
+    for k, (blocks, title) in enumerate(panels):
+        ax = fig.add_subplot(grid[1, k], sharex=axes[0] if axes else None, sharey=axes[0] if axes else None)
+        axes.append(ax)
+        found = _by_z(blocks)
+        colour_of = iter(SECTION_COLOURS)
+        for z in chosen:
+            colour = "black" if z == ref_z else next(colour_of)
+            label = f"z = {z:.4g} {unit}" + (" (reference)" if z == ref_z else "")
+            block = found.get(z)
+            if block is None:
+                continue
+            for j, (_, xy) in enumerate(_traces(block)):
+                ax.plot(*xy.T, color=colour, lw=2.2 if z == ref_z else 1.4, label=label if j == 0 else None)
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_xlabel(f"x ({unit})")
+        ax.set_ylabel(f"y ({unit})")
+        ax.set_title(f"{title}: {len(chosen)} sections seen from above", fontsize=13)
+        ax.grid(alpha=0.25)
+    handles, labels = axes[-1].get_legend_handles_labels()
+    if handles:
+        axes[-1].legend(
+            handles, labels, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=10, frameon=False
+        )
 
 
 def _number(value) -> float:
@@ -210,3 +475,278 @@ def _number(value) -> float:
         return float(value)
     except (TypeError, ValueError):
         return float("nan")
+
+
+def _quantity(value: float) -> str:
+    """A measurement for a table: all its digits above 1000 (with separators), 4 significant below."""
+    if not np.isfinite(value):
+        return "-"
+    return f"{value:,.0f}" if abs(value) >= 1000 else f"{value:.4g}"
+
+
+def render_surface(surface, filename, *, units=None, window_size=(1500, 850)) -> Path:
+    """The lofted surface, one colour per structure, with its volumes and areas in units.
+
+    Parameters
+    ----------
+    surface : pyvista.PolyData
+        LoftSections' output: cell array ``StructureId`` indexing the field
+        data ``StructureName``, ``Volume`` and ``SurfaceArea`` (one value per
+        structure).
+    filename : str or Path
+        Where to write the PNG.
+    units : str, optional
+        The stack's length unit (a series' ``units``); default "units".
+        Volumes are in its cube, areas in its square.
+    window_size : (int, int), default: (1500, 850)
+        The picture's size in pixels.
+
+    Returns
+    -------
+    Path
+        `filename`.
+
+    Notes
+    -----
+    Each structure has its :func:`~sectiontps.filters.export.structure_colours`
+    colour (an enclosing ``body`` translucent), seen obliquely in parallel
+    projection with axes in the stack's unit; a table beside it names every
+    structure by colour with its volume and surface area.
+
+    Examples
+    --------
+    >>> import numpy as np, pyvista as pv, tempfile, pathlib
+    >>> ball = pv.Sphere(radius=2.0)
+    >>> ball.cell_data["StructureId"] = np.zeros(ball.n_cells, int)
+    >>> ball.field_data["StructureName"] = ["ball"]
+    >>> ball.field_data["Volume"], ball.field_data["SurfaceArea"] = [ball.volume], [ball.area]
+    >>> out = pathlib.Path(tempfile.mkdtemp()) / "surface.png"
+    >>> render_surface(ball, out, units="microns").exists()
+    True
+    """
+    fd = surface.field_data
+    names = [str(n) for n in fd["StructureName"]] if "StructureName" in fd else ["surface"]
+    ids = np.asarray(surface.cell_data["StructureId"]) if "StructureId" in surface.cell_data else None
+    colours = structure_colours(names)
+    unit = length_unit(units)
+    width, height = window_size
+    p = _plotter((int(width * 0.62), height - 50))
+    drawn = []
+    for sid, name in enumerate(names):
+        part = surface if ids is None else surface.extract_cells(np.flatnonzero(ids == sid))
+        if part.n_cells == 0:
+            continue
+        drawn.append(sid)
+        p.add_mesh(
+            part.extract_surface(algorithm=None),
+            smooth_shading=True,
+            color=colours[name],
+            opacity=0.18 if _enclosing(name, names) else 1.0,
+        )
+    bounds = np.asarray(surface.bounds, dtype=float)
+    _oblique_camera(p, bounds)
+    image = p.screenshot(return_img=True)
+    project = _projector(p, image.shape[1], image.shape[0])
+    p.close()
+
+    plt, fig = _figure(window_size)
+    grid = fig.add_gridspec(1, 2, width_ratios=[0.62, 0.38])
+    ax = fig.add_subplot(grid[0, 0])
+    ax.imshow(image)
+    ax.set_axis_off()
+    _box_axes(ax, project, bounds, unit)
+    fig.suptitle("Lofted surface", fontsize=15, x=0.02, ha="left")
+    _measurement_table(fig.add_subplot(grid[0, 1]), surface, names, drawn, colours, unit)
+    fig.savefig(filename, dpi=DPI)
+    plt.close(fig)
+    return Path(filename)
+
+
+def _measurement_table(ax, surface, names, drawn, colours, unit) -> None:
+    """Colour swatch, name, volume (unit^3) and surface area (unit^2) of every drawn structure."""
+    fd = surface.field_data
+
+    def values(key):
+        if key in fd and len(fd[key]) == len(names):
+            return [_number(v) for v in fd[key]]
+        return [float("nan")] * len(names)
+
+    volume, area = values("Volume"), values("SurfaceArea")
+    ax.set_axis_off()
+    rows = [["\u25a0", names[s], _quantity(volume[s]), _quantity(area[s])] for s in drawn]
+    if not rows:
+        return
+    table = ax.table(
+        cellText=rows,
+        colLabels=["", "structure", f"volume ({unit}³)", f"surface area ({unit}²)"],
+        cellLoc="left",
+        loc="upper center",
+        edges="open",
+    )
+    table.auto_set_font_size(False)
+    table.set_fontsize(12)
+    table.auto_set_column_width(list(range(4)))
+    table.scale(1.0, 1.9)
+    for (row, col), cell in table.get_celld().items():
+        text = cell.get_text()
+        if col >= 2:
+            text.set_horizontalalignment("right")
+            cell._loc = "right"
+        if row == 0:
+            text.set_fontweight("bold")
+        elif col == 0:
+            name = names[drawn[row - 1]]
+            text.set_color(colours[name])
+            text.set_alpha(0.5 if _enclosing(name, names) else 1.0)
+            text.set_fontsize(20)
+    _fit_width(ax, table, 12.0)
+
+
+def _fit_width(ax, table, size: float) -> None:
+    """Shrink the table's text until the table is no wider than its axes (long structure names)."""
+    fig = ax.figure
+    for _ in range(4):
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        wide, room = table.get_window_extent(renderer).width, ax.get_window_extent(renderer).width
+        if wide <= room:
+            return
+        size *= 0.97 * room / wide
+        for (row, col), cell in table.get_celld().items():
+            cell.get_text().set_fontsize(size * (20 / 12) if col == 0 and row > 0 else size)
+        table.auto_set_column_width(list(range(4)))
+
+
+def plot_parameters(rows: list[dict], filename, *, units=None, aligned=None) -> Path:
+    """Misalignment, scale and bending energy of every section against its z.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The stack's table, one dict per section (``sections.csv``'s columns:
+        ``Z``, ``RotationDeg``, ``TranslationX``, ``TranslationY``, ``Scale``,
+        ``BendingEnergy``, ``Failed``, ``Flags``).
+    filename : str or Path
+        Where to write the PNG.
+    units : str, optional
+        The stack's length unit (a series' ``units``); default "units".
+    aligned : pyvista.MultiBlock, optional
+        The aligned stack: where its blocks carry the demo's
+        ``TrueRigidMatrix``, the true misalignment
+        (:func:`true_misalignment`) is drawn beside the recovered one.
+
+    Returns
+    -------
+    Path
+        `filename`.
+
+    Notes
+    -----
+    The reference section (``Flags`` contains ``reference``) is a dashed
+    vertical line and a star, sections whose registration failed are shaded,
+    and sections without contours (flag ``no-contour``) leave a gap.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> rows = [{"Z": z, "RotationDeg": 2.0 * z, "TranslationX": z, "TranslationY": -z,
+    ...          "Scale": 1.0, "BendingEnergy": 0.1, "Failed": False,
+    ...          "Flags": "reference" if z == 1 else ""} for z in range(3)]
+    >>> out = pathlib.Path(tempfile.mkdtemp()) / "parameters.png"
+    >>> plot_parameters(rows, out, units="microns").exists()
+    True
+    """
+    plt, fig = _figure((1000, 1150))
+    unit = length_unit(units)
+    flags = [{f.strip() for f in str(r.get("Flags", "")).split(",")} for r in rows]
+    empty = np.array(["no-contour" in f for f in flags], dtype=bool)
+
+    def column(key):
+        if not rows or key not in rows[0]:
+            return np.full(len(rows), np.nan)
+        values = np.array([_number(r[key]) for r in rows], dtype=float)
+        values[empty] = np.nan
+        return values
+
+    z = np.array([_number(r.get("Z")) for r in rows], dtype=float)
+    on_z = bool(rows) and np.isfinite(z).all()
+    if not on_z:
+        z = np.arange(len(rows), dtype=float)
+    order = np.argsort(z, kind="stable")
+    truth = true_misalignment(aligned) if aligned is not None else {}
+    true_rows = np.full((len(rows), 3), np.nan)
+    for i, zi in enumerate(z):
+        true_rows[i] = truth.get(round(float(zi), 6), (np.nan,) * 3)
+    axes = fig.subplots(4, 1, sharex=True)
+    panels = [
+        ("rotation (deg)", [("RotationDeg", "", "#000000", 0)]),
+        (f"translation ({unit})", [("TranslationX", "x", "#0072B2", 1), ("TranslationY", "y", "#D55E00", 2)]),
+        ("scale (1: none)", [("Scale", "", "#000000", None)]),
+        ("bending energy\n(dimensionless)", [("BendingEnergy", "", "#000000", None)]),
+    ]
+    for ax, (label, series) in zip(axes, panels, strict=True):
+        for key, name, colour, truth_col in series:
+            if truth_col is not None and np.isfinite(true_rows[:, truth_col]).any():
+                ax.plot(
+                    z[order],
+                    true_rows[order, truth_col],
+                    color=colour,
+                    lw=4,
+                    alpha=0.3,
+                    label=f"{name} true".strip(),
+                )
+            recovered = f"{name} recovered".strip() if truth_col is not None and truth else name
+            ax.plot(
+                z[order], column(key)[order], color=colour, marker="o", ms=3, lw=1.1, label=recovered or None
+            )
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        if ax is not axes[0] and ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="best", fontsize=9, ncols=2)
+    axes[3].set_yscale("symlog", linthresh=1e-3)
+    _mark_sections(
+        axes,
+        z,
+        flags,
+        rows,
+        [column(k) for k in ("RotationDeg", "TranslationX", "Scale", "BendingEnergy")],
+        unit,
+    )
+    axes[-1].set_xlabel(f"z, position along the cutting axis ({unit})" if on_z else "section (z unknown)")
+    fig.suptitle("Misalignment of each section (aligned frame \u2192 section as acquired)", fontsize=13)
+    fig.savefig(filename, dpi=110)
+    plt.close(fig)
+    return Path(filename)
+
+
+def _mark_sections(axes, z, flags, rows, values, unit: str) -> None:
+    """The reference section (dashed line, star) and failed registrations (shaded), in a top legend."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    failed = np.array([str(r.get("Failed", "")).strip().lower() in ("true", "1") for r in rows], dtype=bool)
+    spacing = np.median(np.diff(np.unique(z))) if np.unique(z).size > 1 else 1.0
+    reference = [i for i, f in enumerate(flags) if "reference" in f]
+    for ax, v in zip(axes, values, strict=True):
+        for x in z[failed]:
+            ax.axvspan(x - 0.5 * spacing, x + 0.5 * spacing, color="#D55E00", alpha=0.18, lw=0)
+        for i in reference:
+            ax.axvline(z[i], color="black", ls="--", lw=1)
+            if np.isfinite(v[i]):
+                ax.plot(z[i], v[i], marker="*", ms=13, color="black", zorder=5)
+    handles, labels = axes[0].get_legend_handles_labels()
+    if reference:
+        handles.append(Line2D([], [], color="black", ls="--", marker="*", ms=11))
+        labels.append(f"reference section (z = {z[reference[0]]:.4g} {unit})")
+    handles.append(Patch(color="#D55E00", alpha=0.3))
+    labels.append(f"registration failed ({int(failed.sum())} sections)")
+    axes[0].legend(
+        handles,
+        labels,
+        loc="lower left",
+        bbox_to_anchor=(0.0, 1.01),
+        ncols=len(labels),
+        frameon=False,
+        fontsize=10,
+        borderaxespad=0.0,
+    )

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["COLORS", "render_registration"]
+__all__ = ["COLORS", "length_unit", "render_registration"]
 
 #: Layer colours (RGB 0-255), from the Okabe-Ito colour-blind-safe palette
 #: plus a deep magenta for the arrows; the picture test looks for them.
@@ -37,26 +37,74 @@ def _prefer_egl() -> None:
     Otherwise VTK tries X first and warns "bad X server connection" before
     falling back; the variable only matters before the first render window.
     """
-    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
-                                                 or os.environ.get("WAYLAND_DISPLAY")):
+    if sys.platform.startswith("linux") and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    ):
         os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+
+
+#: Unit names as a series spells them -> as an axis writes them.
+_UNIT_SYMBOLS = {
+    "micron": "µm",
+    "microns": "µm",
+    "micrometer": "µm",
+    "micrometers": "µm",
+    "micrometre": "µm",
+    "micrometres": "µm",
+    "um": "µm",
+    "nanometer": "nm",
+    "nanometers": "nm",
+    "nanometre": "nm",
+    "nanometres": "nm",
+    "millimeter": "mm",
+    "millimeters": "mm",
+    "millimetre": "mm",
+    "millimetres": "mm",
+    "pixel": "px",
+    "pixels": "px",
+}
+
+
+def length_unit(units: str | None = None) -> str:
+    """The length unit as a picture writes it: ``units`` (a series' own, abbreviated), else "units".
+
+    Parameters
+    ----------
+    units : str, optional
+        A length unit as the data name it (RECONSTRUCT's ``units="microns"``);
+        None or empty when unknown (a ``.vtp``'s coordinates).
+
+    Returns
+    -------
+    str
+        The symbol for the common names ("µm", "nm", "mm", "px"), `units`
+        itself otherwise, "units" when unknown.
+
+    Examples
+    --------
+    >>> length_unit("microns"), length_unit("cm"), length_unit(None)
+    ('µm', 'cm', 'units')
+    """
+    if units is None or not str(units).strip():
+        return "units"
+    return _UNIT_SYMBOLS.get(str(units).strip().lower(), str(units).strip())
 
 
 def _hex(rgb) -> str:
     return "#{:02x}{:02x}{:02x}".format(*rgb)
 
 
-def _parameter_text(params: dict) -> str:
+def _parameter_text(params: dict, unit: str = "units") -> str:
     tx, ty = params["Translation"]
     cx, cy = params["Center"]
     rows = [
         ("rotation", f"{params['RotationDeg']:.2f} deg"),
-        ("translation", f"({tx:.1f}, {ty:.1f})"),
+        ("translation", f"({tx:.1f}, {ty:.1f}) {unit}"),
         ("scale", f"{params['Scale']:.3f}"),
-        ("centre C", f"({cx:.1f}, {cy:.1f})"),
+        ("centre C", f"({cx:.1f}, {cy:.1f}) {unit}"),
         ("bending energy", f"{params['BendingEnergy']:.3g}"),
         ("anisotropy", f"{params['Anisotropy']:.3f}"),
-        ("landmark RMS", f"{params['RMSBefore']:.1f} -> {params['RMSAfter']:.1f}"),
+        ("landmark RMS", f"{params['RMSBefore']:.1f} -> {params['RMSAfter']:.1f} {unit}"),
         ("landmarks", f"{params['NumberOfLandmarks']}"),
         ("method", f"{params['Method']}"),
         ("linear part", f"{params['LinearUsed']}"),
@@ -71,10 +119,21 @@ def _parameter_text(params: dict) -> str:
     return "\n".join(lines)
 
 
-def render_registration(fixed, moving, aligned, glyphs, params: dict, filename, *,
-                        window_size=(1600, 1000), title: str | None = None,
-                        landmarks: str = "LandmarkId", label_landmarks: bool = True,
-                        scale_factor: float = 1.0) -> Path:
+def render_registration(
+    fixed,
+    moving,
+    aligned,
+    glyphs,
+    params: dict,
+    filename,
+    *,
+    window_size=(1600, 1000),
+    title: str | None = None,
+    landmarks: str = "LandmarkId",
+    label_landmarks: bool = True,
+    scale_factor: float = 1.0,
+    units: str | None = None,
+) -> Path:
     """Write a PNG of a registration: fixed, moving, aligned, deformation arrows.
 
     Parameters
@@ -98,6 +157,9 @@ def render_registration(fixed, moving, aligned, glyphs, params: dict, filename, 
         Write the landmark ids next to the fixed landmarks.
     scale_factor : float, default: 1.0
         Arrow length per unit of deformation for bare glyph points.
+    units : str, optional
+        The sections' length unit (a series' ``units``), on the axes and the
+        lengths in the parameters; default "units" (:func:`length_unit`).
 
     Returns
     -------
@@ -123,10 +185,10 @@ def render_registration(fixed, moving, aligned, glyphs, params: dict, filename, 
 
     fixed, moving, aligned, glyphs = (pv.wrap(d) for d in (fixed, moving, aligned, glyphs))
     # Sections sit at their own z; flatten copies so nothing hides another.
-    layers = {name: _flat(data) for name, data in
-              (("moving", moving), ("fixed", fixed), ("aligned", aligned))}
-    arrows = glyphs if glyphs.n_cells > glyphs.n_verts else pv.wrap(
-        arrow_glyphs(glyphs, scale_factor))
+    layers = {
+        name: _flat(data) for name, data in (("moving", moving), ("fixed", fixed), ("aligned", aligned))
+    }
+    arrows = glyphs if glyphs.n_cells > glyphs.n_verts else pv.wrap(arrow_glyphs(glyphs, scale_factor))
     arrows = _flat(arrows, z=0.02)
 
     plotter = pv.Plotter(off_screen=True, window_size=list(window_size))
@@ -142,38 +204,67 @@ def render_registration(fixed, moving, aligned, glyphs, params: dict, filename, 
         plotter.add_mesh(data, color=color, line_width=width, lighting=False, label=names[name])
         marks = _landmark_points(data, landmarks)
         if marks is not None:
-            plotter.add_mesh(marks, color=color, point_size=11 if name != "moving" else 8,
-                             render_points_as_spheres=True, lighting=False)
+            plotter.add_mesh(
+                marks,
+                color=color,
+                point_size=11 if name != "moving" else 8,
+                render_points_as_spheres=True,
+                lighting=False,
+            )
     if arrows.n_points:
-        plotter.add_mesh(arrows, color=_hex(COLORS["deformation"]), lighting=False,
-                         label="deformation T^-1(f(x)) - x (true length)"
-                         if scale_factor == 1.0 else f"deformation x {scale_factor:g}")
+        plotter.add_mesh(
+            arrows,
+            color=_hex(COLORS["deformation"]),
+            lighting=False,
+            label="deformation T^-1(f(x)) - x (true length)"
+            if scale_factor == 1.0
+            else f"deformation x {scale_factor:g}",
+        )
     if label_landmarks:
         marks = _landmark_points(layers["fixed"], landmarks)
         if marks is not None:
             _label_outside(plotter, marks, layers["fixed"], landmarks)
     legend = [(names[name], COLORS[name]) for name in ("fixed", "moving", "aligned")]
-    legend.append(("deformation T^-1(f(x)) - x, " + (
-        "true length" if scale_factor == 1.0 else f"x {scale_factor:g}"), COLORS["deformation"]))
+    legend.append(
+        (
+            "deformation T^-1(f(x)) - x, "
+            + ("true length" if scale_factor == 1.0 else f"x {scale_factor:g}"),
+            COLORS["deformation"],
+        )
+    )
     legend.append(("dots: landmarks (ids on the fixed section)", (90, 90, 90)))
     width, height = window_size
     column = int(width * PANEL)
     top = height - 90
     for i, (text, color) in enumerate(legend):
-        plotter.add_text(("\u2014 " if i < 4 else "") + text, position=(column, top - 34 * i),
-                         font_size=12, color=_hex(color))
-    text = _parameter_text(params)
+        plotter.add_text(
+            ("\u2014 " if i < 4 else "") + text,
+            position=(column, top - 34 * i),
+            font_size=12,
+            color=_hex(color),
+        )
+    unit = length_unit(units)
+    text = _parameter_text(params, unit)
     # add_text anchors a block at its bottom-left corner: start it one blank
     # line below the legend whatever the number of rows.
     bottom = top - 34 * len(legend) - 24 * (text.count("\n") + 1)
-    plotter.add_text(text, position=(column, max(bottom, 10)), font_size=12, color="black",
-                     font="courier")
-    plotter.add_text(title or "Section registration", position=(24, height - 50),
-                     font_size=18, color="black")
+    plotter.add_text(text, position=(column, max(bottom, 10)), font_size=12, color="black", font="courier")
+    plotter.add_text(title or "Section registration", position=(24, height - 50), font_size=18, color="black")
     plotter.view_xy()
     plotter.enable_parallel_projection()
-    plotter.show_bounds(grid=False, location="outer", ticks="outside", xtitle="x", ytitle="y",
-                        ztitle="", show_zaxis=False, font_size=14, color="grey", use_2d=True)
+    plotter.show_bounds(
+        grid=False,
+        location="outer",
+        ticks="outside",
+        xtitle=f"x ({unit})",
+        ytitle=f"y ({unit})",
+        ztitle="",
+        show_zaxis=False,
+        font_size=16,
+        color="black",
+        use_2d=True,
+        fmt="%.0f",
+    )
     everything = [*layers.values(), arrows]
     lows = np.min([d.bounds[::2] for d in everything if d.n_points], axis=0)
     highs = np.max([d.bounds[1::2] for d in everything if d.n_points], axis=0)
@@ -243,7 +334,14 @@ def _label_outside(plotter, marks, fixed, landmarks):
     spots[:, :2] -= radial * 0.03 * extent
     labels = pv.PolyData(spots)
     labels.point_data["label"] = [str(i) for i in marks.point_data[landmarks]]
-    plotter.add_point_labels(labels, "label", font_size=10, text_color=_hex(COLORS["fixed"]),
-                             shape=None, show_points=False, always_visible=True,
-                             justification_horizontal="center",
-                             justification_vertical="center")
+    plotter.add_point_labels(
+        labels,
+        "label",
+        font_size=10,
+        text_color=_hex(COLORS["fixed"]),
+        shape=None,
+        show_points=False,
+        always_visible=True,
+        justification_horizontal="center",
+        justification_vertical="center",
+    )

@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import pyvista as pv
+from vtkmodules.util.numpy_support import vtk_to_numpy
+from vtkmodules.vtkIOImage import vtkPNGReader
+
 from sectiontps.data import SAMPLE_FIXED, SAMPLE_MOVING
 from sectiontps.filters import register_sections, render_registration
 from sectiontps.filters.render import COLORS
-from vtkmodules.util.numpy_support import vtk_to_numpy
-from vtkmodules.vtkIOImage import vtkPNGReader
 
 
 def read_png(path) -> np.ndarray:
@@ -36,10 +37,10 @@ def registration():
 def test_picture_shows_the_four_layers(registration, tmp_path, geometry):
     fixed, moving, aligned, glyphs, params = registration
     if geometry:
-        aligned, glyphs, params = register_sections(fixed, moving, method="paper",
-                                                    glyph_geometry=True)
-    path = render_registration(fixed, moving, aligned, glyphs, params, tmp_path / "reg.png",
-                               window_size=(1200, 800))
+        aligned, glyphs, params = register_sections(fixed, moving, method="paper", glyph_geometry=True)
+    path = render_registration(
+        fixed, moving, aligned, glyphs, params, tmp_path / "reg.png", window_size=(1200, 800)
+    )
     image = read_png(path)
     assert image.shape == (800, 1200, 3)
     white = (image >= 250).all(axis=2)
@@ -49,19 +50,27 @@ def test_picture_shows_the_four_layers(registration, tmp_path, geometry):
         count = pixels_of(drawing, rgb).sum()
         assert count > 400, f"{layer} layer hardly visible ({count} pixels)"
     # The moving section (as acquired) lies to the right of the fixed one.
-    columns = {layer: np.flatnonzero(pixels_of(drawing, rgb).any(axis=0)).mean()
-               for layer, rgb in COLORS.items()}
+    columns = {
+        layer: np.flatnonzero(pixels_of(drawing, rgb).any(axis=0)).mean() for layer, rgb in COLORS.items()
+    }
     assert columns["moving"] > columns["fixed"] + 100
     assert abs(columns["aligned"] - columns["fixed"]) < 60
 
 
 def test_picture_of_the_readme_example_is_good_enough_to_publish(registration, tmp_path):
     fixed, moving, aligned, glyphs, params = registration
-    path = render_registration(fixed, moving, aligned, glyphs, params, tmp_path / "a" / "b.png",
-                               title="Sample pair: 60 degrees, (200, 50), bulge")
+    path = render_registration(
+        fixed,
+        moving,
+        aligned,
+        glyphs,
+        params,
+        tmp_path / "a" / "b.png",
+        title="Sample pair: 60 degrees, (200, 50), bulge",
+    )
     assert path.exists()
     image = read_png(path)
     assert image.shape == (1000, 1600, 3)
     # Text (parameters, legend, title) is black or coloured on white, in the right panel.
-    panel = image[:, int(1600 * 0.68):]
+    panel = image[:, int(1600 * 0.68) :]
     assert (panel.sum(axis=2) < 150).sum() > 2000
