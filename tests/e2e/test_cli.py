@@ -286,7 +286,7 @@ def test_max_rotation_settles_the_cubes_quarter_turns(tmp_path):
     for limit in (None, "30"):
         out = tmp_path / f"cube_{limit}"
         extra = ["--max-rotation", limit] if limit else []
-        done = run("reconstruct", cube, "-o", out, "--no-png", "--quiet", *extra)
+        done = run("reconstruct", cube, "-o", out, "--no-png", "--quiet", "--alignment", "auto", *extra)
         assert done.returncode == 0, done.stderr[-3000:]
         rows = list(csv.DictReader((out / "sections.csv").read_text().splitlines()))
         flagged[limit] = [r["Flags"] for r in rows if r["Failed"] in ("1", "True")]
@@ -296,7 +296,8 @@ def test_max_rotation_settles_the_cubes_quarter_turns(tmp_path):
 
 
 def test_a_corrupted_series_names_the_file(tmp_path):
-    ser = tmp_path / "broken.ser"
+    (tmp_path / "series").mkdir()
+    ser = tmp_path / "series" / "broken.ser"
     ser.write_text("<?xml version='1.0'?><Series index='1' ")
     done = run("reconstruct", ser, "-o", tmp_path / "out")
     assert done.returncode == 1
