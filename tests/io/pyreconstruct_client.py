@@ -1,9 +1,10 @@
 """Run by test_pyreconstruct_client.py under the PyReconstruct virtual environment, not by pytest.
 
-``python pyreconstruct_client.py RESULT.json FILE.jser [FILE.jser ...]`` opens every file with
-PyReconstruct's own ``Series.openJser`` (headless: ``QT_QPA_PLATFORM=offscreen``) and writes what
-PyReconstruct read, per file: the current alignment, the z values, and per section the thickness,
-every alignment's six numbers and the traces (name, closed, points). A file that does not open is
+``python pyreconstruct_client.py RESULT.json PATH [PATH ...]`` opens every ``.jser`` PATH with
+PyReconstruct's own ``Series.openJser`` and imports every folder PATH (a RECONSTRUCT series) with
+its ``xmlToJSON`` (headless: ``QT_QPA_PLATFORM=offscreen``), and writes what PyReconstruct read,
+per path: the current alignment, the z values, and per section the thickness, mag, every
+alignment's six numbers and the traces (name, closed, points). A path that does not open is
 recorded with its traceback. Standard library and PyReconstruct only.
 """
 
@@ -15,11 +16,18 @@ import traceback
 
 
 def _read(path: str) -> dict:
-    from PyReconstruct.modules.datatypes.series import Series
+    import os
 
-    series = Series.openJser(path)
+    if os.path.isdir(path):
+        from PyReconstruct.modules.backend.func.xml_json_conversions import xmlToJSON
+
+        series = xmlToJSON(path)
+    else:
+        from PyReconstruct.modules.datatypes.series import Series
+
+        series = Series.openJser(path)
     if series is None:
-        return {"exception": "openJser returned None (cancelled)"}
+        return {"exception": "PyReconstruct returned no series (cancelled)"}
     try:
         out = {"alignment": series.alignment, "z": {str(k): v for k, v in series.getZValues().items()}}
         sections = {}
@@ -33,6 +41,7 @@ def _read(path: str) -> dict:
                 ]
             sections[str(number)] = {
                 "thickness": section.thickness,
+                "mag": section.mag,
                 "tforms": {name: list(t.getList()) for name, t in section.tforms.items()},
                 "contours": contours,
             }

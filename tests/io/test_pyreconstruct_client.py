@@ -10,6 +10,11 @@ The test compares it with what we wrote: section numbers, z, each alignment's si
 one equal to the matrices asked for), the current alignment, and every trace's name, closed flag
 and points. It skips, with the reason, only where the package cannot be installed or imported.
 
+A second test imports RECONSTRUCT copies written by :func:`write_reconstruct_series` with
+PyReconstruct's ``xmlToJSON``: its ``default`` alignment must be the transform asked for, and its
+traces (which it rounds to half a pixel and simplifies) must lie where it puts the original
+series' traces.
+
 Measured on the 2-core CI machine: the first run installs for about 2 minutes (1.8 GB); after
 that the test takes about 10 s.
 """
@@ -28,7 +33,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sectiontps.io import SeriesWarning, read_pyreconstruct, write_pyreconstruct
+from sectiontps.io import (
+    SeriesWarning,
+    read_pyreconstruct,
+    read_reconstruct_series,
+    write_pyreconstruct,
+    write_reconstruct_series,
+)
 
 from .jser_files import demo_series, file_mapping, write
 
@@ -249,3 +260,59 @@ def test_pyreconstruct_opens_what_we_write(pyreconstruct_python, tmp_path, datas
     assert {reads[str(p)]["alignment"] for p, _, n in cases if n == "registered"} == {"registered"}
     # PyReconstruct normalises whitespace in names: our "axon path" is its "axon_path"
     assert "axon_path" in reads[str(cases[0][0])]["sections"]["0"]["contours"]
+
+
+def _bounds(traces) -> dict:
+    """Per trace name, the bounding box of all its traces' points."""
+    out = {}
+    for name, items in traces.items():
+        pts = np.vstack([np.array(t["points"], dtype=float).reshape(-1, 2) for t in items])
+        out[name] = np.concatenate([pts.min(axis=0), pts.max(axis=0)])
+    return out
+
+
+def test_pyreconstruct_imports_our_reconstruct_copies(pyreconstruct_python, tmp_path, datasets):
+    """PyReconstruct's own RECONSTRUCT importer reads our copies with the transforms we asked for,
+    and the traces where the original series has them (in the image frame: they must not move)."""
+    rng = np.random.default_rng(12)
+    pairs = []  # (original copied to tmp, our copy, transforms, our reading of the original)
+    for rel in ("reconstruct-cube/Cube_Ideal.ser", "mystery-object/mystery2.ser"):
+        src = datasets / rel
+        if not src.exists():
+            pytest.skip(f"dataset file {src} is not present")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", SeriesWarning)
+            series = read_reconstruct_series(src)
+        new = {}
+        for s in series:
+            angle, scale = rng.uniform(-0.5, 0.5), rng.uniform(0.8, 1.25)
+            m = np.eye(3)
+            m[:2, :2] = scale * np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+            m[:2, 2] = rng.normal(0, 0.5, 2)
+            new[s.index] = m
+        original = tmp_path / f"original-{src.stem}"
+        shutil.copytree(src.parent, original)  # xmlToJSON writes its working folder into the series folder
+        for f in original.iterdir():
+            f.chmod(0o644)
+        copy = write_reconstruct_series(src, tmp_path / f"ours-{src.stem}", new).parent
+        pairs.append((original, copy, new, series))
+    reads = _pyreconstruct_reads(pyreconstruct_python, [p for pair in pairs for p in pair[:2]], tmp_path)
+    for original, copy, new, series in pairs:
+        before, after = reads[str(original)], reads[str(copy)]
+        for read, where in ((before, original), (after, copy)):
+            assert "exception" not in read, f"PyReconstruct cannot import {where}:\n{read['exception']}"
+        # our reader and PyReconstruct's importer agree on the direction of the stored transforms
+        for s in series:
+            if s.polynomial is None:  # PyReconstruct truncates a polynomial to its affine part
+                a, b, c, d, e, f = before["sections"][str(s.index)]["tforms"]["default"]
+                np.testing.assert_allclose([[a, b, c], [d, e, f], [0, 0, 1]], s.transform, atol=1e-12)
+        assert [int(k) for k in after["sections"]] == sorted(new)
+        for key, section in after["sections"].items():
+            a, b, c, d, e, f = section["tforms"]["default"]
+            np.testing.assert_allclose([[a, b, c], [d, e, f], [0, 0, 1]], new[int(key)], rtol=0, atol=1e-9)
+            # PyReconstruct rounds trace points to half a pixel and simplifies them (cv2.approxPolyDP):
+            # the same outlines as its import of the original, within a pixel
+            then, now = _bounds(before["sections"][key]["contours"]), _bounds(section["contours"])
+            assert sorted(now) == sorted(then), key
+            for name in now:
+                np.testing.assert_allclose(now[name], then[name], rtol=0, atol=section["mag"], err_msg=name)
