@@ -15,8 +15,8 @@ PyReconstruct's ``xmlToJSON``: its ``default`` alignment must be the transform a
 traces (which it rounds to half a pixel and simplifies) must lie where it puts the original
 series' traces.
 
-Measured on the 2-core CI machine: the first run installs for about 2 minutes (1.8 GB); after
-that the test takes about 10 s.
+Measured on the shared 2-core machine: the first run installs for about 2-3 minutes (1.8 GB in
+the cache); after that the two tests take about 20 s together.
 """
 
 from __future__ import annotations
