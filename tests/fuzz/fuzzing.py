@@ -1,0 +1,146 @@
+"""Running a property in the bounded and the long run, and telling known breaks from new ones.
+
+A property test draws damaged inputs, runs each in :func:`harness.run_case`
+and judges it with :func:`harness.violation`. A violation that matches one
+of :data:`KNOWN` (each one pinned by a strict-xfail test in
+``test_regressions.py``) is counted as a hypothesis event and let pass, so
+the bounded run stays green while the bug is open and fails on anything new;
+once a known break is fixed its regression test XPASSes (strict) and both
+entries are removed.
+
+Exploring: ``SECTIONTPS_FUZZ_EXAMPLES=200 SECTIONTPS_FUZZ_REPORT=/tmp/breaks.jsonl
+pytest tests/fuzz`` runs 200 examples per property and writes every new break
+to that file (one JSON object a line) instead of failing at the first.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import pytest
+from hypothesis import HealthCheck, event, given, settings
+
+from .harness import Outcome, run_case, violation
+
+#: The bounded run (every CI run, derandomized) and the long run (``fuzz_long``).
+LONG_EXAMPLES = 400
+BUDGETS = [
+    pytest.param(int(os.environ.get("SECTIONTPS_FUZZ_EXAMPLES", "8")), id="bounded"),
+    pytest.param(LONG_EXAMPLES, id="long", marks=pytest.mark.fuzz_long),
+]
+
+
+def fuzz(strategy, check: Callable, examples: int) -> None:
+    """Run ``check(example)`` over ``examples`` draws of ``strategy``.
+
+    The bounded run is derandomized and keeps no database, so every run
+    tries the same examples; the long run draws freshly and prints the blob
+    that replays a failure.
+    """
+
+    @settings(max_examples=examples, deadline=None, database=None, derandomize=examples < LONG_EXAMPLES,
+              print_blob=True, suppress_health_check=list(HealthCheck))
+    @given(strategy)
+    def run(example):
+        check(example)
+
+    run()
+
+
+@dataclass(frozen=True)
+class Known:
+    """An open break of the invariant: the outcomes it covers and the regression test that pins it."""
+
+    key: str
+    error: str  # exception class name ("" for any), or "ok" for a silent acceptance
+    pattern: str  # regular expression searched in the message ("" for any)
+    where: str = ""  # restricts it to cases whose description contains this
+
+    def matches(self, outcome: Outcome, description: str) -> bool:
+        if self.where and self.where not in description:
+            return False
+        if self.error == "ok":
+            return outcome.status == "ok"
+        if self.error in ("hang", "crash"):
+            return outcome.status == self.error
+        if outcome.status != "raised" or (self.error and outcome.error != self.error):
+            return False
+        return re.search(self.pattern, outcome.message) is not None
+
+
+#: Open breaks the fuzz suite finds; the regression cases pinning each are strict xfails.
+KNOWN: list[Known] = [
+    # Slicer landmark files (sectiontps.io.markups)
+    Known("landmarks not UTF-8", "UnicodeDecodeError", "", "fixed."),
+    Known("landmarks: .fcsv field limit", "Error", "field larger than field limit", "fixed.fcsv"),
+    Known("landmarks: JSON int too big", "TypeError", "isfinite", "fixed.mrk.json"),
+    Known("landmarks: JSON int limit", "ValueError", "Exceeds the limit", "fixed.mrk.json"),
+    Known("landmarks: JSON deep", "RecursionError", "", "fixed.mrk.json"),
+    # ITK files (sectiontps.io.itk)
+    Known("tfm: NaN or inf parameters give NaN", "ok", "", "transform.tfm"),
+    Known("mha: NaN in the header gives NaN", "ok", "", "field.mha"),
+    Known("mha: header key without value", "IndexError", "", "field.mha"),
+    Known("mha: non-integer count", "OverflowError", "", "field.mha"),
+    Known("mha: reshape message", "ValueError", "cannot reshape", "field.mha"),
+    Known("mha: int() message", "ValueError", "invalid literal for int", "field.mha"),
+    Known("mha: float() message", "ValueError", "could not convert string to float", "field.mha"),
+    # RECONSTRUCT sections (sectiontps.io.reconstruct)
+    Known("section points non-finite, no file", "ValueError", "points contain non-finite values",
+          "Cube_Ideal"),
+    # VTK multiblock (sectiontps.filters.readers): VTK crashes on some damaged .vtm files
+    Known("vtm: VTK segfaults", "crash", "", "demo_stack.vtm"),
+    # core landmarks (sectiontps.landmarks.as_landmark_pairs)
+    Known("core: complex dropped", "ok", "", "complex with imaginary parts"),
+    Known("core: strings converted", "ok", "", "the numbers as strings"),
+    Known("core: duplicate moving accepted", "ok", "", "moving: row"),
+    Known("core: numpy string message", "ValueError", "could not convert string to float", ""),
+    Known("core: numpy sequence message", "ValueError", "setting an array element with a sequence", ""),
+    Known("core: object arrays", "TypeError", "", "an object array"),
+    # core units (sectiontps.tps normalisation, tolerances)
+    Known("units: GCV", "RegistrationError", "no regular smoothing value", ""),
+    Known("units: false collinear", "RegistrationError", "collinear", "scaled by 1e-"),
+    Known("units: false duplicate", "RegistrationError", "duplicate", "scaled by 1e-"),
+    # core options
+    Known("options: TypeError", "TypeError", "must be|not callable|must be an \\(m, 2\\) contour", ""),
+    Known("procrustes: truthy options", "ok", "", "register_procrustes("),
+    # match_sections on degenerate contours
+    Known("match: empty min()", "ValueError", "min\\(\\) arg is an empty sequence", ""),
+    Known("match: huge allocation", "MemoryError", "", ""),
+    Known("match: count of a one-point contour", "ValueError", "count must be an integer >= 2, got -", ""),
+    # filters: setters raise plain ValueError/TypeError (sectiontps.filters register_sections, reconstruct)
+    Known("filters: not FilterError", "ValueError", "", "register_sections("),
+    Known("filters: not FilterError", "ValueError", "", "reconstruct("),
+    Known("filters: not FilterError", "TypeError", "", "reconstruct("),
+    Known("filters: units (GCV)", "FilterError", "no regular smoothing value", "huge"),
+    Known("filters: empty landmark array name", "FilterError", "has no point array ''", "landmarks="),
+]
+
+
+def judge(outcome: Outcome, description: str, names: tuple[str, ...] = (), *, expect: str = "either",
+          error: str = "ValueError") -> None:
+    """Fail on a violation of the invariant that no :data:`KNOWN` break explains."""
+    why = violation(outcome, names, expect=expect, error=error)
+    if not why:
+        event(f"kept: {outcome.summary()[:60]}")
+        return
+    for known in KNOWN:
+        if known.matches(outcome, description):
+            event(f"known break: {known.key}")
+            return
+    report = os.environ.get("SECTIONTPS_FUZZ_REPORT")
+    if report:  # exploring: collect every new break instead of stopping at the first
+        with open(report, "a") as fh:
+            fh.write(json.dumps({"case": description, "why": why, "got": outcome.summary()}) + "\n")
+        return
+    pytest.fail(f"{description}\n  -> {why}", pytrace=False)
+
+
+def run_and_judge(fn: Callable[[], object], description: str, names: tuple[str, ...] = (), **how) -> Outcome:
+    """:func:`run_case` then :func:`judge`; the outcome for further checks."""
+    outcome = run_case(fn)
+    judge(outcome, description, names, **how)
+    return outcome
