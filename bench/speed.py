@@ -2,7 +2,7 @@
 
 Run from the checkout (sectiontps installed, e.g. ``pip install -e .[vtk,fast]``)::
 
-    python bench/speed.py                 # everything (~3 min + ~40 s VTK fit)
+    python bench/speed.py                 # everything (~4 min + ~40 s VTK fit)
     python bench/speed.py --no-vtk-fit    # skip VTK's 1000-landmark fit (~37 s)
     python bench/speed.py --quick         # smoke run, well under a minute
 
@@ -13,6 +13,11 @@ printed as markdown tables.
 
 What is measured
 ----------------
+(0) Section-sized systems, n = 31, 100, 300: ``fit_tps`` against scipy's
+    ``RBFInterpolator`` and ``register()`` (default and ``method="paper"``)
+    as multiples of one ``fit_tps``, wall and CPU time, once on an idle
+    machine and once with another process keeping one core busy (started and
+    killed by the benchmark), and the slowdown under that load.
 (a) Fit: ``fit_tps`` (the paper's similarity-constrained spline, 2n+4 unknowns)
     against scipy's ``RBFInterpolator(kernel="thin_plate_spline")`` (the plain
     TPS, an easier unconstrained problem) on the same landmark pairs, with
@@ -44,6 +49,7 @@ import ctypes
 import gc
 import os
 import platform
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -60,6 +66,7 @@ from sectiontps.tps import _fit, leave_one_out_drop, normalise
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     print_machine(args)
+    small_systems(args)
     fits(args)
     evaluation(args)
     diagnostics(args)
@@ -76,12 +83,15 @@ def parse_args(argv):
     )
     parser.add_argument("--seed", type=int, default=20260)
     args = parser.parse_args(argv)
+    args.small_sizes = (31, 100, 300)
     if args.quick:
-        args.fit_sizes, args.fit_repeats, args.vtk_fit_sizes = (200, 1000), 3, (200,)
+        args.small_repeats, args.load_repeats = {31: 40, 100: 20, 300: 6}, {31: 20, 100: 10, 300: 4}
+        args.fit_sizes, args.fit_repeats, args.vtk_fit_sizes = (31, 200, 1000), 3, (200,)
         args.points, args.landmarks, args.eval_repeats = 10**5, 1000, 2
         args.diag_n, args.diag_repeats = 1000, 3
     else:
-        args.fit_sizes, args.fit_repeats = (200, 1000, 3000), 7
+        args.small_repeats, args.load_repeats = {31: 400, 100: 200, 300: 40}, {31: 150, 100: 80, 300: 16}
+        args.fit_sizes, args.fit_repeats = (31, 100, 200, 300, 1000, 3000), 7
         args.vtk_fit_sizes = (200,) if args.no_vtk_fit else (200, 1000)
         args.points, args.landmarks, args.eval_repeats = 10**6, 1000, 3
         args.diag_n, args.diag_repeats = 1000, 7
@@ -196,6 +206,90 @@ def ratio(a: float | None, b: float | None) -> str:
 
 
 # --------------------------------------------------------------------------
+# (0) small systems: what a section pair costs
+
+
+SMALL_METHODS = ("fit_tps", "scipy RBF", "register()", 'register(method="paper")')
+
+
+def small_methods(n: int, seed: int) -> dict[str, Callable[[], object]]:
+    fixed, moving = landmark_pairs(n, seed)
+    return {
+        "fit_tps": lambda: fit_tps(fixed, moving),
+        "scipy RBF": lambda: RBFInterpolator(fixed, moving, kernel="thin_plate_spline"),
+        "register()": lambda: register(fixed, moving),
+        'register(method="paper")': lambda: register(fixed, moving, method="paper"),
+    }
+
+
+@contextlib.contextmanager
+def one_core_busy():
+    """Another process spinning on one core for the duration (the threaded-BLAS trap)."""
+    spinner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.5)  # let it reach the scheduler's steady state
+        yield spinner.pid
+    finally:
+        spinner.kill()
+        spinner.wait()
+
+
+def small_systems(args) -> None:
+    """fit_tps against scipy and register against fit_tps at n = 31, 100, 300, idle and under load."""
+    print("\n## (0) Section-sized systems: n = 31, 100, 300 landmarks\n")
+    print(
+        "Medians of interleaved repeats (fit_tps, scipy, register(), paper, fit_tps, ...); "
+        "wall and CPU time (the process, all threads) side by side. `scipy / fit_tps` above 1 "
+        "means fit_tps is faster; the register rows are multiples of one fit_tps.\n"
+    )
+    print(
+        "| n | condition | fit_tps wall / CPU | scipy RBF wall / CPU | scipy / fit_tps (wall, CPU) "
+        "| register() wall / CPU | / fit_tps (wall, CPU) | paper wall / CPU | / fit_tps (wall, CPU) |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
+    measured = {}
+    for condition in ("idle", "one core busy"):
+        busy = one_core_busy() if condition != "idle" else contextlib.nullcontext()
+        with busy:
+            for n in args.small_sizes:
+                methods = small_methods(n, args.seed)
+                for run in methods.values():
+                    run()  # warm-up
+                repeats = (args.small_repeats if condition == "idle" else args.load_repeats)[n]
+                cpu: dict[str, float] = {}
+                wall = interleaved(methods, repeats, cpu=cpu)
+                measured[condition, n] = wall, cpu
+                print(small_row(n, condition, wall, cpu), flush=True)
+    print("\nUnder load / idle (wall; no slowdown beyond 2x is the target):\n")
+    print("| n | " + " | ".join(SMALL_METHODS) + " |")
+    print("|---|" + "---|" * len(SMALL_METHODS))
+    for n in args.small_sizes:
+        idle, loaded = measured["idle", n][0], measured["one core busy", n][0]
+        print(f"| {n} | " + " | ".join(ratio(loaded[m], idle[m]) for m in SMALL_METHODS) + " |")
+    print(
+        "\nregister() (default method) fits the plain TPS with smoothing chosen by generalised "
+        "cross-validation, the similarity spline at that lambda, every landmark's leave-one-out "
+        "energy drop and the robust (IRLS) linear fit its rigid part comes from; "
+        'register(method="paper") the interpolating plain TPS (anisotropy) and similarity TPS '
+        "from one factorisation, and the drops. scipy fits the plain TPS only."
+    )
+
+
+def small_row(n, condition, wall, cpu) -> str:
+    def pair(name):
+        return f"{fmt_ms(wall[name])} / {fmt_ms(cpu[name])}"
+
+    def rel(name, base):
+        return f"{ratio(wall[name], wall[base])}, {ratio(cpu[name], cpu[base])}"
+
+    return (
+        f"| {n} | {condition} | {pair('fit_tps')} | {pair('scipy RBF')} | {rel('scipy RBF', 'fit_tps')} "
+        f"| {pair('register()')} | {rel('register()', 'fit_tps')} | {pair(SMALL_METHODS[3])} "
+        f"| {rel(SMALL_METHODS[3], 'fit_tps')} |"
+    )
+
+
+# --------------------------------------------------------------------------
 # VTK
 
 
@@ -260,6 +354,7 @@ def fits(args) -> None:
         }
         fit_tps(fixed, moving)  # warm-up: threadpoolctl's library scan, page faults
         repeats = args.fit_repeats if n <= 1000 else max(3, args.fit_repeats - 2)
+        repeats = repeats * (20 if n <= 100 else 1)  # small fits: many more repeats, same time
         t = interleaved(methods, repeats)
         vtk_t = None
         if n in args.vtk_fit_sizes:

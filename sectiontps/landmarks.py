@@ -45,10 +45,14 @@ def as_landmark_pairs(fixed, moving, *, minimum: int = 3) -> tuple[np.ndarray, n
         msg = f"at least {minimum} landmark pairs are needed, got {len(f)}"
         raise ValueError(msg)
     _check_duplicates(f, "fixed")
-    pf, pm = _centred(f), _centred(m)
-    _check_spread(pf, "fixed")
-    _check_spread(pm, "moving")
-    _check_mirror(pf, pm)
+    # Both sets centred side by side: one product gives the spread of each
+    # and the cross-covariance the mirror test needs.
+    both = np.concatenate([f, m], axis=1)
+    both -= np.add.reduce(both, axis=0) / len(both)
+    gram = both.T @ both
+    _check_spread(both[:, :2], gram[:2, :2], "fixed")
+    _check_spread(both[:, 2:], gram[2:, 2:], "moving")
+    _check_mirror(both[:, :2], both[:, 2:], gram[:2, 2:])
     return f, m
 
 
@@ -60,10 +64,6 @@ def _as_points(points, name: str) -> np.ndarray:
     if arr.ndim == 2 and arr.shape[1] == 2 and np.isfinite(arr).all():
         return np.ascontiguousarray(arr)
     return as_contour(points, name=name, minimum=1)
-
-
-def _centred(points: np.ndarray) -> np.ndarray:
-    return points - np.add.reduce(points, axis=0) / len(points)
 
 
 def _check_duplicates(points: np.ndarray, which: str) -> None:
@@ -84,27 +84,29 @@ def _check_duplicates(points: np.ndarray, which: str) -> None:
         raise RegistrationError(msg)
 
 
-def _singular_values(centred: np.ndarray) -> tuple[float, float]:
-    """Singular values of an ``(n, 2)`` array, largest first, without an SVD.
+def _singular_values(centred: np.ndarray, gram: np.ndarray) -> tuple[float, float]:
+    """Singular values of a centred ``(n, 2)`` array, largest first, without an SVD.
 
-    ``s0 s1 = |u| |v - (u.v / u.u) u|`` (u the longer column) is accurate to
-    ``eps s0^2`` in absolute terms, where ``s0^2 s1^2 = det(C^T C)`` formed
-    directly would lose half the digits; ``s0^2 + s1^2 = |C|_F^2``.
+    ``gram = centred^T centred``. ``s0 s1 = |u| |v - (u.v / u.u) u|`` (u the
+    longer column) is accurate to ``eps s0^2`` in absolute terms, where
+    ``s0^2 s1^2 = det(gram)`` would lose half the digits;
+    ``s0^2 + s1^2 = trace(gram)``.
     """
-    a, b = centred[:, 0], centred[:, 1]
-    aa, bb = float(a @ a), float(b @ b)
-    u, v, uu = (a, b, aa) if aa >= bb else (b, a, bb)
+    aa, bb, ab = float(gram[0, 0]), float(gram[1, 1]), float(gram[0, 1])
+    first = aa >= bb
+    uu = aa if first else bb
     if uu == 0:
         return 0.0, 0.0
-    perp = v - (float(u @ v) / uu) * u
+    u, v = (centred[:, 0], centred[:, 1]) if first else (centred[:, 1], centred[:, 0])
+    perp = v - (ab / uu) * u
     area = np.sqrt(uu * float(perp @ perp))
     total = aa + bb
     s0 = np.sqrt(0.5 * (total + np.sqrt(max(total * total - 4 * area * area, 0.0))))
     return float(s0), float(area / s0)
 
 
-def _check_spread(centred: np.ndarray, which: str) -> None:
-    s0, s1 = _singular_values(centred)
+def _check_spread(centred: np.ndarray, gram: np.ndarray, which: str) -> None:
+    s0, s1 = _singular_values(centred, gram)
     if s0 == 0 or s1 <= COLLINEAR_TOLERANCE * s0:
         msg = (
             f"all {which} landmarks are collinear (or coincide): a plane transform is not "
@@ -113,13 +115,13 @@ def _check_spread(centred: np.ndarray, which: str) -> None:
         raise RegistrationError(msg)
 
 
-def _check_mirror(pf: np.ndarray, pm: np.ndarray) -> None:
+def _check_mirror(pf: np.ndarray, pm: np.ndarray, cross: np.ndarray) -> None:
     # The least-squares affine map between the (centred) sets is
     # (pf^T pf)^-1 pf^T pm; pf^T pf is positive definite (not collinear), so
-    # its determinant has the sign of det(pf^T pm). Negative means the
-    # correspondence is a reflection, which no rotation describes.
-    cross = pf.T @ pm
-    if cross[0, 0] * cross[1, 1] - cross[0, 1] * cross[1, 0] >= 0:
+    # its determinant has the sign of det(pf^T pm) = det(cross). Negative means
+    # the correspondence is a reflection, which no rotation describes.
+    (c00, c01), (c10, c11) = cross.tolist()
+    if c00 * c11 - c01 * c10 >= 0:
         return
     linear, *_ = np.linalg.lstsq(pf, pm, rcond=None)
     det = np.linalg.det(linear)

@@ -273,13 +273,23 @@ _IRLS_ATOL = 1e-10
 _IRLS_RTOL = 1e-5
 
 
+def _inverse_2x2(m: np.ndarray) -> np.ndarray:
+    """The inverse of a 2x2 matrix by its adjugate (a covariance: positive definite here)."""
+    (a, b), (c, d) = m
+    det = a * d - b * c
+    if det == 0:
+        msg = "the weighted landmarks are collinear: no affine fit"
+        raise RegistrationError(msg)
+    return np.array([[d, -b], [-c, a]]) / det
+
+
 def _weighted_linear(fixed, moving, weights, model: str):
     if model == "affine":
         w, _, mf, mm, pf, pm = _centered(fixed, moving, weights)
         weighted = w[:, None] * pf
         cov = weighted.T @ pf  # sum_i w_i p_i p_i^T
         cross = pm.T @ weighted  # sum_i w_i q_i p_i^T
-        linear = cross @ np.linalg.inv(cov)
+        linear = cross @ _inverse_2x2(cov)
         return linear, mm - linear @ mf
     scale, angle, offset = fit_similarity(fixed, moving, scaling=model == "similarity", weights=weights)
     return scale * _rotation(angle), offset

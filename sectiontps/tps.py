@@ -30,7 +30,7 @@ import threading
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import eigvalsh_tridiagonal, lapack, solve_banded
+from scipy.linalg import eigvalsh_tridiagonal, lapack
 
 from .errors import RegistrationError
 from .kernel import kernel_apply, landmark_kernel
@@ -832,9 +832,12 @@ def _alpha_stack(coef: np.ndarray, kind: str) -> np.ndarray:
 
 
 #: Up to this many landmarks a full eigendecomposition of K is cheap and lets
-#: every lambda be scored at once; above it one tridiagonal reduction
-#: (4/3 n^3 flops, a third of eigh's) and an O(n) solve per lambda win.
-EIGH_UP_TO = 300
+#: every lambda be scored at once (and gives the leave-one-out diagonal in
+#: O(n^2)); above it one tridiagonal reduction (4/3 n^3 flops, a third of
+#: eigh's) and an O(n) solve per lambda win. Measured on one BLAS thread,
+#: reduction + 41 scores: 1.2 against 1.5 ms at n = 100, 3.5 against 3.1 ms
+#: at 200, 10.3 against 5.9 ms at 300.
+EIGH_UP_TO = 150
 
 
 def spectral_form(kernel: np.ndarray, columns: np.ndarray):
@@ -883,7 +886,7 @@ class _Tridiagonal:
         self.diagonal, self.off = d, e
         self.eigenvalues = eigvalsh_tridiagonal(d, e, lapack_driver="sterf") if n > 1 else d.copy()
         self.spread = max(float(np.abs(self.eigenvalues).max()), 1e-300)
-        self.projected = self.apply_qt(columns)  # Q^T R
+        self.projected = np.asfortranarray(self.apply_qt(columns))  # Q^T R, as gtsv reads it
 
     def grams(self, lambdas: np.ndarray):
         g1, g2 = [], []
@@ -913,9 +916,11 @@ class _Tridiagonal:
         return out
 
     def solve_shifted(self, lam: float, rhs: np.ndarray) -> np.ndarray:
-        n = len(self.diagonal)
-        banded = np.zeros((3, n))
-        banded[0, 1:] = self.off
-        banded[1] = self.diagonal + lam
-        banded[2, :-1] = self.off
-        return solve_banded((1, 1), banded, rhs, check_finite=False)
+        """``(T + lambda I)^-1 rhs`` by LAPACK ``gtsv`` (one call: ``solve_banded``'s checks cost 10x it)."""
+        if len(self.diagonal) == 1:
+            return rhs / (self.diagonal + lam)
+        _, _, _, out, info = lapack.dgtsv(self.off, self.diagonal + lam, self.off, rhs)
+        if info != 0:  # an exactly singular T + lambda I; gcv_scores skips such lambdas
+            msg = f"LAPACK dgtsv found T + lambda I singular (info={info})"
+            raise RegistrationError(msg)
+        return out
