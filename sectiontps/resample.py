@@ -334,12 +334,33 @@ def resample_section(pixels, matrix, shape, *, interpolation: str = "linear", ba
 # ---- a stack ------------------------------------------------------------------------------
 
 
-def _check_transforms(transforms, count: int) -> list[np.ndarray]:
+def _check_transforms(transforms, count: int) -> list:
+    """Matrices as 3x3 arrays; a map with ``to_section``/``to_image`` (an exact, nonlinear one) kept."""
     transforms = list(transforms)
     if len(transforms) != count:
         msg = f"transforms: got {len(transforms)} for {count} sections; give one per section"
         raise ValueError(msg)
-    return [_affine(t, f"transforms[{k}]") for k, t in enumerate(transforms)]
+    checked = []
+    for k, t in enumerate(transforms):
+        if hasattr(t, "to_section") and hasattr(t, "to_image"):
+            # a series' section: its matrix when that is exact (no polynomial), else the map itself
+            exact = getattr(t, "polynomial", "unknown") is None and hasattr(t, "transform")
+            checked.append(_affine(t.transform, f"transforms[{k}].transform") if exact else t)
+        else:
+            checked.append(_affine(t, f"transforms[{k}]"))
+    return checked
+
+
+def _aligned_corners(image, transform) -> np.ndarray:
+    """The aligned-frame outline of the area `image` covers (its edges sampled for a nonlinear map)."""
+    x0, x1, y0, y1 = image_extent(image)
+    if isinstance(transform, np.ndarray):
+        square = np.array([[x0, x1, x0, x1], [y0, y0, y1, y1], [1, 1, 1, 1]])
+        return (transform @ square)[:2].T
+    t = np.linspace(0.0, 1.0, 33)
+    edges = np.vstack([np.column_stack([x0 + (x1 - x0) * t, np.full_like(t, y)]) for y in (y0, y1)]
+                      + [np.column_stack([np.full_like(t, x), y0 + (y1 - y0) * t]) for x in (x0, x1)])
+    return np.asarray(transform.to_section(edges), dtype=float)
 
 
 def _pixel_size(images, pixel_size) -> tuple[float, float]:
@@ -390,8 +411,9 @@ def covering_grid(images, transforms, z, *, pixel_size=None, section_spacing=Non
     images : sequence of SectionImage, lazy image or None
         One per section (None: no image); only their shapes, spacings and
         origins are read.
-    transforms : sequence of (3, 3) array_like
-        Per section: image frame -> aligned frame (2x3 and VTK's 4x4 too).
+    transforms : sequence of (3, 3) array_like or Section
+        Per section: image frame -> aligned frame (2x3 and VTK's 4x4 too), or
+        a map with ``to_section`` and ``to_image`` (see :func:`resample_sections`).
     z : sequence of float
         The sections' positions along the cutting axis.
     pixel_size : float or (float, float), optional
@@ -440,13 +462,8 @@ def covering_grid(images, transforms, z, *, pixel_size=None, section_spacing=Non
         lo, hi = box[0:4:2], box[1:4:2]
         zlo, zhi = (box[4], box[5]) if box.size == 6 else (z.min(), z.max())
     else:
-        corners = []
-        for image, matrix in zip(images, matrices, strict=True):
-            if image is None:
-                continue
-            x0, x1, y0, y1 = image_extent(image)
-            square = np.array([[x0, x1, x0, x1], [y0, y0, y1, y1], [1, 1, 1, 1]])
-            corners.append((matrix @ square)[:2].T)
+        corners = [_aligned_corners(image, matrix)
+                   for image, matrix in zip(images, matrices, strict=True) if image is not None]
         if not corners:
             msg = "no section has an image: nothing to resample"
             raise ValueError(msg)
@@ -482,9 +499,13 @@ def resample_sections(images, transforms, z=None, *, grid: VolumeGrid | None = N
         None: the section has no image; its slice is filled with the
         background and it is reported (:class:`ResampleWarning`,
         :attr:`ResampledStack.missing`).
-    transforms : sequence of (3, 3) array_like
+    transforms : sequence of (3, 3) array_like or Section
         Per section: image frame -> aligned frame (VTK's 4x4 ``AlignedMatrix``
-        accepted too).
+        accepted too), or an object with ``to_section`` and ``to_image``
+        (``(m, 2)`` points each way), such as a
+        :class:`sectiontps.io.Section` of a series: its stored alignment, exact
+        also for RECONSTRUCT's polynomials (pulled through ``to_image`` with
+        numpy; an affine section takes the compiled path).
     z : sequence of float, optional
         The sections' positions; default 0, 1, 2, ... (then slice k is section k).
     grid : VolumeGrid, optional
@@ -588,9 +609,12 @@ def resample_sections(images, transforms, z=None, *, grid: VolumeGrid | None = N
             _check_same(image, s, channels, dtype)
             if contours is not None and contours[s] is not None and not _covers(image, contours[s]):
                 uncovered.append(s)
-            pull = np.linalg.inv(image.index_matrix()) @ np.linalg.inv(matrices[s]) @ to_grid
-            resample_section(image.pixels, pull, grid.shape[1:], interpolation=interpolation,
-                             background=background, out=buffer, engine=engine)
+            if isinstance(matrices[s], np.ndarray):
+                pull = np.linalg.inv(image.index_matrix()) @ np.linalg.inv(matrices[s]) @ to_grid
+                resample_section(image.pixels, pull, grid.shape[1:], interpolation=interpolation,
+                                 background=background, out=buffer, engine=engine)
+            else:
+                _resample_mapped(image, matrices[s], grid, _interpolation(interpolation), background, buffer)
         volume[k] = buffer
         if progress is not None:
             progress((k + 1) / grid.shape[0])
@@ -712,38 +736,60 @@ def _cubic_weights(t):
 
 def _numpy_kernel(src, m, out, bg, kind, bounds, block: int = 64):
     """The fallback: the same arithmetic as the compiled kernels, on blocks of rows."""
-    h, w, channels = src.shape
     rows, cols = out.shape[:2]
     c = np.arange(cols, dtype=np.float64)
-    lo, hi, integer = bounds
     for start in range(0, rows, block):
         r = np.arange(start, min(start + block, rows), dtype=np.float64)[:, None]
         x = m[0, 0] * c + m[0, 1] * r + m[0, 2]
         y = m[1, 0] * c + m[1, 1] * r + m[1, 2]
-        inside = (x >= -0.5) & (x <= w - 0.5) & (y >= -0.5) & (y <= h - 0.5)
-        x, y = np.where(inside, x, 0.0), np.where(inside, y, 0.0)
-        if kind == "nearest":
-            ix = np.clip(np.floor(x + 0.5).astype(np.intp), 0, w - 1)
-            iy = np.clip(np.floor(y + 0.5).astype(np.intp), 0, h - 1)
-            values = src[iy, ix].astype(np.float64)
-        else:
-            xf, yf = np.floor(x), np.floor(y)
-            fx, fy = (x - xf)[..., None], (y - yf)[..., None]
-            ix, iy = xf.astype(np.intp), yf.astype(np.intp)
-            taps = (0, 1) if kind == "linear" else (-1, 0, 1, 2)
-            wx = (1 - fx, fx) if kind == "linear" else _cubic_weights(fx)
-            wy = (1 - fy, fy) if kind == "linear" else _cubic_weights(fy)
-            values = 0.0
-            for a, ty in zip(wy, taps, strict=True):
-                yy = np.clip(iy + ty, 0, h - 1)
-                line = 0.0
-                for b, tx in zip(wx, taps, strict=True):
-                    line = line + b * src[yy, np.clip(ix + tx, 0, w - 1)]
-                values = values + a * line
-        if integer:
-            values = np.clip(np.floor(values + 0.5), lo, hi)
-        values = np.where(inside[..., None], values, bg)
-        out[start:start + len(r)] = values.astype(out.dtype).reshape(len(r), cols, channels)
+        out[start:start + len(r)] = _gather(src, x, y, bg, kind, bounds).astype(out.dtype)
+
+
+def _gather(src, x, y, bg, kind, bounds) -> np.ndarray:
+    """Values of `src` (rows, cols, channels) at source indices `x`, `y` (same shape), background outside."""
+    h, w, _ = src.shape
+    lo, hi, integer = bounds
+    inside = (x >= -0.5) & (x <= w - 0.5) & (y >= -0.5) & (y <= h - 0.5)
+    x, y = np.where(inside, x, 0.0), np.where(inside, y, 0.0)
+    if kind == "nearest":
+        ix = np.clip(np.floor(x + 0.5).astype(np.intp), 0, w - 1)
+        iy = np.clip(np.floor(y + 0.5).astype(np.intp), 0, h - 1)
+        values = src[iy, ix].astype(np.float64)
+    else:
+        xf, yf = np.floor(x), np.floor(y)
+        fx, fy = (x - xf)[..., None], (y - yf)[..., None]
+        ix, iy = xf.astype(np.intp), yf.astype(np.intp)
+        taps = (0, 1) if kind == "linear" else (-1, 0, 1, 2)
+        wx = (1 - fx, fx) if kind == "linear" else _cubic_weights(fx)
+        wy = (1 - fy, fy) if kind == "linear" else _cubic_weights(fy)
+        values = 0.0
+        for a, ty in zip(wy, taps, strict=True):
+            yy = np.clip(iy + ty, 0, h - 1)
+            line = 0.0
+            for b, tx in zip(wx, taps, strict=True):
+                line = line + b * src[yy, np.clip(ix + tx, 0, w - 1)]
+            values = values + a * line
+    if integer:
+        values = np.clip(np.floor(values + 0.5), lo, hi)
+    return np.where(inside[..., None], values, bg)
+
+
+def _resample_mapped(image, section, grid: VolumeGrid, kind: str, background, out, block: int = 128):
+    """Pull `image` through ``section.to_image`` (aligned -> image frame, any map), rows in blocks."""
+    pixels = image.pixels if image.pixels.ndim == 3 else image.pixels[:, :, None]
+    target = out if out.ndim == 3 else out[:, :, None]
+    bg = _background(background, pixels.shape[2])
+    bounds = _dtype_range(pixels.dtype)
+    inverse = np.linalg.inv(image.index_matrix())
+    rows, cols = grid.shape[1:]
+    x = grid.origin[0] + grid.spacing[0] * np.arange(cols)
+    for start in range(0, rows, block):
+        y = grid.origin[1] + grid.spacing[1] * np.arange(start, min(start + block, rows))
+        points = np.column_stack([np.tile(x, len(y)), np.repeat(y, cols)])
+        mapped = np.asarray(section.to_image(points), dtype=float) @ inverse[:2, :2].T + inverse[:2, 2]
+        shape = (len(y), cols)
+        values = _gather(pixels, mapped[:, 0].reshape(shape), mapped[:, 1].reshape(shape), bg, kind, bounds)
+        target[start:start + len(y)] = values.astype(target.dtype)
 
 
 def _numba_kernels() -> dict[str, Callable]:

@@ -204,3 +204,37 @@ def test_a_box_crops_the_output_and_sections_outside_it_in_z_are_skipped():
     assert stack.volume.shape == (2, 10, 10)
     assert stack.slices == (0, 1, -1)
     np.testing.assert_array_equal(stack.volume[0], texture(30, 40)[5:15, 10:20])
+
+
+def test_a_series_section_with_a_reconstruct_polynomial_is_pulled_through_it_exactly():
+    from sectiontps.io import PolynomialTransform, Section
+
+    truth = texture(80, 100)
+    # section -> image: a shift and a gentle quadratic bend (RECONSTRUCT dim 6)
+    bend = PolynomialTransform([3.0, 1.0, 0.02, 0.0005, 0.0004, 0.0], [-2.0, 0.0, 1.0, 0.0, 0.0, 0.0006])
+    section = Section(1, 0.0, 0.1, (), np.eye(3), "s.1", polynomial=bend)
+    rows, cols = np.mgrid[0:90, 0:115]
+    aligned = section.to_section(np.column_stack([cols.ravel(), rows.ravel()]).astype(float))
+    # the acquired image: each of its pixels shows the truth at its aligned position
+    from scipy.ndimage import map_coordinates
+
+    acquired = map_coordinates(truth.astype(float), [aligned[:, 1], aligned[:, 0]], order=1, cval=0)
+    acquired = np.round(acquired).astype(np.uint8).reshape(90, 115)
+    grid = VolumeGrid((0, 0, 0), (1, 1, 1), (1, 80, 100))
+    back = resample_sections([SectionImage(acquired)], [section], grid=grid).volume[0]
+    inner = (slice(15, -15), slice(15, -15))
+    assert np.percentile(np.abs(back[inner].astype(int) - truth[inner]), 99) <= 2
+    assert np.abs(back[inner].astype(int) - truth[inner]).max() <= 8
+    # the affine fit alone would leave the bend in
+    affine = resample_sections([SectionImage(acquired)], [np.linalg.inv(bend.affine)], grid=grid).volume[0]
+    assert np.abs(affine[inner].astype(int) - truth[inner]).max() > 8
+
+
+def test_an_affine_series_section_takes_its_stored_matrix():
+    from sectiontps.io import Section
+
+    image = SectionImage(texture(30, 40))
+    section = Section(1, 0.0, 0.1, (), [[1, 0, 5], [0, 1, -2], [0, 0, 1]], "s.1")
+    stack = resample_sections([image], [section])
+    assert stack.grid.origin[:2] == (5.0, -2.0)
+    np.testing.assert_array_equal(stack.volume[0], texture(30, 40))
