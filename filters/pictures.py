@@ -311,7 +311,7 @@ def _by_z(blocks) -> dict[float, object]:
     return {round(_z(b), 6): b for b in _sections(blocks)}
 
 
-def render_stack(panels, filename, *, units=None, window_size=(1800, 1500), shown=4) -> Path:
+def render_stack(panels, filename, *, units=None, window_size=(1800, 1400), shown=4) -> Path:
     """The stack before and after alignment: side views above, views from above below.
 
     Parameters
@@ -323,7 +323,7 @@ def render_stack(panels, filename, *, units=None, window_size=(1800, 1500), show
         Where to write the PNG.
     units : str, optional
         The stack's length unit (a series' ``units``); default "units".
-    window_size : (int, int), default: (1800, 1500)
+    window_size : (int, int), default: (1800, 1400)
         The picture's size in pixels.
     shown : int, default: 4
         How many sections the views from above overlay (:func:`shown_sections`).
@@ -369,7 +369,7 @@ def render_stack(panels, filename, *, units=None, window_size=(1800, 1500), show
     for k, (blocks, title) in enumerate(panels):
         ax = fig.add_subplot(grid[0, k], projection="3d", proj_type="ortho")
         _side_view(ax, blocks, colours, bounds, unit)
-        ax.set_box_aspect(extent * [1.0, 1.0, stretch], zoom=0.92)
+        ax.set_box_aspect(extent * [1.0, 1.0, stretch], zoom=1.0)
         ax.set_title(
             f"{title}: side view" + (f", z stretched \u00d7{stretch:.3g}" if stretch > 1 else ""), fontsize=13
         )
@@ -382,6 +382,7 @@ def render_stack(panels, filename, *, units=None, window_size=(1800, 1500), show
 
 def _side_view(ax, blocks, colours, bounds, unit: str) -> None:
     """Every trace in its structure's colour, the reference section black, in a true-scale box."""
+    from matplotlib.ticker import MaxNLocator
     from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
     lines: dict[str, list] = {n: [] for n in [*colours, REFERENCE]}
@@ -408,8 +409,12 @@ def _side_view(ax, blocks, colours, bounds, unit: str) -> None:
     ax.set_xlabel(f"x ({unit})")
     ax.set_ylabel(f"y ({unit})")
     ax.set_zlabel(f"z ({unit})")
+    ax.grid(False)
+    ax.zaxis.labelpad = 12
     for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
-        axis.pane.set_alpha(0.0)
+        axis.set_major_locator(MaxNLocator(4))
+        axis.pane.set_facecolor((0.96, 0.96, 0.96, 1.0))
+        axis.pane.set_edgecolor("0.7")
 
 
 def _reference(blocks):
@@ -465,9 +470,7 @@ def _views_from_above(fig, grid, panels, unit: str, shown: int) -> None:
         ax.grid(alpha=0.25)
     handles, labels = axes[-1].get_legend_handles_labels()
     if handles:
-        axes[-1].legend(
-            handles, labels, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=10, frameon=False
-        )
+        fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), fontsize=11, frameon=False)
 
 
 def _number(value) -> float:
@@ -709,7 +712,7 @@ def plot_parameters(rows: list[dict], filename, *, units=None, aligned=None) -> 
         z,
         flags,
         rows,
-        [column(k) for k in ("RotationDeg", "TranslationX", "Scale", "BendingEnergy")],
+        [[column(key) for key, *_ in series] for _, series in panels],
         unit,
     )
     axes[-1].set_xlabel(f"z, position along the cutting axis ({unit})" if on_z else "section (z unknown)")
@@ -727,13 +730,14 @@ def _mark_sections(axes, z, flags, rows, values, unit: str) -> None:
     failed = np.array([str(r.get("Failed", "")).strip().lower() in ("true", "1") for r in rows], dtype=bool)
     spacing = np.median(np.diff(np.unique(z))) if np.unique(z).size > 1 else 1.0
     reference = [i for i, f in enumerate(flags) if "reference" in f]
-    for ax, v in zip(axes, values, strict=True):
+    for ax, panel in zip(axes, values, strict=True):
         for x in z[failed]:
             ax.axvspan(x - 0.5 * spacing, x + 0.5 * spacing, color="#D55E00", alpha=0.18, lw=0)
         for i in reference:
             ax.axvline(z[i], color="black", ls="--", lw=1)
-            if np.isfinite(v[i]):
-                ax.plot(z[i], v[i], marker="*", ms=13, color="black", zorder=5)
+            for v in panel:
+                if np.isfinite(v[i]):
+                    ax.plot(z[i], v[i], marker="*", ms=13, color="black", zorder=5)
     handles, labels = axes[0].get_legend_handles_labels()
     if reference:
         handles.append(Line2D([], [], color="black", ls="--", marker="*", ms=11))

@@ -10,7 +10,7 @@ from vtkmodules.vtkIOImage import vtkPNGReader
 
 from sectiontps.data import SAMPLE_FIXED, SAMPLE_MOVING
 from sectiontps.filters import register_sections, render_registration
-from sectiontps.filters.render import COLORS
+from sectiontps.filters.render import COLORS, _parameter_text, length_unit
 
 
 def read_png(path) -> np.ndarray:
@@ -74,3 +74,24 @@ def test_picture_of_the_readme_example_is_good_enough_to_publish(registration, t
     # Text (parameters, legend, title) is black or coloured on white, in the right panel.
     panel = image[:, int(1600 * 0.68) :]
     assert (panel.sum(axis=2) < 150).sum() > 2000
+
+
+def test_lengths_in_the_parameters_carry_the_sections_unit(registration):
+    """A series in microns reads µm beside every length; a .vtp's unknown unit reads "units"."""
+    *_, params = registration
+    text = _parameter_text(params, length_unit("microns"))
+    for row in ("translation", "centre C", "landmark RMS"):
+        (line,) = [t for t in text.splitlines() if t.startswith(row)]
+        assert line.endswith(" µm"), line
+    (rotation,) = [t for t in text.splitlines() if t.startswith("rotation")]
+    assert rotation.endswith(" deg")
+    (unknown,) = [t for t in _parameter_text(params).splitlines() if t.startswith("translation")]
+    assert unknown.endswith(" units")
+
+
+def test_the_registration_picture_is_drawn_in_microns(registration, tmp_path):
+    fixed, moving, aligned, glyphs, params = registration
+    path = render_registration(
+        fixed, moving, aligned, glyphs, params, tmp_path / "reg.png", window_size=(1200, 800), units="microns"
+    )
+    assert read_png(path).shape == (800, 1200, 3)
