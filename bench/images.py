@@ -12,15 +12,19 @@ Run (from the repository root)::
    nearest neighbour onto a padded canvas, as a mounting would) and
    resampled back with the true alignment (``interpolation="nearest"``,
    ``box`` = the original volume). Per-label Dice against the original,
-   and the voxel fraction that differs. Nearest is applied twice
-   (misalignment, then alignment), so a boundary voxel may move by one.
+   and the voxel fraction that differs; with the section images at the
+   volume's resolution (nearest is then applied twice, misalignment and
+   alignment, so a boundary voxel may move by one) and at twice it (as
+   section images usually are).
 2. **Speed.** A stack of 1024 x 1024 uint8 sections under rigid transforms
    (turns up to 10 degrees, shifts up to 30 px), onto a 1024 x 1024 output
    grid: :func:`sectiontps.resample.resample_sections` (linear, nearest,
    cubic; numba and the numpy fallback), ``scipy.ndimage.affine_transform``
    (order 1, one slice at a time) and SimpleITK's ``Resample`` (linear, 2D,
    one slice at a time, its own threads) on the same sections. Mpixel/s of
-   output, medians of interleaved repeats, ratios within the run.
+   output, medians of interleaved repeats, ratios within the run; and per
+   CPU-second (``time.process_time``, all threads), which a busy machine
+   changes little, for an estimate of what two idle cores do.
 3. **Memory.** N generated 1024 x 1024 uint8 sections (made on the fly,
    never all in memory) resampled, linear, slab by slab into an NRRD file
    (:class:`sectiontps.io.images.NrrdSlabWriter`), each N in a fresh
@@ -66,43 +70,67 @@ def rigid(angle_deg: float, shift, centre) -> np.ndarray:
 # ---- 1. accuracy -----------------------------------------------------------------------------
 
 
+def mounted(labels: np.ndarray, factor: int, seed: int = 16):
+    """Each slice mounted by a known rigid transform and imaged at `factor` times the volume's resolution.
+
+    Returns the acquired images (nearest neighbour, on a padded slide) and the
+    true alignments (image frame -> the volume's frame, in voxel units).
+    """
+    _, ny, nx = labels.shape
+    rng = np.random.default_rng(seed)
+    pad, step = 60, 1.0 / factor
+    centre = np.array([(nx - 1) / 2, (ny - 1) / 2])
+    canvas = ((ny + 2 * pad) * factor, (nx + 2 * pad) * factor)
+    # acquired pixel (c, r) is the point (c * step - pad, r * step - pad) of the mounted section
+    to_canvas = np.array([[step, 0, -pad], [0, step, -pad], [0, 0, 1]])
+    images, align = [], []
+    for plane in labels:
+        mounting = rigid(rng.uniform(-10, 10), rng.uniform(-20, 20, 2), centre)
+        pull = np.linalg.inv(mounting) @ to_canvas
+        acquired = resample_section(plane, pull, canvas, interpolation="nearest")
+        images.append(SectionImage(acquired, spacing=(step, step), origin=(-pad, -pad)))
+        align.append(np.linalg.inv(mounting))
+    return images, align
+
+
 def accuracy(step: int = 1) -> None:
     from pyvista import examples
 
     frog = examples.load_frog_tissues()
     nx, ny, nz = frog.dimensions
     labels = np.asarray(frog.active_scalars).reshape(nz, ny, nx)[::step]
-    rng = np.random.default_rng(16)
-    pad = 60
-    centre = np.array([(nx - 1) / 2, (ny - 1) / 2])
-    images, align = [], []
-    canvas = (ny + 2 * pad, nx + 2 * pad)
-    for plane in labels:
-        mounting = rigid(rng.uniform(-10, 10), rng.uniform(-20, 20, 2), centre)
-        # the acquired image: pixel (c, r) of the canvas is the point (c - pad, r - pad)
-        to_canvas = np.array([[1.0, 0, -pad], [0, 1.0, -pad], [0, 0, 1]])
-        pull = np.linalg.inv(mounting) @ to_canvas  # canvas index -> original index
-        acquired = resample_section(plane, pull, canvas, interpolation="nearest")
-        images.append(SectionImage(acquired, origin=(-pad, -pad)))
-        align.append(np.linalg.inv(mounting))
-    t = time.perf_counter()
-    stack = resample_sections(images, align, box=(0, nx - 1, 0, ny - 1), interpolation="nearest")
-    elapsed = time.perf_counter() - t
-    volume = stack.volume
-    assert volume.shape == labels.shape, (volume.shape, labels.shape)
-    print(f"\n## 1. Accuracy: frog_tissues labels ({nx} x {ny} x {len(labels)}), "
-          f"misaligned and aligned back with the true transforms ({elapsed:.1f} s)\n")
-    print("| label | voxels | Dice |\n|---:|---:|---:|")
-    dice = {}
-    for label in np.unique(labels):
-        if label == 0:
-            continue
-        a, b = labels == label, volume == label
-        dice[int(label)] = 2 * np.count_nonzero(a & b) / (np.count_nonzero(a) + np.count_nonzero(b))
-        print(f"| {label} | {np.count_nonzero(a)} | {dice[int(label)]:.4f} |")
-    worst = min(dice, key=dice.get)
-    print(f"\nminimum per-label Dice {dice[worst]:.4f} (label {worst}); voxels differing "
-          f"{np.mean(volume != labels):.4%}; target >= 0.98")
+    print(f"\n## 1. Accuracy: frog_tissues labels ({nx} x {ny} x {len(labels)}), misaligned and "
+          "aligned back with the true transforms (nearest)\n")
+    results, times = {}, {}
+    for factor in (1, 2):
+        images, align = mounted(labels, factor)
+        t = time.perf_counter()
+        volume = resample_sections(images, align, box=(0, nx - 1, 0, ny - 1), pixel_size=1.0,
+                                   interpolation="nearest").volume
+        times[factor] = time.perf_counter() - t
+        assert volume.shape == labels.shape, (volume.shape, labels.shape)
+        results[factor] = volume
+    print("| label | voxels | Dice, images at the volume's resolution | Dice, images at twice it |")
+    print("|---:|---:|---:|---:|")
+    dice = {1: {}, 2: {}}
+    counts = {}
+    for label in np.unique(labels)[1:]:
+        a = labels == label
+        counts[int(label)] = np.count_nonzero(a)
+        for factor, volume in results.items():
+            b = volume == label
+            overlap = np.count_nonzero(a & b)
+            dice[factor][int(label)] = 2 * overlap / (counts[int(label)] + np.count_nonzero(b))
+        print(f"| {label} | {counts[int(label)]} | {dice[1][int(label)]:.4f} | {dice[2][int(label)]:.4f} |")
+    for factor in (1, 2):
+        worst = min(dice[factor], key=dice[factor].get)
+        large = [v for k, v in dice[factor].items() if counts[k] >= 200]
+        print(f"\nimages at {factor}x: minimum Dice {dice[factor][worst]:.4f} (label {worst}, "
+              f"{counts[worst]} voxels), over labels of >= 200 voxels {min(large):.4f}; voxels differing "
+              f"{np.mean(results[factor] != labels):.4%}; resampling {times[factor]:.1f} s")
+    print("\ntarget: per-label Dice >= 0.98. At 1x the acquisition itself is a nearest resampling, so "
+          "nearest is applied twice and a voxel of a structure one voxel thin can be lost; at 2x the "
+          "alignment pulls from within a quarter pixel and the volume comes back exactly.")
 
 
 # ---- 2. speed and 4. agreement ---------------------------------------------------------------
@@ -168,21 +196,29 @@ def speed(count: int, repeats: int) -> None:
     ours("nearest")()
     ours("cubic")()
     times = {name: [] for name in cases}
+    cpu = {name: [] for name in cases}
     for _ in range(repeats):  # interleaved, so a busy moment hits every case alike
         for name, run in cases.items():
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             run()
             times[name].append(time.perf_counter() - t)
+            cpu[name].append(time.process_time() - c)
     pixels = count * size * size / 1e6
     rates = {name: pixels / np.median(ts) for name, ts in times.items()}
+    per_cpu = {name: pixels / np.median(ts) for name, ts in cpu.items()}
     peers = [rates[n] for n in rates if not n.startswith("sectiontps")]
     fastest_peer = max(peers)
     load = os.getloadavg()[0]
     print(f"\n## 2. Speed: {count} rigid sections of {size} x {size} uint8, median of {repeats} "
           f"(load average {load:.1f} on {os.cpu_count()} cores)\n")
-    print("| method | Mpixel/s | / fastest peer |\n|---|---:|---:|")
+    print("| method | Mpixel/s | / fastest peer | Mpixel per CPU-second | 2 idle cores (estimate) |")
+    print("|---|---:|---:|---:|---:|")
     for name, rate in rates.items():
-        print(f"| {name} | {rate:.1f} | {rate / fastest_peer:.2f} |")
+        threads = 1 if "scipy" in name or "fallback" in name else 2
+        print(f"| {name} | {rate:.1f} | {rate / fastest_peer:.2f} | {per_cpu[name]:.1f} | "
+              f"{threads * per_cpu[name]:.0f} |")
+    print("\nThe wall-clock rate depends on what else runs; the CPU-second rate does not (much): the "
+          "estimate for 2 idle cores is it times the threads used (numba and SimpleITK: 2; scipy, numpy: 1).")
     if sitk is None:
         print("\n(SimpleITK not installed: no peer comparison with it, no agreement check)")
         return
