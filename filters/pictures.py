@@ -533,7 +533,7 @@ def render_surface(surface, filename, *, units=None, window_size=(1500, 850)) ->
     colours = structure_colours(names)
     unit = length_unit(units)
     width, height = window_size
-    p = _plotter((int(width * 0.62), height - 50))
+    p = _plotter((int(width * 0.58), height - 50))
     drawn = []
     for sid, name in enumerate(names):
         part = surface if ids is None else surface.extract_cells(np.flatnonzero(ids == sid))
@@ -553,7 +553,7 @@ def render_surface(surface, filename, *, units=None, window_size=(1500, 850)) ->
     p.close()
 
     plt, fig = _figure(window_size)
-    grid = fig.add_gridspec(1, 2, width_ratios=[0.62, 0.38])
+    grid = fig.add_gridspec(1, 2, width_ratios=[0.58, 0.42])
     ax = fig.add_subplot(grid[0, 0])
     ax.imshow(image)
     ax.set_axis_off()
@@ -566,58 +566,92 @@ def render_surface(surface, filename, *, units=None, window_size=(1500, 850)) ->
 
 
 def _measurement_table(ax, surface, names, drawn, colours, unit) -> None:
-    """Colour swatch, name, volume (unit^3) and surface area (unit^2) of every drawn structure."""
+    """Colour swatch, name, volumes (unit^3) and surface area (unit^2) of every drawn structure.
+
+    The Cavalieri estimate (traced areas times section spacing) stands beside
+    the lofted volume where LoftSections wrote it. The columns are laid out
+    from the measured text and the font shrunk until the table fits its axes.
+    """
     fd = surface.field_data
 
     def values(key):
         if key in fd and len(fd[key]) == len(names):
             return [_number(v) for v in fd[key]]
-        return [float("nan")] * len(names)
+        return None
 
-    volume, area = values("Volume"), values("SurfaceArea")
+    columns = [("", None), ("structure", None), (f"volume ({unit}³)", values("Volume"))]
+    if values("CavalieriVolume") is not None:
+        columns.append((f"Cavalieri ({unit}³)", values("CavalieriVolume")))
+    columns.append((f"surface area ({unit}²)", values("SurfaceArea")))
     ax.set_axis_off()
-    rows = [["\u25a0", names[s], _quantity(volume[s]), _quantity(area[s])] for s in drawn]
-    if not rows:
+    if not drawn:
         return
-    table = ax.table(
-        cellText=rows,
-        colLabels=["", "structure", f"volume ({unit}³)", f"surface area ({unit}²)"],
-        cellLoc="left",
-        loc="upper center",
-        edges="open",
-    )
-    table.auto_set_font_size(False)
-    table.set_fontsize(12)
-    table.auto_set_column_width(list(range(4)))
-    table.scale(1.0, 1.9)
-    for (row, col), cell in table.get_celld().items():
-        text = cell.get_text()
-        if col >= 2:
-            text.set_horizontalalignment("right")
-            cell._loc = "right"
-        if row == 0:
-            text.set_fontweight("bold")
-        elif col == 0:
-            name = names[drawn[row - 1]]
-            text.set_color(colours[name])
-            text.set_alpha(0.5 if _enclosing(name, names) else 1.0)
-            text.set_fontsize(20)
-    _fit_width(ax, table, 12.0)
-
-
-def _fit_width(ax, table, size: float) -> None:
-    """Shrink the table's text until the table is no wider than its axes (long structure names)."""
-    fig = ax.figure
+    cells = [[header for header, _ in columns]]
+    for sid in drawn:
+        cells.append(
+            ["\u25a0", names[sid], *("-" if v is None else _quantity(v[sid]) for _, v in columns[2:])]
+        )
+    ax.figure.canvas.draw()  # lay the figure out first: the columns are placed in this axes' final pixels
+    renderer = ax.figure.canvas.get_renderer()
+    box = ax.get_window_extent(renderer)
+    size = 12.0
     for _ in range(4):
-        fig.canvas.draw()
-        renderer = fig.canvas.get_renderer()
-        wide, room = table.get_window_extent(renderer).width, ax.get_window_extent(renderer).width
-        if wide <= room:
-            return
-        size *= 0.97 * room / wide
-        for (row, col), cell in table.get_celld().items():
-            cell.get_text().set_fontsize(size * (20 / 12) if col == 0 and row > 0 else size)
-        table.auto_set_column_width(list(range(4)))
+        texts = [
+            [
+                ax.text(
+                    0,
+                    0,
+                    t,
+                    fontsize=size * (5 / 3 if c == 0 and r else 1),
+                    fontweight="bold" if r == 0 else "normal",
+                    transform=ax.transAxes,
+                )
+                for c, t in enumerate(row)
+            ]
+            for r, row in enumerate(cells)
+        ]
+        for row in texts:
+            for t in row:
+                t.set_in_layout(False)
+        widths = [
+            max(texts[r][c].get_window_extent(renderer).width for r in range(len(cells)))
+            for c in range(len(columns))
+        ]
+        pad = 1.2 * size
+        total = sum(widths) + pad * (len(columns) - 1)
+        if total <= 0.98 * box.width:
+            break
+        for row in texts:
+            for t in row:
+                t.remove()
+        size *= 0.95 * box.width / total
+    line = 3.0 * size / box.height
+    left = (box.width - total) / 2
+    for c, width in enumerate(widths):
+        right = c >= 2
+        x = (left + (width if right else 0.0)) / box.width
+        for r, text in enumerate(t[c] for t in texts):
+            text.set_position((x, 1.0 - (r + 0.5) * line))
+            text.set_horizontalalignment("right" if right else "left")
+            text.set_verticalalignment("center")
+            if c == 0 and r:
+                name = names[drawn[r - 1]]
+                text.set_color(colours[name])
+                text.set_alpha(0.5 if _enclosing(name, names) else 1.0)
+        left += width + pad
+    note = "volume: enclosed by the lofted surface"
+    if len(columns) == 5:
+        note += "\nCavalieri: traced areas \u00d7 section spacing"
+    ax.text(
+        0.5,
+        1.0 - (len(cells) + 0.6) * line,
+        note,
+        transform=ax.transAxes,
+        ha="center",
+        va="top",
+        fontsize=min(size, 10.0),
+        color="0.3",
+    )
 
 
 def plot_parameters(rows: list[dict], filename, *, units=None, aligned=None) -> Path:

@@ -150,9 +150,7 @@ def test_a_long_structure_name_stays_inside_the_picture(tmp_path, name, figures)
             f"{np.count_nonzero((edge < 250).any(axis=-1))} coloured pixels at an edge"
         )
     (fig,) = figures
-    texts = [t for ax in fig.axes for t in ax.texts] + [
-        c.get_text() for ax in fig.axes for t in ax.tables for c in t.get_celld().values()
-    ]
+    texts = [t for ax in fig.axes for t in ax.texts]
     assert any(t.get_text() == name for t in texts)
     assert all(inside(fig, t) for t in texts if t.get_text())
 
@@ -165,7 +163,7 @@ def test_every_structure_has_its_export_colour_and_its_volume_in_cubed_units(tmp
         near = (np.abs(rgb - np.round(np.array(colour) * 255)) <= 4).all(axis=-1)
         assert near.sum() > 100, f"{name} hardly drawn in its colour {colour} ({near.sum()} pixels)"
     (fig,) = figures
-    headers = {c.get_text().get_text() for t in fig.axes[-1].tables for c in t.get_celld().values()}
+    headers = {t.get_text() for t in fig.axes[-1].texts}
     assert {"volume (µm³)", "surface area (µm²)"} <= headers
 
 
