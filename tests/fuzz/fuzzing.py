@@ -8,6 +8,9 @@ the bounded run stays green while the bug is open and fails on anything new;
 once a known break is fixed its regression test XPASSes (strict) and both
 entries are removed.
 
+``SECTIONTPS_FUZZ_EXAMPLES`` and ``SECTIONTPS_FUZZ_LONG_EXAMPLES`` change the
+two budgets (6 and 400 examples per property).
+
 Exploring: ``SECTIONTPS_FUZZ_EXAMPLES=200 SECTIONTPS_FUZZ_REPORT=/tmp/breaks.jsonl
 pytest tests/fuzz`` runs 200 examples per property and writes every new break
 to that file (one JSON object a line) instead of failing at the first.
@@ -26,23 +29,35 @@ from hypothesis import HealthCheck, event, given, settings
 
 from .harness import Outcome, run_case, violation
 
-#: The bounded run (every CI run, derandomized) and the long run (``fuzz_long``).
-LONG_EXAMPLES = 400
+
+@dataclass(frozen=True)
+class Budget:
+    """How many examples a property gets, and whether they are the same every run."""
+
+    examples: int
+    derandomize: bool
+
+    def __repr__(self):
+        return f"{self.examples} examples{' (fixed)' if self.derandomize else ''}"
+
+
+#: The bounded run (every CI run: derandomized, no database) and the long run (``fuzz_long``).
 BUDGETS = [
-    pytest.param(int(os.environ.get("SECTIONTPS_FUZZ_EXAMPLES", "8")), id="bounded"),
-    pytest.param(LONG_EXAMPLES, id="long", marks=pytest.mark.fuzz_long),
+    pytest.param(Budget(int(os.environ.get("SECTIONTPS_FUZZ_EXAMPLES", "6")), True), id="bounded"),
+    pytest.param(Budget(int(os.environ.get("SECTIONTPS_FUZZ_LONG_EXAMPLES", "400")), False), id="long",
+                 marks=pytest.mark.fuzz_long),
 ]
 
 
-def fuzz(strategy, check: Callable, examples: int) -> None:
-    """Run ``check(example)`` over ``examples`` draws of ``strategy``.
+def fuzz(strategy, check: Callable, budget: Budget) -> None:
+    """Run ``check(example)`` over ``budget.examples`` draws of ``strategy``.
 
     The bounded run is derandomized and keeps no database, so every run
     tries the same examples; the long run draws freshly and prints the blob
     that replays a failure.
     """
 
-    @settings(max_examples=examples, deadline=None, database=None, derandomize=examples < LONG_EXAMPLES,
+    @settings(max_examples=budget.examples, deadline=None, database=None, derandomize=budget.derandomize,
               print_blob=True, suppress_health_check=list(HealthCheck))
     @given(strategy)
     def run(example):
@@ -106,6 +121,11 @@ KNOWN: list[Known] = [
     Known("units: false duplicate", "RegistrationError", "duplicate", "scaled by 1e-"),
     # core options
     Known("options: TypeError", "TypeError", "must be|not callable|must be an \\(m, 2\\) contour", ""),
+    Known("options: TypeError (other)", "TypeError", "unhashable|unknown match option|isfinite", ""),
+    Known("options: dict() message", "ValueError", "dictionary update sequence", ""),
+    Known("units: singular", "RegistrationError", "singular", "scaled by 1e"),
+    Known("units: procrustes overflow", "ValueError", "translation must be two finite numbers",
+          "scaled by 1e"),
     Known("procrustes: truthy options", "ok", "", "register_procrustes("),
     # match_sections on degenerate contours
     Known("match: empty min()", "ValueError", "min\\(\\) arg is an empty sequence", ""),

@@ -19,6 +19,7 @@ count, ``np.geterr()`` or warnings filters) breaks it.
 from __future__ import annotations
 
 import dataclasses
+import faulthandler
 import os
 import pickle
 import resource
@@ -130,6 +131,7 @@ def find_nan(obj, where: str = "result", depth: int = 0, seen: set | None = None
 
 
 def _child(fn: Callable[[], object], out_path: str, memory: int) -> None:
+    faulthandler.disable()  # a crash is reported as one (its signal), not as a traceback on the terminal
     hard = resource.getrlimit(resource.RLIMIT_AS)[1]
     limit = _vm_size() + memory
     if hard != resource.RLIM_INFINITY:

@@ -21,19 +21,23 @@ def rows(only=()):
         with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
             warnings.simplefilter("ignore")
             outcome = run_case(case.setup(Path(tmp)), memory=case.memory)
+            outcome.message = outcome.message.replace(tmp + "/", "")  # the file's name, not our folder
         why = violation(outcome, case.names, expect=case.expect, error=case.error)
         yield case, outcome, why
 
 
 def main(argv):
-    print("| case | input | called | what it gets now | invariant | marked |")
+    print("| case | input | called | what it gets now | by the invariant | should be checked in |")
     print("|---|---|---|---|---|---|")
     for case, outcome, why in rows(set(argv)):
         got = outcome.summary().replace("|", "\\|").replace("\n", " ")
-        verdict = "kept" if not why else "**broken**: " + why.split(":")[0]
-        mark = "xfail" if case.id in BROKEN else ""
+        if why:
+            verdict = "**broken** (xfail)" if case.id in BROKEN else "**broken, not marked**"
+        else:
+            verdict = "right" if case.id not in BROKEN else "right (**xfail to remove**)"
+        where = BROKEN.get(case.id, ("", ""))[1] if why else ""
         what = case.what.replace("|", "/")
-        print(f"| `{case.id}` | {what} | `{case.function}` | {got} | {verdict} | {mark} |", flush=True)
+        print(f"| `{case.id}` | {what} | `{case.function}` | {got} | {verdict} | {where} |", flush=True)
 
 
 if __name__ == "__main__":

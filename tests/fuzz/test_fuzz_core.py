@@ -187,7 +187,8 @@ def test_register_stack_with_a_bad_section_or_option(budget):
         if name in ("linear", "smoothing", "method"):
             options.pop("method")
         options[name] = value
-        return sections, options, (name,), f"register_stack({name}={value!r})"
+        names = (name, *value) if isinstance(value, dict) else (name,)  # or the option inside it
+        return sections, options, names, f"register_stack({name}={value!r})"
 
     def check(example):
         sections, options, names, description = example

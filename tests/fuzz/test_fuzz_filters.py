@@ -96,8 +96,9 @@ def test_register_sections_with_a_bad_option_or_section(pair, budget):
         name = draw(st.sampled_from(sorted(SECTION_OPTIONS)))
         value = draw(st.sampled_from(SECTION_OPTIONS[name]))
         good = any(name == n and type(value) is type(v) and value == v for n, v in GOOD)
-        return (fixed, moving), {name: value}, (name, name.replace("_", "")), \
-            "result" if good else "either", f"register_sections({name}={value!r})"
+        names = (name, name.replace("_", ""), *([value] if isinstance(value, str) and value else []))
+        return (fixed, moving), {name: value}, names, "result" if good else "either", \
+            f"register_sections({name}={value!r})"
 
     def check(example):
         (a, b), options, names, expect, description = example
