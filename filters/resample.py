@@ -15,6 +15,7 @@ import warnings
 import numpy as np
 from vtkmodules.util.numpy_support import vtk_to_numpy
 from vtkmodules.vtkCommonDataModel import vtkDataObject, vtkImageData
+from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline
 
 from sectiontps.resample import (
     INTERPOLATIONS,
@@ -22,6 +23,7 @@ from sectiontps.resample import (
     ResampleWarning,
     SectionImage,
     VolumeGrid,
+    covering_grid,
     resample_sections,
 )
 
@@ -159,15 +161,15 @@ class ResampleSections(SectionAlgorithm):
         return self._section_spacing
 
     def SetBox(self, *values):
-        values = values[0] if len(values) == 1 else values
-        values = tuple(check_number(f"Box[{i}]", v) for i, v in enumerate(np.ravel(values)))
-        if len(values) != 6 or any(values[2 * i] > values[2 * i + 1] for i in range(3)):
-            if len(values) == 6 and any(values):
-                msg = f"Box must be (xmin, xmax, ymin, ymax, zmin, zmax) with min <= max, got {values}"
-                raise ValueError(msg)
-            if len(values) != 6:
-                msg = f"Box must have 6 values, got {len(values)}"
-                raise ValueError(msg)
+        """The aligned-frame region to cover: xmin, xmax, ymin, ymax, zmin, zmax (all 0: the sections)."""
+        values = tuple(np.ravel(values[0] if len(values) == 1 else values).tolist())
+        if len(values) != 6:
+            msg = f"Box must have 6 values (xmin, xmax, ymin, ymax, zmin, zmax), got {len(values)}"
+            raise ValueError(msg)
+        values = tuple(check_number(f"Box[{i}]", v) for i, v in enumerate(values))
+        if any(values[2 * i] > values[2 * i + 1] for i in range(3)):
+            msg = f"Box must be (xmin, xmax, ymin, ymax, zmin, zmax) with min <= max, got {values}"
+            raise ValueError(msg)
         self.set_property("_box", values)
 
     def GetBox(self):
@@ -186,26 +188,34 @@ class ResampleSections(SectionAlgorithm):
 
     # ---- execution -------------------------------------------------------------
 
+    def RequestInformation(self, request, inInfo, outInfo):
+        # Downstream image filters size their requests by WHOLE_EXTENT, which depends on the
+        # data here: bring the inputs up to date and lay out the grid now (a problem is left
+        # for RequestData to report, with the outputs emptied).
+        for port in range(2):
+            if inInfo[port].GetNumberOfInformationObjects():
+                connection = self.GetInputConnection(port, 0)
+                connection.GetProducer().Update(connection.GetIndex())
+        try:
+            grid = self._grid(*self._inputs(inInfo)[:3])
+        except Exception:
+            return 1
+        info = outInfo.GetInformationObject(0)
+        nz, ny, nx = grid.shape
+        info.Set(vtkStreamingDemandDrivenPipeline.WHOLE_EXTENT(), 0, nx - 1, 0, ny - 1, 0, nz - 1)
+        info.Set(vtkDataObject.SPACING(), *grid.spacing)
+        info.Set(vtkDataObject.ORIGIN(), *grid.origin)
+        return 1
+
     def RequestData(self, request, inInfo, outInfo):
         self._result = None
-        leaves = composite_leaves(self.input_data(inInfo, 0))
-        if not leaves:
-            msg = "the section images have no leaves (one 2D vtkImageData per section)"
-            raise FilterError(msg)
-        images, name = [], None
-        for position, (label, data) in enumerate(leaves):
-            image, array_name = self._image(position, label, data)
-            images.append(image)
-            name = name or array_name
-        matrices, z, contours = self._transforms(self.input_data(inInfo, 1), len(images))
-        box = self._box if any(self._box) else None
+        images, matrices, z, contours, name = self._inputs(inInfo)
+        grid = self._grid(images, matrices, z)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", ResampleWarning)
             result = resample_sections(
                 images, matrices, z,
-                pixel_size=self._pixel_size or None,
-                section_spacing=self._section_spacing or None,
-                box=box,
+                grid=grid,
                 interpolation="nearest" if self._labels else self._interpolation,
                 background=self._background,
                 contours=contours,
@@ -217,6 +227,26 @@ class ResampleSections(SectionAlgorithm):
         self.output_data(outInfo, 0).ShallowCopy(_image_data(result.volume, result.grid, name or "Scalars"))
         self._result = result
         return 1
+
+    def _inputs(self, inInfo):
+        """The section images (SectionImage or None), transforms, z, contours and the array name."""
+        tree = self.input_data(inInfo, 0)
+        leaves = composite_leaves(tree) if tree is not None else []
+        if not leaves:
+            msg = "the section images have no leaves (one 2D vtkImageData per section)"
+            raise FilterError(msg)
+        images, name = [], None
+        for position, (label, data) in enumerate(leaves):
+            image, array_name = self._image(position, label, data)
+            images.append(image)
+            name = name or array_name
+        matrices, z, contours = self._transforms(self.input_data(inInfo, 1), len(images))
+        return images, matrices, z, contours, name
+
+    def _grid(self, images, matrices, z) -> VolumeGrid:
+        return covering_grid(images, matrices, z, pixel_size=self._pixel_size or None,
+                             section_spacing=self._section_spacing or None,
+                             box=self._box if any(self._box) else None)
 
     def _image(self, position: int, label: str, data):
         what = f"section image {position} ({label})"

@@ -96,6 +96,23 @@ def test_a_labelled_frog_misaligned_and_aligned_back_keeps_every_organ_dice_098(
         assert dice >= 0.98, (label, dice)
 
 
+def test_a_labelled_frog_imaged_at_twice_the_resolution_comes_back_exactly(frog_labels):
+    rng = np.random.default_rng(7)
+    nz, ny, nx = frog_labels.shape
+    centre, pad = ((nx - 1) / 2, (ny - 1) / 2), 40
+    to_slide = np.array([[0.5, 0, -pad], [0, 0.5, -pad], [0, 0, 1]])  # 2 pixels per voxel
+    images, align = [], []
+    for plane in frog_labels[::2]:
+        mounting = rigid(rng.uniform(-10, 10), rng.uniform(-20, 20, 2), centre)
+        acquired = resample_section(plane, np.linalg.inv(mounting) @ to_slide,
+                                    (2 * (ny + 2 * pad), 2 * (nx + 2 * pad)), interpolation="nearest")
+        images.append(SectionImage(acquired, spacing=(0.5, 0.5), origin=(-pad, -pad)))
+        align.append(np.linalg.inv(mounting))
+    volume = resample_sections(images, align, box=(0, nx - 1, 0, ny - 1), pixel_size=1.0,
+                               interpolation="nearest").volume
+    np.testing.assert_array_equal(volume, frog_labels[::2])
+
+
 def test_the_same_rigid_resampling_agrees_with_simpleitk_within_one_grey_level():
     sitk = pytest.importorskip("SimpleITK", reason="SimpleITK is the peer compared with")
     image = texture(200, 240)

@@ -227,3 +227,25 @@ def test_resample_images_raises_the_filter_error_and_rejects_bad_properties(alig
         ResampleSections().SetInterpolation("spline")
     with pytest.warns(ResampleSectionsWarning, match="sections 1 have no image"):
         resample_images([images[0], None, images[2], images[3], images[4]], stack)
+
+
+def test_in_a_pipeline_after_stack_registration_the_volume_is_written_as_vti(tmp_path):
+    from vtkmodules.vtkIOXML import vtkXMLImageDataReader, vtkXMLImageDataWriter
+
+    contours, images, _ = mounted_stack()
+    registration = StackRegistration()
+    registration.SetInputDataObject(0, contours)
+    algorithm = ResampleSections()
+    algorithm.SetInputDataObject(0, images)
+    algorithm.SetInputConnection(1, registration.GetOutputPort(0))
+    writer = vtkXMLImageDataWriter()
+    writer.SetFileName(str(tmp_path / "volume.vti"))
+    writer.SetInputConnection(algorithm.GetOutputPort())
+    assert writer.Write() == 1
+    reader = vtkXMLImageDataReader()
+    reader.SetFileName(str(tmp_path / "volume.vti"))
+    reader.Update()
+    volume = pv.wrap(reader.GetOutput())
+    assert volume.dimensions == pv.wrap(algorithm.GetOutputDataObject(0)).dimensions
+    assert volume.dimensions[2] == 5
+    assert volume["Stain"].max() > 0
