@@ -98,7 +98,7 @@ def test_a_labelled_frog_misaligned_and_aligned_back_keeps_every_organ_dice_098(
 
 def test_a_labelled_frog_imaged_at_twice_the_resolution_comes_back_exactly(frog_labels):
     rng = np.random.default_rng(7)
-    nz, ny, nx = frog_labels.shape
+    _, ny, nx = frog_labels.shape
     centre, pad = ((nx - 1) / 2, (ny - 1) / 2), 40
     to_slide = np.array([[0.5, 0, -pad], [0, 0.5, -pad], [0, 0, 1]])  # 2 pixels per voxel
     images, align = [], []
