@@ -214,10 +214,16 @@ def cyclic_similarity_match(a, b, *, allow_reflection: bool = False) -> CyclicMa
 #: The moving contour is resampled this many times more densely than the
 #: fixed one, so re-matching by proximity can slide correspondences along it.
 _DENSE = 4
-#: Default failure thresholds of :func:`match_sections` (calibrated on the demo
-#: stack: no joint match more than 10 degrees wrong passed both).
+#: Default failure thresholds of :func:`match_sections`. The residual's was calibrated
+#: on the demo stack (no joint match more than 10 degrees wrong passed); the ambiguity's,
+#: like :data:`ROTATION_DETERMINED`, from the ROC curves of ``bench/pairs.py`` (600
+#: matches of neighbouring frog outlines, 13 wrong): with determinacy under 0.15,
+#: ambiguity over 0.75 or residual over 0.2 flagged, 7.2 % of the right matches are
+#: flagged and 0.33 % of all matches are wrong and not flagged (ambiguity over 0.7:
+#: 8.3 % and 0.33 %; over 0.8: 6.3 % and 0.33 %, but a frog kidney whose 180-degree
+#: twin scores 0.79 passes; over 0.85: 5.3 % and 0.5 %).
 DEFAULT_MAX_RESIDUAL = 0.2
-DEFAULT_MAX_AMBIGUITY = 0.7
+DEFAULT_MAX_AMBIGUITY = 0.75
 #: Rotations this far apart are different answers (the issue's failure threshold).
 _DISTINCT_DEG = 10.0
 #: Refinements started from the best global matches at distinct rotations.
@@ -249,11 +255,12 @@ _HYPOTHESES = 8
 #: (and from the one that started at no turn, the prior's).
 _ICP_STARTS = 3
 #: :attr:`Correspondence.rotation_determined` when the rotation determinacy is at least
-#: this (the best placement's trimmed cost at most 0.7 of anything turned 10 degrees or
-#: more away); chosen from the ROC of ``bench/pairs.py``.
-ROTATION_DETERMINED = 0.3
+#: this (the best placement's trimmed cost at most 0.85 of anything turned 10 degrees or
+#: more away); chosen from the ROC of ``bench/pairs.py`` (see :data:`DEFAULT_MAX_AMBIGUITY`;
+#: at 0.3 it flags 13 % of the right matches and catches one wrong match more in 600).
+ROTATION_DETERMINED = 0.15
 #: :attr:`Correspondence.translation_determined` likewise, for a shift of a fifth of the radius.
-TRANSLATION_DETERMINED = 0.25
+TRANSLATION_DETERMINED = 0.15
 
 
 @dataclass(frozen=True)
@@ -324,9 +331,9 @@ class Correspondence:
         more from the answer (the turned neighbours of the optimum with
         their translation re-fitted, and every other optimum of the rigid
         search within ``max_rotation``) has a trimmed cost (both directions,
-        :func:`sectiontps.icp.trimmed_cost`) at least 1 / 0.7 times the
-        answer's. False for a circle, a near-circle, a 4-fold symmetric
-        square searched without a prior. The answer is then the placement
+        :func:`sectiontps.icp.trimmed_cost`) at least 1 / 0.85 times the
+        answer's (determinacy at least 0.15). False for a circle, a
+        near-circle, a 4-fold symmetric square searched without a prior. The answer is then the placement
         that turns least among those that fit about as well (with no prior,
         that is no relative turn for a round outline), so a caller that keeps
         its prior rotation may still use the pairs for the rest of the map.
@@ -752,7 +759,7 @@ def match_sections(
     max_iter : int, default: 30
     max_residual : float, default: 0.2
         Flag the pairs as failed when the final relative residual is larger.
-    max_ambiguity : float, default: 0.7
+    max_ambiguity : float, default: 0.75
         Flag the pairs as failed when an answer rotated more than 10 degrees
         away fits almost as well (ratio of the trimmed costs above this).
     model : {"similarity", "affine"}, default: "similarity"

@@ -37,9 +37,9 @@ def traced(points, seed, noise=0.3):
 
 
 def near_circle(count: int = 180) -> np.ndarray:
-    """A cell body or dendrite shaft: round to within 2 %."""
+    """A cell body or dendrite shaft: round to within 1 %."""
     t = np.linspace(0, 2 * np.pi, count, endpoint=False)
-    r = 50 * (1 + 0.02 * np.cos(2 * t + 0.3) + 0.01 * np.sin(3 * t))
+    r = 50 * (1 + 0.01 * np.cos(2 * t + 0.3) + 0.005 * np.sin(3 * t))
     return np.column_stack([r * np.cos(t), r * np.sin(t)])
 
 
@@ -50,7 +50,7 @@ def angle_off(a, b) -> float:
 def test_a_nearly_round_section_already_aligned_is_not_turned_and_says_so():
     """A dendrite cross-section traced on two sections, already aligned by the microscope."""
     fixed = traced(near_circle(), 1)
-    moving = [*traced(near_circle(), 2), 0.5, -0.3]
+    moving = traced(near_circle(), 2) + np.array([0.5, -0.3])
     m = match_contours(fixed, moving)
     assert abs(m.rotation_deg) < 2.0
     assert not m.rotation_determined
