@@ -681,7 +681,9 @@ def plot_parameters(rows: list[dict], filename, *, units=None, aligned=None) -> 
     -----
     The reference section (``Flags`` contains ``reference``) is a dashed
     vertical line and a star, sections whose registration failed are shaded,
-    and sections without contours (flag ``no-contour``) leave a gap.
+    and sections without contours (flag ``no-contour``) leave a gap. A stack
+    placed entirely by a stored alignment (every section flagged ``stored``)
+    says so in the title: its misalignment is zero by construction.
 
     Examples
     --------
@@ -750,7 +752,10 @@ def plot_parameters(rows: list[dict], filename, *, units=None, aligned=None) -> 
         unit,
     )
     axes[-1].set_xlabel(f"z, position along the cutting axis ({unit})" if on_z else "section (z unknown)")
-    fig.suptitle("Misalignment of each section (aligned frame \u2192 section as acquired)", fontsize=13)
+    title = "Misalignment of each section (aligned frame \u2192 section as acquired)"
+    if rows and all("stored" in f for f in flags):
+        title += "\nevery section placed by the series' stored alignment: nothing registered"
+    fig.suptitle(title, fontsize=13)
     fig.savefig(filename, dpi=110)
     plt.close(fig)
     return Path(filename)
@@ -776,8 +781,10 @@ def _mark_sections(axes, z, flags, rows, values, unit: str) -> None:
     if reference:
         handles.append(Line2D([], [], color="black", ls="--", marker="*", ms=11))
         labels.append(f"reference section (z = {z[reference[0]]:.4g} {unit})")
-    handles.append(Patch(color="#D55E00", alpha=0.3))
-    labels.append(f"registration failed ({int(failed.sum())} sections)")
+    if failed.any():
+        handles.append(Patch(color="#D55E00", alpha=0.3))
+        count = int(failed.sum())
+        labels.append(f"registration failed ({count} section{'s' if count > 1 else ''})")
     axes[0].legend(
         handles,
         labels,

@@ -222,7 +222,7 @@ def test_parameters_on_z_with_the_reference_marked_and_failures_shaded(tmp_path,
         assert [line.get_xdata()[0] for line in verticals] == [4.0], "the reference section at z = 4"
     labels = [t.get_text() for t in axes[0].get_legend().get_texts()]
     assert "reference section (z = 4 µm)" in labels
-    assert "registration failed (1 sections)" in labels
+    assert "registration failed (1 section)" in labels
     assert all(inside(fig, ax.get_legend()) for ax in axes if ax.get_legend())
     assert not any("true" in (line.get_label() or "") for ax in axes for line in ax.lines)
 
