@@ -255,3 +255,18 @@ def test_an_affine_series_section_takes_its_stored_matrix():
     stack = resample_sections([image], [section])
     assert stack.grid.origin[:2] == (5.0, -2.0)
     np.testing.assert_array_equal(stack.volume[0], texture(30, 40))
+
+
+def test_without_numba_the_numpy_fallback_runs_and_asking_for_numba_says_why(monkeypatch):
+    import sectiontps.resample as resample
+
+    def missing():
+        msg = "No module named 'numba'"
+        raise ImportError(msg)
+
+    monkeypatch.setattr(resample, "_numba_kernels", missing)
+    image = texture(30, 40)
+    out = resample_section(image, np.eye(3), (30, 40))
+    np.testing.assert_array_equal(out, image)
+    with pytest.raises(ImportError, match="numba"):
+        resample_section(image, np.eye(3), (30, 40), engine="numba")
