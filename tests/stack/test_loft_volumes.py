@@ -152,20 +152,24 @@ def test_real_series_under_their_stored_alignment_keep_every_volume(key):
 BODY = ("body", circle(128.0, count=256))  # the stack is 256 wide: its old grid cell was 1
 
 
-def test_a_dendrite_three_old_grid_cells_wide_across_40_sections():
-    straight = stack([[BODY, ("dendrite", circle(1.5, (60.0, 0.0), 32))] for _ in range(40)])
-    oblique = stack([[BODY, ("dendrite", circle(1.5, (20.0 + 1.5 * i, 0.0), 32))] for i in range(40)])
+def straight_dendrite():
+    """A dendrite 3 old grid cells wide beside the body, straight through 40 sections."""
+    return stack([[BODY, ("dendrite", circle(1.5, (60.0, 0.0), 32))] for _ in range(40)])
+
+
+def oblique_dendrite():
+    """The same, moving one radius per section (45 degrees)."""
+    return stack([[BODY, ("dendrite", circle(1.5, (20.0 + 1.5 * i, 0.0), 32))] for i in range(40)])
+
+
+def wavy_dendrite():
+    """The same, wandering and swelling."""
     wander = [(20 + 10 * np.sin(i / 5), 5 * np.cos(i / 4)) for i in range(40)]
-    wavy = stack([[BODY, ("dendrite", circle(1.5 + 0.5 * np.sin(i / 3), wander[i], 32))] for i in range(40)])
-    for blocks in (straight, oblique, wavy):
-        surface = lofted(blocks)
-        table = rows(surface)
-        check_targets(table)
-        assert table["dendrite"]["ratio"] == pytest.approx(1.0, abs=0.01)
-        assert_closed_and_outward(surface)
+    return stack([[BODY, ("dendrite", circle(1.5 + 0.5 * np.sin(i / 3), wander[i], 32))] for i in range(40)])
 
 
-def test_a_blob_on_three_sections_and_specks_scattered_on_three():
+def blob_and_specks():
+    """A blob 5 to 8 wide on 3 sections; three triangles 1.6 wide far apart, on 3 sections."""
     layers = []
     triangle = np.array([[0.0, 0.0], [1.6, 0.0], [0.8, 1.5]])
     for i in range(40):
@@ -177,14 +181,11 @@ def test_a_blob_on_three_sections_and_specks_scattered_on_three():
             corners = ((-60, -60), (-60, 0), (0, -60))
             layer += [("specks", triangle * grow + c + 0.3 * (i - 20)) for c in corners]
         layers.append(layer)
-    surface = lofted(stack(layers))
-    table = rows(surface)
-    check_targets(table)
-    assert int(surface.field_data["Pieces"][list(table).index("specks")]) == 3
-    assert_closed_and_outward(surface)
+    return stack(layers)
 
 
-def test_nested_shells_a_hollow_cell_around_its_core():
+def nested_shells():
+    """A hollow cell (outline and cavity, one structure) around its core, 12 sections."""
     layers = []
     for i in range(12):
         s = np.sin(np.pi * (i + 0.5) / 12)
@@ -195,7 +196,37 @@ def test_nested_shells_a_hollow_cell_around_its_core():
                 ("core", circle(20 * s + 2, count=96)),
             ]
         )
-    surface = lofted(stack(layers, gap=4.0))
+    return stack(layers, gap=4.0)
+
+
+SYNTHETIC = {
+    "straight dendrite": straight_dendrite,
+    "oblique dendrite": oblique_dendrite,
+    "wavy dendrite": wavy_dendrite,
+    "blob and specks": blob_and_specks,
+    "nested shells": nested_shells,
+}
+
+
+@pytest.mark.parametrize("make", [straight_dendrite, oblique_dendrite, wavy_dendrite])
+def test_a_dendrite_three_old_grid_cells_wide_across_40_sections(make):
+    surface = lofted(make())
+    table = rows(surface)
+    check_targets(table)
+    assert table["dendrite"]["ratio"] == pytest.approx(1.0, abs=0.01)
+    assert_closed_and_outward(surface)
+
+
+def test_a_blob_on_three_sections_and_specks_scattered_on_three():
+    surface = lofted(blob_and_specks())
+    table = rows(surface)
+    check_targets(table)
+    assert int(surface.field_data["Pieces"][list(table).index("specks")]) == 3
+    assert_closed_and_outward(surface)
+
+
+def test_nested_shells_a_hollow_cell_around_its_core():
+    surface = lofted(nested_shells())
     table = rows(surface)
     check_targets(table)
     outer = np.pi * ((40 * np.sin(np.pi * (np.arange(12) + 0.5) / 12) + 5) ** 2)
@@ -284,3 +315,25 @@ def test_plain_interpolation_is_still_there_and_loses_volume_where_shapes_grow()
     algorithm.SetPreserveArea(False)
     assert algorithm.GetMTime() > mtime
     assert algorithm.GetPreserveArea() is False
+
+
+def main() -> None:
+    """Print lofted / Cavalieri volume per structure: ``python tests/stack/test_loft_volumes.py``."""
+    cases = []
+    for key, (relative, reader) in sorted(SERIES.items()):
+        if (DATASETS / relative).exists():
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", SeriesWarning)
+                cases.append((key, aligned_series(reader(DATASETS / relative))))
+        else:
+            print(f"{key}: {DATASETS / relative} is absent")
+    cases += [(name, make()) for name, make in SYNTHETIC.items()]
+    print(f"{'series':18s} {'structure':18s} {'sections':>8s} {'volume / Cavalieri':>19s}  flags")
+    for case, blocks in cases:
+        for name, row in rows(lofted(blocks)).items():
+            flags = ",".join(row["flags"])
+            print(f"{case:18s} {name:18s} {row['sections']:8d} {row['ratio']:19.4f}  {flags}")
+
+
+if __name__ == "__main__":
+    main()
