@@ -12,7 +12,7 @@ nearest outline point (a distance transform with indices).
 
 The same trimmed cost, measured in both directions (fixed onto moving and
 moving onto fixed, so outline that only one of the sections has cannot
-decide), scores any similarity (:func:`trimmed_cost`), and its shape around
+decide), scores any placement (:func:`trimmed_cost`), and its shape around
 the best placement says how well the outlines fix the rotation
 (:func:`rotation_determinacy`) and the translation
 (:func:`translation_determinacy`).
@@ -28,6 +28,9 @@ References
    IEEE Trans. PAMI 14 (1992) 239-256, :doi:`10.1109/34.121791`.
 .. [2] D. Chetverikov, D. Svirko, D. Stepanov and P. Krsek, "The Trimmed
    Iterative Closest Point algorithm", ICPR 2002, :doi:`10.1109/ICPR.2002.1047997`.
+.. [3] Y. Chen and G. Medioni, "Object modelling by registration of multiple
+   range images", Image and Vision Computing 10 (1992) 145-155,
+   :doi:`10.1016/0262-8856(92)90066-C`.
 """
 
 from __future__ import annotations
@@ -71,6 +74,11 @@ MAX_ITERATIONS = 40
 TOLERANCE = 1e-3
 #: Iterations that re-fit the translation of a turned placement (its rotation held).
 SHIFT_ITERATIONS = 15
+#: Damping of each Gauss-Newton step, relative to the trace of its normal matrix: keeps the
+#: turn of a circle and the slide of a straight outline solvable (they are then left alone) ...
+DAMPING = 1e-9
+#: ... and, relative to it, the damping that holds a placement's rotation fixed.
+HOLD = 1e12
 #: The nearest-point table of a structure reaches this share of its extent beyond it
 #: (points mapped further away find the outline point nearest the table's edge: far
 #: points are trimmed anyway) ...
@@ -456,8 +464,8 @@ def _icp(samples: SectionSamples, alpha, shift, free: np.ndarray, iterations: in
         weighted = (w[..., None] * rows).transpose(0, 2, 1)
         lhs = weighted @ rows
         rhs = -(weighted @ r0[..., None])[..., 0]
-        damping = 1e-9 * np.trace(lhs, axis1=1, axis2=2) + 1e-300
-        lhs[:, 0, 0] += np.where(free[active], damping, 1e12 * (damping + 1.0))
+        damping = DAMPING * np.trace(lhs, axis1=1, axis2=2) + 1e-300
+        lhs[:, 0, 0] += np.where(free[active], damping, HOLD * (damping + 1.0))
         lhs[:, 1, 1] += damping
         lhs[:, 2, 2] += damping
         step = np.linalg.solve(lhs, rhs[..., None])[..., 0]
