@@ -37,7 +37,7 @@ from .base import (
 )
 from .convert import array_from_numpy, composite_leaves, format_ids
 
-__all__ = ["ResampleSections", "ResampleSectionsWarning", "resample_images"]
+__all__ = ["ResampleSections", "ResampleSectionsWarning", "image_data", "resample_images"]
 
 
 class ResampleSectionsWarning(UserWarning):
@@ -376,6 +376,39 @@ def _table_transforms(table, count: int):
     ordered = np.empty(count)
     ordered[sections] = z
     return matrices, ordered.tolist()
+
+
+def image_data(image, name: str = "Scalars") -> vtkImageData:
+    """A section image (:class:`sectiontps.resample.SectionImage` or a lazy one) as a 2D ``vtkImageData``.
+
+    VTK spacings are positive: an image whose rows or columns run towards
+    negative coordinates (a series image, y up) is flipped so that every
+    pixel keeps its position.
+
+    Examples
+    --------
+    >>> from sectiontps.resample import SectionImage
+    >>> flipped = SectionImage(np.array([[1, 2], [3, 4]], np.uint8), spacing=(0.5, -0.5), origin=(0.25, 0.75))
+    >>> vtk_image = image_data(flipped)
+    >>> vtk_image.GetOrigin(), vtk_image.GetSpacing()
+    ((0.25, 0.25, 0.0), (0.5, 0.5, 1.0))
+    >>> vtk_to_numpy(vtk_image.GetPointData().GetScalars()).tolist()
+    [3, 4, 1, 2]
+    """
+    image = image.load()
+    pixels, (sx, sy), (ox, oy) = image.pixels, image.spacing, image.origin
+    rows, cols = image.shape
+    if sx < 0:
+        pixels, ox, sx = pixels[:, ::-1], ox + (cols - 1) * sx, -sx
+    if sy < 0:
+        pixels, oy, sy = pixels[::-1], oy + (rows - 1) * sy, -sy
+    out = vtkImageData()
+    out.SetDimensions(cols, rows, 1)
+    out.SetSpacing(sx, sy, 1.0)
+    out.SetOrigin(ox, oy, 0.0)
+    values = pixels.reshape(rows * cols, -1)
+    out.GetPointData().SetScalars(array_from_numpy(values[:, 0] if values.shape[1] == 1 else values, name))
+    return out
 
 
 def _image_data(volume: np.ndarray, grid: VolumeGrid, name: str) -> vtkImageData:

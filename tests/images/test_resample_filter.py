@@ -249,3 +249,19 @@ def test_in_a_pipeline_after_stack_registration_the_volume_is_written_as_vti(tmp
     assert volume.dimensions == pv.wrap(algorithm.GetOutputDataObject(0)).dimensions
     assert volume.dimensions[2] == 5
     assert volume["Stain"].max() > 0
+
+
+def test_a_series_image_with_y_up_gives_the_filter_the_volume_the_core_gives():
+    from sectiontps.filters.resample import image_data
+    from sectiontps.resample import SectionImage, resample_sections
+
+    pixels = texture(30, 40)
+    series_image = SectionImage(pixels, spacing=(0.5, -0.5), origin=(0.25, 14.75))  # RECONSTRUCT, mag 0.5
+    core = resample_sections([series_image, series_image], [np.eye(3)] * 2).volume
+    table = vtkTable()
+    for name, values in (("Z", [0.0, 1.0]), ("RotationDeg", [0.0, 0.0]), ("TranslationX", [0.0, 0.0]),
+                         ("TranslationY", [0.0, 0.0])):
+        table.AddColumn(array_from_numpy(np.array(values), name))
+    volume = resample_images([pv.wrap(image_data(series_image))] * 2, table)
+    np.testing.assert_array_equal(volume["Scalars"].reshape(core.shape), core)
+    assert volume.origin == (0.25, 0.25, 0.0)
