@@ -5,6 +5,7 @@ Run (from the repository root)::
     python bench/images.py            # about two minutes on 2 idle cores
     python bench/images.py --quick    # smoke run: smaller stacks
     python bench/images.py --full     # memory measured on the whole 1000 x 1024 x 1024 stack too
+    python bench/images.py --full --only memory   # one part: memory, accuracy or speed
 
 1. **Accuracy.** pyvista's ``frog_tissues`` label volume (500 x 470 x 136,
    26 labels) is cut into z-slices; each slice is misaligned by a known
@@ -28,8 +29,10 @@ Run (from the repository root)::
 3. **Memory.** N generated 1024 x 1024 uint8 sections (made on the fly,
    never all in memory) resampled, linear, slab by slab into an NRRD file
    (:class:`sectiontps.io.images.NrrdSlabWriter`), each N in a fresh
-   subprocess: peak resident set (``resource.getrusage(RUSAGE_SELF).ru_maxrss``)
-   and the same process's peak after the imports alone.
+   subprocess: peak resident set (``resource.getrusage(RUSAGE_SELF).ru_maxrss``,
+   and ``VmHWM`` of ``/proc/self/status``, which does not include the
+   parent's peak at the fork as ru_maxrss does on Linux) and the same
+   process's peak after the imports alone. Run first, from a lean parent.
 4. **Agreement with SimpleITK.** The speed stack's linear resampling against
    SimpleITK's ``Resample`` (``sitkLinear``, same output lattice): the
    fraction of pixels within one grey level, and the largest difference.
@@ -245,6 +248,14 @@ _MEMORY_CHILD = textwrap.dedent("""
                       grid=VolumeGrid((0, 0, 0), (1, 1, 1), (1, 8, 8)))  # compile, warm up
     imports = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
+    def high_water():  # the process's own peak (ru_maxrss also counts the parent's at the fork)
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1]) / 1024
+        return float("nan")
+
+    hwm_imports = high_water()
+
     class Generated:  # a lazy image: its pixels made when its section's turn comes
         shape, channels, dtype, spacing, origin = (size, size), 1, np.dtype(np.uint8), (1.0, 1.0), (0.0, 0.0)
         def __init__(self, k):
@@ -265,35 +276,44 @@ _MEMORY_CHILD = textwrap.dedent("""
             resample_sections([Generated(k) for k in range(count)], turns, grid=grid, out=out)
         written = path.stat().st_size
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(imports, peak, written)
+    print(imports, peak, hwm_imports, high_water(), written)
 """)
 
 
 def memory(counts) -> None:
     print("\n## 3. Memory: N sections of 1024 x 1024 uint8 resampled slab by slab into NRRD "
           "(fresh subprocess each)\n")
-    print("| sections | volume | file written | peak RSS after imports | peak RSS | time |")
-    print("|---:|---:|---:|---:|---:|---:|")
+    print("| sections | volume | file written | ru_maxrss after imports | ru_maxrss peak | VmHWM after "
+          "imports | VmHWM peak | time |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
     for count in counts:
         code = _MEMORY_CHILD.format(root=str(ROOT), count=count)
         t = time.perf_counter()
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
         elapsed = time.perf_counter() - t
-        imports, peak, written = (float(v) for v in out.stdout.split())
+        imports, peak, hwm_imports, hwm, written = (float(v) for v in out.stdout.split())
         print(f"| {count} | {count * 2**20 / 2**30:.2f} GiB | {written / 2**30:.2f} GiB | "
-              f"{imports:.0f} MiB | {peak:.0f} MiB | {elapsed:.0f} s |")
-    print("\ntarget: peak under 1.5 GB for 1000 sections; it does not grow with the count")
+              f"{imports:.0f} MiB | {peak:.0f} MiB | {hwm_imports:.0f} MiB | {hwm:.0f} MiB | "
+              f"{elapsed:.0f} s |")
+    print("\ntarget: peak under 1.5 GB for 1000 sections; it does not grow with the count. Linux starts a "
+          "child's ru_maxrss at its parent's peak, so this part runs first, from a lean parent; VmHWM "
+          "(/proc/self/status) is the child's own peak.")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="smaller stacks, fewer repeats")
     parser.add_argument("--full", action="store_true", help="also measure memory on 1000 sections")
+    parser.add_argument("--only", choices=("memory", "accuracy", "speed"), help="run one part")
     args = parser.parse_args()
     print(f"# bench/images.py ({'quick' if args.quick else 'full' if args.full else 'default'} run)")
-    accuracy(step=4 if args.quick else 1)
-    speed(count=4 if args.quick else 16, repeats=3 if args.quick else 5)
-    memory([20, 60] if args.quick else [50, 200, 1000] if args.full else [50, 200])
+    parts = [args.only] if args.only else ["memory", "accuracy", "speed"]
+    if "memory" in parts:  # first: the children's ru_maxrss starts at this process's peak
+        memory([20, 60] if args.quick else [50, 200, 1000] if args.full else [50, 200])
+    if "accuracy" in parts:
+        accuracy(step=4 if args.quick else 1)
+    if "speed" in parts:
+        speed(count=4 if args.quick else 16, repeats=3 if args.quick else 5)
 
 
 if __name__ == "__main__":
