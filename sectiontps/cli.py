@@ -251,8 +251,8 @@ class _Output:
         self._lock = None
         self._created: list[Path] = []
         self.staging = None
-        self._check(overwrite, inputs)
         try:
+            self._check(overwrite, inputs)
             parent = self.target.parent
             missing = [p for p in (parent, *parent.parents) if not p.exists()]
             parent.mkdir(parents=True, exist_ok=True)
@@ -360,6 +360,10 @@ class _Output:
             target.rename(old)  # then the new folder takes its place at once
             self.staging.rename(target)
             shutil.rmtree(old, ignore_errors=True)
+        elif target.is_dir() and (target == Path.cwd() or target in Path.cwd().parents):
+            for item in sorted(self.staging.iterdir()):  # keep the folder a shell is in
+                item.rename(target / item.name)
+            self.staging.rmdir()
         else:
             self.staging.rename(target)  # replaces an empty folder
         self.staging = None

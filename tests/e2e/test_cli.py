@@ -349,3 +349,14 @@ def test_a_failed_run_leaves_no_folder_behind(tmp_path):
     done = run("register", garbage, SAMPLE_MOVING, "-o", tmp_path / "new" / "out")
     assert done.returncode == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["garbage.vtp"]
+
+
+def test_the_folder_a_shell_is_in_is_filled_in_place(tmp_path):
+    here = tmp_path / "here"
+    here.mkdir()
+    inode = here.stat().st_ino
+    done = run("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", ".", "--no-png", cwd=here)
+    assert done.returncode == 0, done.stderr
+    assert here.stat().st_ino == inode  # not replaced by another folder under the shell's feet
+    assert (here / "parameters.json").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["here"]
