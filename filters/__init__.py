@@ -12,9 +12,12 @@ handling.
 - :class:`LoftSections`: an aligned stack -> a closed surface.
 - :func:`register_sections`, :func:`reconstruct`, :func:`loft_sections`:
   the same for pyvista scripts.
+- :func:`export_structures`, :func:`structure_colours`: a surface per
+  structure for Blender and Amira, one colour per structure everywhere.
 """
 
 from .base import FilterAborted, FilterError, SectionAlgorithm
+from .export import export_structures, structure_colours
 from .loft import LoftSections, LoftSectionsWarning, loft_sections
 from .registration import SectionRegistration, SectionRegistrationWarning, register_sections
 from .render import render_registration
@@ -30,8 +33,10 @@ __all__ = [
     "SectionRegistrationWarning",
     "StackRegistration",
     "StackRegistrationWarning",
+    "export_structures",
     "loft_sections",
     "reconstruct",
     "register_sections",
     "render_registration",
+    "structure_colours",
 ]

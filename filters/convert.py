@@ -193,17 +193,25 @@ def composite_leaves(composite) -> list[tuple[str, object]]:
 
 
 def contour_cells(data) -> list[tuple[int, np.ndarray]]:
-    """``(cell id, point ids)`` of every polyline and polygon cell, closing point dropped.
+    """``(cell id, point ids)`` of every closed contour: polyline and polygon cells, closing point dropped.
 
-    Cell ids count vertices first, as VTK numbers a polydata's cells.
+    Cell ids count vertices first, as VTK numbers a polydata's cells. A cell
+    whose cell array ``Closed`` (as the series readers write it) is 0 is an
+    open trace, not a contour, and is left out.
     """
     found = []
+    flags = data.GetCellData().GetArray("Closed")
+    open_cells = set()
+    if flags is not None:
+        open_cells = set(np.flatnonzero(numpy_support.vtk_to_numpy(flags) == 0).tolist())
     first = data.GetNumberOfVerts()
     for cell_array in (data.GetLines(), data.GetPolys()):
         offsets = numpy_support.vtk_to_numpy(cell_array.GetOffsetsArray())
         connectivity = numpy_support.vtk_to_numpy(cell_array.GetConnectivityArray())
         for k in range(len(offsets) - 1):
             ids = connectivity[offsets[k] : offsets[k + 1]]
+            if first + k in open_cells:
+                continue
             if len(ids) > 1 and ids[0] == ids[-1]:
                 ids = ids[:-1]
             found.append((first + k, np.asarray(ids, dtype=np.int64)))

@@ -118,7 +118,9 @@ def series_to_stack(series):
     """A :class:`sectiontps.io.Series` as a MultiBlock of section polydata.
 
     Points are in each section's image frame (what ``Alignment`` auto
-    registers); the point array ``StoredPoints`` holds the same points in the
+    registers), one polyline cell per trace, the cell arrays ``StructureName``
+    and ``Closed`` (0 for an open trace: kept, never registered or lofted as
+    a contour); the point array ``StoredPoints`` holds the same points in the
     series' aligned frame, mapped exactly by the stored alignment (also a
     RECONSTRUCT polynomial), and the field data ``StoredTransform`` its 3x3
     matrix (row-major, image -> aligned; a polynomial's affine fit),
@@ -132,6 +134,7 @@ def series_to_stack(series):
     for section in series.sections:
         points, stored, lines, names = [], [], [], []
         start = 0
+        closed = []
         for trace in section.traces:
             m = len(trace.points)
             points.append(np.column_stack([trace.points, np.full(m, section.z)]))
@@ -139,10 +142,12 @@ def series_to_stack(series):
             ids = list(range(start, start + m)) + ([start] if trace.closed else [])
             lines.append([len(ids), *ids])
             names.append(trace.name)
+            closed.append(trace.closed)
             start += m
         if points:
             poly = pv.PolyData(np.vstack(points), lines=np.concatenate(lines))
             poly.cell_data["StructureName"] = np.asarray(names, dtype=str)
+            poly.cell_data["Closed"] = np.asarray(closed, dtype=np.uint8)
             poly.point_data["StoredPoints"] = np.vstack(stored)
         else:
             poly = pv.PolyData()  # points only, no vertex cells: still a section without contours
@@ -345,11 +350,19 @@ def _summary(surface, rows) -> dict:
 
     fd = surface.field_data
     names = [str(n) for n in fd["StructureName"]] if "StructureName" in fd else []
+    def value(key, i, kind=float, default=None):
+        return kind(fd[key][i]) if key in fd else default
+
     structures = {
         name: {
             "volume": float(fd["Volume"][i]),
+            "cavalieri_volume": value("CavalieriVolume", i),
+            "volume_ratio": value("VolumeRatio", i),
+            "sections": value("Sections", i, int),
+            "flags": [f for f in str(value("StructureFlags", i, str, "")).split(",") if f],
             "surface_area": float(fd["SurfaceArea"][i]),
             "max_contour_distance": float(fd["MaxContourDistance"][i]),
+            "grid_spacing": value("GridSpacing", i),
         }
         for i, name in enumerate(names)
     }
@@ -456,7 +469,9 @@ def format_summary(summary: dict) -> str:
         + ("closed" if edges == 0 else f"{edges} open or non-manifold edges")
     )
     for name, s in summary["structures"].items():
-        lines.append(f"  {name}: volume {s['volume']:.6g}, area {s['surface_area']:.6g}")
+        few = " (on fewer than 3 sections)" if "few-sections" in s.get("flags", []) else ""
+        ratio = f", {s['volume_ratio']:.3f} of its Cavalieri volume" if s.get("volume_ratio") else ""
+        lines.append(f"  {name}: volume {s['volume']:.6g}{ratio}, area {s['surface_area']:.6g}{few}")
     truth = summary.get("ground_truth")
     if truth:
         lines.append(

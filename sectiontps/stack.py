@@ -72,18 +72,21 @@ ALIGNMENTS = ("auto", "stored", "refine")
 #: ``alignment="refine"``: the largest turn of a section against its
 #: neighbour searched, in degrees (stored alignments are already close).
 REFINE_MAX_ROTATION = 10.0
-#: ``alignment="refine"``: weight of the prior "no change from the stored
-#: alignment" against one pairwise step: 0.25 lets the traces move a section
-#: that both of its neighbours place elsewhere by 0.8 of the way, while the
-#: random walk that chaining pairwise errors would make is held to about two
-#: sections' worth.
-REFINE_PRIOR_WEIGHT = 0.25
+#: ``alignment="refine"`` (and sections that came in aligned): weight of the
+#: prior "no change" on each section against one pairwise step. 1 lets the
+#: traces move a section that both its neighbours place elsewhere two thirds of
+#: the way, and holds a run of pairs biased alike (outlines that change shape
+#: from section to section) to about one step's worth instead of their sum: on
+#: the aligned mystery-object series, refine turned sections by a median 0.55
+#: and at most 5.0 degrees with 1, 1.1 and 11.2 with 0.25.
+REFINE_PRIOR_WEIGHT = 1.0
 #: A section whose turn differs from its neighbours' by more than this many
 #: degrees is flagged ``jump`` (where neighbours should agree).
 JUMP_DEG = 10.0
 #: ``alignment="auto"``: sections whose median confident pair turns by less
-#: than this (degrees) and shifts by less than ``ALIGNED_SHIFT`` of the
-#: section's RMS radius came in aligned (by hand, by the microscope): they are
+#: than this (degrees), and whose pairs' shifts change from one pair to the
+#: next by less than ``ALIGNED_SHIFT`` of the sections' RMS radius (median),
+#: came in aligned (by hand, by the microscope): they are
 #: corrected against that, as ``"refine"`` does, rather than chained, which
 #: would only add up the pairs' errors (on an aligned RECONSTRUCT series the
 #: chain turned sections by a median 6.7 degrees, anchored 0).
@@ -682,13 +685,17 @@ def register_pair(
     if landmarks:
         options["landmarks"] = landmarks
     corr = match_sections(list(fixed.structures), list(moving.structures), **options)
-    problem = "; ".join(corr.reasons) if corr.failed else None
+    # a turn the outlines do not fix (a round one) is the prior's to keep, not a
+    # failure: the pairs still place the rest (Correspondence.rotation_determined)
+    turn_open = not getattr(corr, "rotation_determined", True)
+    reasons = [r for r in corr.reasons if not r.startswith(_KEPT_AT_PRIOR if turn_open else _UNDETERMINED)]
+    problem = "; ".join(reasons) if corr.failed and reasons else None
     ambiguous = corr.ambiguity > options.get("max_ambiguity", DEFAULT_MAX_AMBIGUITY)
     poor = corr.residual > BEST_GUESS_RESIDUAL * options.get("max_residual", DEFAULT_MAX_RESIDUAL)
-    flags = _match_flags(corr, ambiguous)
+    flags = _match_flags(corr, ambiguous and not turn_open)
     # an ambiguous or poor match has no best guess (a symmetric outline turned
     # 180 degrees, an outline that changed too much)
-    if corr.mirrored or ambiguous or poor or len(corr.fixed) < 3:
+    if corr.mirrored or (ambiguous and not turn_open) or poor or len(corr.fixed) < 3:
         return PairResult(corr, None, problem, flags)
     centre = _matched_centre(fixed, corr)
     # outline without a counterpart (a joining limb) would only pull the fit
@@ -707,6 +714,13 @@ def register_pair(
         )
         return PairResult(corr, reg, problem, (*flags, Flag.SCALE))
     return PairResult(corr, reg, problem, flags, _kept_prior(corr, reg))
+
+
+#: How :class:`~sectiontps.correspondence.Correspondence` reasons start for a
+#: component the outlines do not determine, and for the ambiguity that an
+#: undetermined turn is the same fact as.
+_UNDETERMINED = ("rotation-undetermined", "translation-undetermined")
+_KEPT_AT_PRIOR = (*_UNDETERMINED, "ambiguous")
 
 
 def _match_flags(corr: Correspondence, ambiguous: bool) -> tuple[Flag, ...]:
@@ -1162,8 +1176,9 @@ def _align(ordered, targets, ref, drift, sigma, notes, kwargs, executor, progres
     if drift != "anchored" and _came_aligned(ordered, neighbours, steps):
         notes.append(
             f"the sections came in aligned (half of the confident pairs turn by less than "
-            f"{ALIGNED_TURN_DEG:g} degrees and shift by less than {100 * ALIGNED_SHIFT:g} % of their "
-            f"size): corrected against that, as with alignment='refine', instead of chained"
+            f"{ALIGNED_TURN_DEG:g} degrees, and their shifts change from pair to pair by less than "
+            f"{100 * ALIGNED_SHIFT:g} % of the sections' size): corrected against that, as with "
+            f"alignment='refine', instead of chained"
         )
         warnings.warn(notes[-1], StackWarning, stacklevel=3)
         drift = "anchored"
@@ -1256,8 +1271,15 @@ def _anchored(ordered, neighbours, steps, ref) -> list[RigidTransform]:
 
 
 def _came_aligned(ordered, neighbours, steps) -> bool:
-    """True when the median confident pair turns by under ``ALIGNED_TURN_DEG`` and shifts by
-    under ``ALIGNED_SHIFT`` of its section's RMS radius (at least ``LEARN_PAIRS`` pairs)."""
+    """True when the sections came in aligned: at least ``LEARN_PAIRS`` confident pairs, their
+    median turn under ``ALIGNED_TURN_DEG``, and their shifts steady.
+
+    A shift between neighbours is no sign of misalignment by itself (a
+    slanted object's outlines move steadily from section to section); what
+    mounting adds is jitter, so the shifts are compared pair to pair: the
+    median change of the shift from one confident pair to the next must stay
+    under ``ALIGNED_SHIFT`` of the sections' RMS radius.
+    """
     turns, shifts = [], []
     for i, step in enumerate(steps):
         if step is None or not step.ok or Flag.ROTATION_UNDETERMINED in step.flags:
@@ -1265,10 +1287,11 @@ def _came_aligned(ordered, neighbours, steps) -> bool:
         points = np.vstack([p for _, p in ordered[neighbours[i]].structures])
         radius = float(np.sqrt(((points - points.mean(axis=0)) ** 2).sum(axis=1).mean()))
         turns.append(abs(step.transform.angle_deg))
-        shifts.append(float(np.linalg.norm(step.transform.translation)) / max(radius, 1e-300))
+        shifts.append(step.transform.translation / max(radius, 1e-300))
     if len(turns) < LEARN_PAIRS:
         return False
-    return bool(np.median(turns) < ALIGNED_TURN_DEG and np.median(shifts) < ALIGNED_SHIFT)
+    jitter = np.linalg.norm(np.diff(np.asarray(shifts), axis=0), axis=1)
+    return bool(np.median(turns) < ALIGNED_TURN_DEG and np.median(jitter) < ALIGNED_SHIFT)
 
 
 def _jumps(ordered, steps, transforms, anchored: bool) -> list[tuple[int, float]]:

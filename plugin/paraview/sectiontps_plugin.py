@@ -625,18 +625,34 @@ class LoftSections(_InParaView, _loft.LoftSections):
     @smproperty.doublevector(name="Spacing", default_values=_LOFT.GetSpacing())
     @smdomain.doublerange(min=0.0)
     @_visible_when("Method", _loft.METHODS.index("implicit"))
-    @_doc("In-plane grid step of the implicit method, in data units; 0: the stack's larger "
-          "side divided by Resolution.")
+    @_doc("In-plane grid step of the implicit method, in data units, for every structure; 0: "
+          "each structure its own, from Resolution and CellsAcross.")
     def SetSpacing(self, value):
         self._delegate("Spacing", super().SetSpacing, value)
 
     @smproperty.intvector(name="Resolution", default_values=_LOFT.GetResolution())
     @smdomain.intrange(min=2, max=4096)
     @_visible_when("Method", _loft.METHODS.index("implicit"))
-    @_doc("Grid cells across the stack's larger side when Spacing is 0 (implicit method), "
-          ">= 2.")
+    @_doc("Grid cells across each structure's larger side when Spacing is 0 (implicit method), "
+          ">= 2; finer where CellsAcross asks for it.")
     def SetResolution(self, value):
         self._delegate("Resolution", super().SetResolution, value)
+
+    @smproperty.doublevector(name="CellsAcross", default_values=_LOFT.GetCellsAcross())
+    @smdomain.doublerange(min=0.5)
+    @_visible_when("Method", _loft.METHODS.index("implicit"))
+    @_doc("Grid cells at least across a structure's median width when Spacing is 0, so a thin "
+          "structure (a dendrite) keeps its volume.")
+    def SetCellsAcross(self, value):
+        self._delegate("CellsAcross", super().SetCellsAcross, value)
+
+    @smproperty.intvector(name="PreserveArea", default_values=int(_LOFT.GetPreserveArea()))
+    @smdomain.xml('<BooleanDomain name="bool"/>')
+    @_visible_when("Method", _loft.METHODS.index("implicit"))
+    @_doc("Give each grid plane between two sections the interpolation of their areas, so the "
+          "volume follows the Cavalieri estimate; off: plain interpolation of the distances.")
+    def SetPreserveArea(self, value):
+        self._delegate("PreserveArea", super().SetPreserveArea, value)
 
     @smproperty.doublevector(name="ZSpacing", default_values=_LOFT.GetZSpacing())
     @smdomain.doublerange(min=0.0)

@@ -72,8 +72,9 @@ def test_refine_keeps_a_correctly_stored_series_and_corrects_one_section_that_is
         warnings.simplefilter("ignore")
         result = register_stack(series.sections, alignment="refine", method="procrustes")
     turns = np.array([t.angle_deg for t in result.transforms])
-    assert np.abs(np.delete(turns, 4)).max() < 1.0
-    assert -6.0 < turns[4] < -4.0  # most of the way back, the prior holds the rest
+    assert np.abs(np.delete(turns, [3, 4, 5])).max() < 0.5
+    assert np.abs(turns[[3, 5]]).max() < 1.5  # its neighbours are pulled a little towards it
+    assert -6.0 < turns[4] < -3.5  # two thirds of the way back or more: the prior holds the rest
     assert result.frame == "input"
 
 
