@@ -206,16 +206,28 @@ def _plotter(window_size):
     return p
 
 
-def _oblique_camera(p, bounds) -> None:
-    """An oblique parallel view from the side, z (the cutting axis) up, room left for the axes."""
-    centre = np.array([(bounds[0] + bounds[1]) / 2, (bounds[2] + bounds[3]) / 2, (bounds[4] + bounds[5]) / 2])
-    size = max(bounds[1] - bounds[0], bounds[3] - bounds[2], bounds[5] - bounds[4])
+def _oblique_camera(p, bounds, margin: int = 100) -> float:
+    """An oblique parallel view from the side, z (the cutting axis) up, the box filling the window.
+
+    The bounding box, projected, fills the window but `margin` pixels on
+    every side (room for the axes drawn by :func:`_box_axes`). Returns the
+    projected box's height over its width.
+    """
+    bounds = np.asarray(bounds, dtype=float)
+    centre = (bounds[::2] + bounds[1::2]) / 2
+    size = float(np.max(bounds[1::2] - bounds[::2]))
     p.enable_parallel_projection()
     p.camera.focal_point = centre
     p.camera.position = centre + size * np.array([1.0, -1.0, 0.45])
     p.camera.up = (0.0, 0.0, 1.0)
     p.reset_camera(bounds=bounds)
-    p.camera.zoom(0.95)
+    width, height = p.window_size
+    corners = np.array([[x, y, z] for x in bounds[:2] for y in bounds[2:4] for z in bounds[4:]])
+    extent = np.ptp(_projector(p, width, height)(corners), axis=0)
+    fill = min((width - 2 * margin) / max(extent[0], 1.0), (height - 2 * margin) / max(extent[1], 1.0))
+    p.camera.parallel_scale = p.camera.parallel_scale / fill
+    p.renderer.ResetCameraClippingRange()
+    return float(extent[1] / max(extent[0], 1e-12))
 
 
 def _projector(p, width: int, height: int):
@@ -265,9 +277,14 @@ def _box_axes(ax, project, bounds, unit: str) -> None:
         ax.plot(*ends.T, color="0.35", lw=1, clip_on=False)
         ha = "right" if outward[0] < -0.3 else "left" if outward[0] > 0.3 else "center"
         va = "top" if outward[1] > 0.3 else "bottom" if outward[1] < -0.3 else "center"
-        for value in MaxNLocator(4).tick_values(lo[axis], hi[axis]):
-            if not lo[axis] - 1e-9 * (hi[axis] - lo[axis]) <= value <= hi[axis] * (1 + 1e-12) + 1e-12:
-                continue
+        # a tick label needs about 45 pixels of the edge, or they run into each other
+        length = float(np.hypot(*(ends[1] - ends[0])))
+        ticks = MaxNLocator(int(np.clip(length // 45, 1, 4))).tick_values(lo[axis], hi[axis])
+        span = hi[axis] - lo[axis]
+        ticks = [v for v in ticks if lo[axis] - 1e-9 * span <= v <= hi[axis] + 1e-9 * span]
+        if length < 90:
+            ticks = ticks[-1:]
+        for value in ticks:
             point = start.copy()
             point[axis] = value
             at = project([point])[0]
@@ -502,7 +519,7 @@ def render_surface(surface, filename, *, units=None, window_size=(1500, 850)) ->
         The stack's length unit (a series' ``units``); default "units".
         Volumes are in its cube, areas in its square.
     window_size : (int, int), default: (1500, 850)
-        The picture's size in pixels.
+        The picture's size in pixels (at most: a flat scene is drawn lower).
 
     Returns
     -------
@@ -547,12 +564,16 @@ def render_surface(surface, filename, *, units=None, window_size=(1500, 850)) ->
             opacity=0.18 if _enclosing(name, names) else 1.0,
         )
     bounds = np.asarray(surface.bounds, dtype=float)
+    # a flat scene gets a lower picture, not bands of white above and below it
+    render_width = int(width * 0.58)
+    tall = _oblique_camera(p, bounds)
+    p.window_size = [render_width, int(min(height - 50, max(400, render_width * tall + 200)))]
     _oblique_camera(p, bounds)
     image = p.screenshot(return_img=True)
     project = _projector(p, image.shape[1], image.shape[0])
     p.close()
 
-    plt, fig = _figure(window_size)
+    plt, fig = _figure((width, image.shape[0] + 50))
     grid = fig.add_gridspec(1, 2, width_ratios=[0.58, 0.42])
     ax = fig.add_subplot(grid[0, 0])
     ax.imshow(image)
