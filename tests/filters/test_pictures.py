@@ -239,3 +239,14 @@ def test_the_demo_truth_is_drawn_where_the_aligned_stack_carries_it(tmp_path, fi
     assert set(true) == {"true", "x true", "y true"}
     assert list(true["true"].get_ydata()) == pytest.approx([-12.0, -6.0, 0.0, 6.0, 12.0])
     assert list(true["x true"].get_ydata()) == pytest.approx([0.0] * 5, abs=1e-9)
+
+
+def test_a_section_without_contours_leaves_a_gap_not_a_zero(tmp_path, figures):
+    """The VTK table holds 0 where a no-contour section has no value: drawn, it would look aligned."""
+    rows = rows_of(stack())
+    rows[3]["Flags"] = "no-contour"
+    plot_parameters(rows, tmp_path / "parameters.png")
+    (fig,) = figures
+    (rotation,) = [line for line in fig.axes[0].lines if len(line.get_xdata()) == 5]
+    assert np.isnan(rotation.get_ydata()[3])
+    assert np.isfinite(np.delete(rotation.get_ydata(), 3)).all()
