@@ -1,9 +1,9 @@
 """``SectionRegistration``: the core's :func:`sectiontps.register` as a VTK filter.
 
-Two landmarked section contours in (fixed on port 0, moving on port 1); the
-moving contour rigidly aligned into the fixed frame, a deformation glyph
-field and a one-row parameter table out. :func:`register_sections` is the
-pyvista-level call on top of it.
+Two section contours in (fixed on port 0, moving on port 1; landmarked, or
+paired by the stack's contour matcher); the moving contour rigidly aligned
+into the fixed frame, a deformation glyph field and a one-row parameter
+table out. :func:`register_sections` is the pyvista-level call on top of it.
 """
 
 from __future__ import annotations
@@ -217,8 +217,9 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
     Notes
     -----
     The mathematics is the core's (:func:`sectiontps.register`); this filter
-    only converts, pairs landmarks by id and writes outputs. With ``f`` the
-    fitted spline (fixed -> moving) and ``T`` its rigid part
+    only converts, pairs landmarks by id (or has the core's
+    :func:`~sectiontps.correspondence.match_sections` find them) and writes
+    outputs. With ``f`` the fitted spline (fixed -> moving) and ``T`` its rigid part
     ``T(x) = R (x - C) + C + t``, output 0 is ``T^-1`` applied to the moving
     points and output 1 samples ``T^-1(f(x)) - x``.
 
