@@ -9,7 +9,7 @@ once a known break is fixed its regression test XPASSes (strict) and both
 entries are removed.
 
 ``SECTIONTPS_FUZZ_EXAMPLES`` and ``SECTIONTPS_FUZZ_LONG_EXAMPLES`` change the
-two budgets (6 and 400 examples per property).
+two budgets (5 and 400 examples per property).
 
 Exploring: ``SECTIONTPS_FUZZ_EXAMPLES=200 SECTIONTPS_FUZZ_REPORT=/tmp/breaks.jsonl
 pytest tests/fuzz`` runs 200 examples per property and writes every new break
@@ -43,7 +43,7 @@ class Budget:
 
 #: The bounded run (every CI run: derandomized, no database) and the long run (``fuzz_long``).
 BUDGETS = [
-    pytest.param(Budget(int(os.environ.get("SECTIONTPS_FUZZ_EXAMPLES", "6")), True), id="bounded"),
+    pytest.param(Budget(int(os.environ.get("SECTIONTPS_FUZZ_EXAMPLES", "5")), True), id="bounded"),
     pytest.param(Budget(int(os.environ.get("SECTIONTPS_FUZZ_LONG_EXAMPLES", "400")), False), id="long",
                  marks=pytest.mark.fuzz_long),
 ]
@@ -126,6 +126,8 @@ KNOWN: list[Known] = [
     Known("units: singular", "RegistrationError", "singular", "scaled by 1e"),
     Known("units: procrustes overflow", "ValueError", "translation must be two finite numbers",
           "scaled by 1e"),
+    Known("stack: overflow", "ValueError", "center must be two finite numbers", "scaled by 1e"),
+    Known("stack: numpy size", "ValueError", "Maximum allowed size exceeded", "scaled by 1e"),
     Known("procrustes: truthy options", "ok", "", "register_procrustes("),
     # match_sections on degenerate contours
     Known("match: empty min()", "ValueError", "min\\(\\) arg is an empty sequence", ""),

@@ -141,7 +141,8 @@ def test_match_sections_with_a_damaged_contour_or_option(budget):
         name = draw(st.sampled_from(sorted(MATCH_OPTIONS)))
         value = draw(st.sampled_from(MATCH_OPTIONS[name]))
         options = {"count": 32, name: value}
-        return (fixed, moving), options, (name,), "either", f"match_sections({name}={value!r})"
+        names = (name, name.split("_")[-1].rstrip("s"))  # "landmark vertex indices ..." names it too
+        return (fixed, moving), options, names, "either", f"match_sections({name}={value!r})"
 
     def check(example):
         (a, b), options, names, kind, description = example

@@ -25,6 +25,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import pyvista as pv
+
+import sectiontps.filters.readers
+import sectiontps.filters.reconstruction
+import sectiontps.filters.registration
+import sectiontps.filters.stack
+import sectiontps.io
+from sectiontps.data import SAMPLE_FIXED, SAMPLE_MOVING
 
 from .harness import run_case, violation
 from .mutations import CUBE, DATA, DATASETS, JSER, TFORMS, add_odd_name, contour, copy_series, landmark_pair
@@ -381,23 +389,17 @@ def _threads(n: int = 300, threads: int = 8):
 
 
 def _sample_pair():
-    import pyvista as pv
-
-    from sectiontps.data import SAMPLE_FIXED, SAMPLE_MOVING
-
     return pv.read(SAMPLE_FIXED), pv.read(SAMPLE_MOVING)
 
 
 def _sections_filter(change_moving: Callable | None = None, **options):
-    def call():
-        from sectiontps.filters.registration import register_sections
-
+    def setup(tmp):
         fixed, moving = _sample_pair()
         if change_moving is not None:
             change_moving(moving)
-        return register_sections(fixed, moving, **options)
+        return lambda: sectiontps.filters.registration.register_sections(fixed, moving, **options)
 
-    return _core(call)
+    return setup
 
 
 def _uint64_ids(moving):
@@ -409,16 +411,18 @@ def _huge_points(moving):
     moving.points = np.asarray(moving.points) * 1e250
 
 
+def _demo_sections(count: int = 3):
+    blocks = sectiontps.filters.reconstruction.read_stack(DATA / "demo_stack.vtm")
+    return [blocks[i] for i in range(count)]
+
+
 def _reconstruct(**options):
-    def call():
-        from sectiontps.filters.reconstruction import read_stack
-        from sectiontps.filters.stack import reconstruct
+    def setup(tmp):
+        few = _demo_sections()
+        return lambda: sectiontps.filters.stack.reconstruct(
+            few, **{"loft": None, "samples": 24, "method": "procrustes", **options})
 
-        blocks = read_stack(DATA / "demo_stack.vtm")
-        few = [blocks[i] for i in range(3)]
-        return reconstruct(few, **{"loft": None, "samples": 24, "method": "procrustes", **options})
-
-    return _core(call)
+    return setup
 
 
 # ---- the corpus -------------------------------------------------------------
@@ -681,6 +685,12 @@ CASES = [
     Case("stack-contour-string", "a string 'a' in a section's contour", "register_stack",
          _stack(organ1=np.where(np.arange(96).reshape(48, 2) == 7, "a", contour(48).astype(str))),
          ("organ", "contour", "section 1"), expect="fail"),
+    Case("stack-contour-1e127", "one section's contour in coordinates x 1e127, the others not",
+         "register_stack",
+         _stack(organ1=contour(48, phase=0.1, shift=(1, -1)) * 1e127), ("section 1", "organ", "contour")),
+    Case("stack-contour-1e-100", "one section's contour in coordinates x 1e-100, the others not",
+         "register_stack", _stack(organ1=contour(48, phase=0.1, shift=(1, -1)) * 1e-100),
+         ("section 1", "organ", "contour")),
     Case("stack-reference-99", "register_stack(reference=99) for 3 sections", "register_stack",
          _stack(reference=99), ("reference",), expect="fail"),
     Case("stack-compression-zero", "register_stack(compression=(0, 0))", "register_stack",
@@ -805,6 +815,10 @@ BROKEN: dict[str, tuple[str, str]] = {
     "stack-z-none": ("TypeError, not ValueError", "sectiontps.stack._checked_stack"),
     "stack-contour-string": ("numpy's 'could not convert string to float', not naming the section",
                              "sectiontps.stack._checked_stack"),
+    "stack-contour-1e127": ("an overflow inside: 'center must be two finite numbers, got [nan, nan]'",
+                            "sectiontps.stack.register_pair / correspondence (scale before matching)"),
+    "stack-contour-1e-100": ("numpy's 'Maximum allowed size exceeded', naming nothing",
+                             "sectiontps.correspondence.match_sections (sample counts)"),
     "sections-method-x": ("plain ValueError from the setter, not FilterError",
                           "sectiontps.filters.registration.register_sections"),
     "sections-center-ab": ("plain ValueError from the setter, not FilterError",
@@ -826,6 +840,28 @@ BROKEN: dict[str, tuple[str, str]] = {
     "reconstruct-spacing-nan": ("plain ValueError from the setter, not FilterError",
                                 "sectiontps.filters.stack.reconstruct"),
 }
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _warm():
+    """Run each entry point once here, so that the children inherit its imports and caches."""
+    from sectiontps import fit_tps, register, register_procrustes
+    from sectiontps.correspondence import match_sections
+    from sectiontps.stack import register_stack
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        register(FIXED, MOVING)
+        fit_tps(FIXED, MOVING)
+        register_procrustes(FIXED, MOVING)
+        match_sections(contour(), contour(phase=0.4), count=32)
+        register_stack([(2.0 * k, contour(48, phase=0.1 * k)) for k in range(3)], method="procrustes",
+                       match_options={"count": 24})
+        sectiontps.filters.registration.register_sections(*_sample_pair())
+        sectiontps.filters.stack.reconstruct(_demo_sections(), loft=None, samples=24, method="procrustes")
+        if DATASETS.is_dir():
+            sectiontps.io.read_reconstruct_series(CUBE / "Cube_Ideal.ser")
+            sectiontps.io.read_pyreconstruct(JSER)
 
 
 def _param(case: Case):
@@ -851,7 +887,7 @@ def test_the_unsorted_z_warning_is_given_once():
     from sectiontps.filters.stack import reconstruct
 
     blocks = read_stack(DATA / "demo_stack.vtm")
-    few = [blocks[i] for i in (2, 1, 0)]
+    few = [blocks[i] for i in (2, 1, 0)]  # the user's list, last section first
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         reconstruct(few, loft=None, samples=24, method="procrustes")
