@@ -407,6 +407,11 @@ def _uint64_ids(moving):
     moving.point_data["LandmarkId"] = ids.astype(np.uint64)
 
 
+def _nan_landmark(moving):
+    ids = np.asarray(moving.point_data["LandmarkId"])
+    moving.points[np.flatnonzero(ids >= 0)[3], 0] = np.nan
+
+
 def _huge_points(moving):
     moving.points = np.asarray(moving.points) * 1e250
 
@@ -486,6 +491,12 @@ CASES = [
     Case("ser-thickness-nan", 'Cube_Ideal.3: thickness="nan"', R,
          _ser_with_section_text(lambda t: t.replace('thickness="0.05"', 'thickness="nan"', 1)),
          ("Cube_Ideal.3",), datasets=True),
+    Case("ser-points-missing", "Cube_Ideal.3: a <Contour> without its points attribute", R,
+         _ser_with_section_text(lambda t: _last_points(t, "").replace(' points=""', "")), ("Cube_Ideal.3",),
+         datasets=True),
+    Case("ser-extra-attribute", 'Cube_Ideal.3: an unknown attribute bogus="1" on <Section>', R,
+         _ser_with_section_text(lambda t: t.replace("<Section ", '<Section bogus="1" ', 1)),
+         ("Cube_Ideal.3",), datasets=True),
     Case("ser-billion-laughs", "Cube_Ideal.3: nested entities (billion laughs)", R,
          _ser_with_section_text(lambda t: BILLION_LAUGHS), ("Cube_Ideal.3",), expect="fail", datasets=True),
     Case("ser-external-entity", "Cube_Ideal.3: an external entity (file:///etc/hostname)", R,
@@ -517,6 +528,8 @@ CASES = [
          ("shapes1.jser",), datasets=True),
     Case("jser-missing-sections", 'no "sections" key', P, _jser(lambda d: d.pop("sections") and None),
          ("shapes1.jser",), datasets=True),
+    Case("jser-extra-key", "an unknown top-level key", P, _jser(_set(("bogus",), {"a": [1]})),
+         ("shapes1.jser",), datasets=True),
     Case("jser-deep-nesting", "a value nested 100,000 lists deep", P,
          _jser(_mark(("sections", 1, "thickness")), _raw("[" * 100_000 + "]" * 100_000)), ("shapes1.jser",),
          datasets=True),
@@ -543,6 +556,9 @@ CASES = [
          ("fixed.mrk.json",)),
     Case("mrk-position-string", 'a position ["a", 0, 0]', "read_landmarks",
          _landmarks("fixed.mrk.json", _json_value("position", '["a", 0, 0]')), ("fixed.mrk.json",)),
+    Case("mrk-missing-control-points", "a markup without its controlPoints key", "read_landmarks",
+         _landmarks("fixed.mrk.json", lambda b: b.replace(b'"controlPoints"', b'"controlPointz"', 1)),
+         ("fixed.mrk.json",)),
     Case("mrk-deep-nesting", "controlPoints nested 100,000 lists deep", "read_landmarks",
          _landmarks("fixed.mrk.json", _json_value("controlPoints", "[" * 100_000 + "]" * 100_000)),
          ("fixed.mrk.json",)),
@@ -691,6 +707,8 @@ CASES = [
     Case("stack-contour-1e-100", "one section's contour in coordinates x 1e-100, the others not",
          "register_stack", _stack(organ1=contour(48, phase=0.1, shift=(1, -1)) * 1e-100),
          ("section 1", "organ", "contour")),
+    Case("stack-duplicate-z", "two sections at the same z", "register_stack", _stack(z1=0.0), ("z",),
+         expect="fail"),
     Case("stack-reference-99", "register_stack(reference=99) for 3 sections", "register_stack",
          _stack(reference=99), ("reference",), expect="fail"),
     Case("stack-compression-zero", "register_stack(compression=(0, 0))", "register_stack",
@@ -713,6 +731,8 @@ CASES = [
          error="FilterError"),
     Case("sections-landmarks-5", "register_sections(landmarks=5)", "register_sections",
          _sections_filter(landmarks=5), ("landmarks",), expect="fail", error="FilterError"),
+    Case("sections-nan-point", "a NaN point among the moving section's landmarks", "register_sections",
+         _sections_filter(_nan_landmark), ("moving", "nan", "finite"), expect="fail", error="FilterError"),
     Case("sections-uint64-ids", "moving LandmarkId as uint64 holding -1", "register_sections",
          _sections_filter(_uint64_ids), ("LandmarkId",), error="FilterError"),
     Case("sections-huge-points", "the moving section's points x 1e250", "register_sections",
