@@ -35,7 +35,11 @@ from .mutations import (
     CUBE,
     DATA,
     JSER,
+    MYSTERY,
+    ODD_NAMES,
     TFORMS,
+    add_odd_name,
+    copy_series,
     damaged_bytes,
     damaged_json,
     damaged_lines,
@@ -104,6 +108,31 @@ def test_a_reconstruct_series_with_one_damaged_file(datasets, budget):
             (folder / name).write_bytes(data)
             run_and_judge(lambda: read_reconstruct_series(folder / "Cube_Ideal.ser"),
                           f"{name}: {description}", (name,))
+
+    fuzz(case(), check, budget)
+
+
+#: Stray names that make a section number ambiguous, or reach out of the folder: only an error is right.
+MUST_REFUSE = {"03", "\u0663", "\uff13", "link"}
+
+
+@pytest.mark.parametrize("budget", BUDGETS)
+def test_a_series_folder_with_a_stray_file_name(datasets, budget):
+    @st.composite
+    def case(draw):
+        series = draw(st.sampled_from([(CUBE, "Cube_Ideal"), (CUBE, "Cube_Slices"), (MYSTERY, "mystery2")]))
+        return series, draw(st.sampled_from(sorted(ODD_NAMES)))
+
+    def check(example):
+        (source, stem), kind = example
+        with tempfile.TemporaryDirectory() as tmp:
+            folder, outside = Path(tmp) / "series", Path(tmp) / "outside"
+            folder.mkdir()
+            outside.mkdir()
+            ser = copy_series(source, stem, folder)
+            name = add_odd_name(ser, kind, outside)
+            run_and_judge(lambda: read_reconstruct_series(ser), f"{stem}: {ODD_NAMES[kind]}", (name,),
+                          expect="fail" if kind in MUST_REFUSE else "either")
 
     fuzz(case(), check, budget)
 
