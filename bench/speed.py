@@ -56,7 +56,7 @@ from collections.abc import Callable
 
 import numpy as np
 from scipy.interpolate import RBFInterpolator
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 import sectiontps
 from sectiontps import fit_tps, kernel, register
@@ -334,15 +334,17 @@ VTK_TRANSFORMS: dict[int, object] = {}  # reused by the evaluation benchmark
 def fits(args) -> None:
     print("\n## (a) Fit: fit_tps (similarity, 2n+4) vs scipy RBFInterpolator and VTK\n")
     print(
-        "| n | fit_tps | scipy RBF | scipy / ours | scipy RBF, 1 BLAS thread | "
-        "scipy(1t) / ours | vtkThinPlateSpline | VTK / ours |"
+        "| n | fit_tps wall / CPU | scipy RBF wall / CPU | scipy / ours (wall, CPU) "
+        "| scipy RBF, 1 BLAS thread | scipy(1t) / ours | vtkThinPlateSpline | VTK / ours |"
     )
     print("|---|---|---|---|---|---|---|---|")
+    # One controller, so that the one-thread scipy runs pay a limit, not a library scan, per call.
+    controller = ThreadpoolController()
     for n in args.fit_sizes:
         fixed, moving = landmark_pairs(n, args.seed)
 
         def scipy_one_thread(fixed=fixed, moving=moving):
-            with threadpool_limits(1, user_api="blas"):
+            with controller.limit(limits=1, user_api="blas"):
                 return RBFInterpolator(fixed, moving, kernel="thin_plate_spline")
 
         methods = {
@@ -355,7 +357,8 @@ def fits(args) -> None:
         fit_tps(fixed, moving)  # warm-up: threadpoolctl's library scan, page faults
         repeats = args.fit_repeats if n <= 1000 else max(3, args.fit_repeats - 2)
         repeats = repeats * (20 if n <= 100 else 1)  # small fits: many more repeats, same time
-        t = interleaved(methods, repeats)
+        cpu: dict[str, float] = {}
+        t = interleaved(methods, repeats, cpu=cpu)
         vtk_t = None
         if n in args.vtk_fit_sizes:
             # VTK's fit is slow (Jacobi eigen-decomposition of a 3D system):
@@ -368,7 +371,8 @@ def fits(args) -> None:
                 runs.append(time.perf_counter() - start)
             vtk_t = float(np.median(runs))
         print(
-            f"| {n} | {fmt_ms(t['ours'])} | {fmt_ms(t['scipy'])} | {ratio(t['scipy'], t['ours'])} "
+            f"| {n} | {fmt_ms(t['ours'])} / {fmt_ms(cpu['ours'])} | {fmt_ms(t['scipy'])} / "
+            f"{fmt_ms(cpu['scipy'])} | {ratio(t['scipy'], t['ours'])}, {ratio(cpu['scipy'], cpu['ours'])} "
             f"| {fmt_ms(t['scipy1'])} | {ratio(t['scipy1'], t['ours'])} | {fmt_ms(vtk_t)} "
             f"| {ratio(vtk_t, t['ours'])} |",
             flush=True,

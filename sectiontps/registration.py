@@ -19,6 +19,7 @@ from .rigid import (
     LinearFit,
     RigidTransform,
     SimilarityTransform,
+    _median,
     fit_similarity,
     nonsimilarity_chi2,
     polar_rotation,
@@ -479,12 +480,13 @@ def _suspects(drops: np.ndarray) -> np.ndarray:
     finite = np.isfinite(drops)
     if finite.sum() < 4:
         return np.array([], dtype=int)
-    scale = np.median(np.abs(drops[finite]))
+    # _median is np.median's arithmetic without its checks (the values are finite).
+    scale = _median(np.abs(drops[finite]))
     if scale <= 1e-12:  # no bending to speak of (an exact similarity): nothing is suspect
         return np.array([], dtype=int)
     logs = np.log(np.maximum(np.where(finite, drops, scale), 1e-12 * scale))
-    med = np.median(logs[finite])
-    mad = 1.4826 * np.median(np.abs(logs[finite] - med))
+    med = _median(logs[finite])
+    mad = 1.4826 * _median(np.abs(logs[finite] - med))
     z = np.where(finite, (logs - med) / max(mad, 1e-12), np.inf)
     return np.flatnonzero(z > SUSPECT_Z)
 

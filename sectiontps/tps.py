@@ -693,7 +693,8 @@ def leave_one_out_drop(fit: Fit) -> np.ndarray:
     if sol is None:
         # Solved densely (K + lambda I or the Schur complement is singular).
         m, _ = saddle_matrix(fit.kernel, fit.norm, fit.spline.linear_kind, fit.spline.smoothing)
-        return _drop_dense(np.linalg.inv(m), fit)
+        with _blas_threads(len(fit.norm.columns)):
+            return _drop_dense(np.linalg.inv(m), fit)
     if factor is not None:
         with _blas_threads(factor.n):
             kinv = factor.inverse_diagonal()
