@@ -1,6 +1,7 @@
 """Print the table of docs/fuzz.md: every case of the corpus and what it gets now.
 
-Run from the repository root: ``python -m tests.fuzz.report [ID ...]``.
+Run from the repository root: ``python -m tests.fuzz.report [ID ...]``;
+``--summary`` lists the open breaks by the function that should check them.
 """
 
 from __future__ import annotations
@@ -40,5 +41,18 @@ def main(argv):
         print(f"| `{case.id}` | {what} | `{case.function}` | {got} | {verdict} | {where} |", flush=True)
 
 
+def summary():
+    """The open breaks grouped by the function that should check them (a list for docs/fuzz.md)."""
+    groups: dict[str, list[str]] = {}
+    for case in CASES:
+        if case.id in BROKEN:
+            groups.setdefault(BROKEN[case.id][1], []).append(f"`{case.id}` ({BROKEN[case.id][0]})")
+    for where, items in sorted(groups.items()):
+        print(f"- `{where}`: " + "; ".join(items))
+
+
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    if sys.argv[1:] == ["--summary"]:
+        summary()
+    else:
+        main(sys.argv[1:])
