@@ -58,8 +58,6 @@ _RCOND_MIN = 1e-13
 #   affine:     P = [1, x, y]
 _E_A = np.array([[1, 0, 0, 0], [0, 0, 0, 1], [0, 0, -1, 0], [0, 0, 0, 0], [0, 0, 0, 0]], float)
 _E_B = np.array([[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [0, 0, 0, 0], [0, 0, 0, 0]], float)
-_E_P = np.eye(5)[:, :3]
-_E_U, _E_V = np.eye(5)[:, 3], np.eye(5)[:, 4]
 # The same selections as flat indices into the 5x5 Gram matrix G = R^T X and
 # signs (0: no entry), for the similarity Schur complement
 #   S = E_A^T G E_A + E_B^T G E_B  and  E_A^T G e_u + E_B^T G e_v,

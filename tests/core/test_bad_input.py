@@ -112,3 +112,27 @@ def test_no_nan_ever_comes_out_of_a_valid_call():
         values = [reg.rotation_deg, reg.scale, reg.bending_energy, reg.anisotropy, *reg.translation]
         assert np.isfinite(values).all()
         assert not np.isnan(reg.influence).any()
+
+
+def test_duplicates_are_found_whether_or_not_x_alone_tells_them_apart():
+    """Landmarks sharing an x (a grid) go to the k-d tree; a true duplicate is named either way."""
+    grid = np.array([[x, y] for x in range(5) for y in range(4)], float)
+    moving = grid * 1.1 + 3
+    register(grid, moving, method="paper")  # equal x values, no duplicates: accepted
+    twice = np.vstack([grid, grid[7] + 1e-12])
+    with pytest.raises(RegistrationError, match="indices 7 and 20"):
+        register(twice, np.vstack([moving, moving[7]]), method="paper")
+
+
+def test_nearly_collinear_landmarks_are_told_from_collinear_ones():
+    """The two singular values without an SVD: 1e-9 of the extent off a line is a line, 1e-6 is not."""
+    x = np.linspace(0, 100, 12)
+    line = np.column_stack([x, 0.5 * x + 2])
+    moving = line + [4.0, -1.0]
+    with pytest.raises(RegistrationError, match="collinear"):
+        register(line + [[0, 1e-9 * 100 * (i % 2)] for i in range(12)], moving, method="paper")
+    bent = line + [[0, 1e-6 * 100 * (i % 2)] for i in range(12)]
+    bent_moving = bent + [4.0, -1.0]
+    with pytest.raises(RegistrationError, match="moving landmarks are collinear"):
+        register(bent, moving, method="paper")
+    assert np.isfinite(register(bent, bent_moving, method="paper").rotation_deg)

@@ -300,3 +300,22 @@ def test_auto_smoothing_solves_at_its_lambda_exactly_as_an_explicit_fit(eigh_up_
     np.testing.assert_allclose(auto.spline.linear, explicit.spline.linear, rtol=1e-10, atol=1e-13)
     assert auto.spline.bending_energy == pytest.approx(explicit.spline.bending_energy, rel=1e-8)
     np.testing.assert_allclose(leave_one_out_drop(auto), leave_one_out_drop(explicit), rtol=1e-7)
+
+
+def test_the_gathered_schur_complement_is_the_matrix_products_exactly():
+    """The index tables of _linear_part and the GCV stacks pick the entries E_A^T G E_A + E_B^T G E_B picks."""
+    from sectiontps.tps import _E_A, _E_B, _linear_part, _schur_rhs_stack, _schur_stack
+
+    gram = np.random.default_rng(3).normal(size=(5, 5)) + 5 * np.eye(5)
+    e_u, e_v = np.eye(5)[3], np.eye(5)[4]
+    schur = _E_A.T @ gram @ _E_A + _E_B.T @ gram @ _E_B
+    rhs = _E_A.T @ gram @ e_u + _E_B.T @ gram @ e_v
+    sol = _linear_part(gram, "similarity")
+    np.testing.assert_array_equal(sol.schur, schur)
+    np.testing.assert_array_equal(_schur_stack(gram[None], "similarity")[0], schur)
+    np.testing.assert_array_equal(_schur_rhs_stack(gram[None], "similarity")[0, :, 0], rhs)
+    theta = np.linalg.solve(schur, rhs)
+    alpha = np.column_stack([e_u - _E_A @ theta, e_v - _E_B @ theta])
+    np.testing.assert_array_equal(sol.alpha, alpha)
+    affine = _linear_part(gram, "affine")
+    np.testing.assert_array_equal(affine.schur, gram[:3, :3])
