@@ -74,6 +74,7 @@ class Known:
     error: str  # exception class name ("" for any), or "ok" for a silent acceptance
     pattern: str  # regular expression searched in the message ("" for any)
     where: str = ""  # restricts it to cases whose description contains this
+    cases: tuple[str, ...] = ()  # the corpus cases (test_regressions.py) that pin it
 
     def matches(self, outcome: Outcome, description: str) -> bool:
         if self.where and self.where not in description:
@@ -87,58 +88,76 @@ class Known:
         return re.search(self.pattern, outcome.message) is not None
 
 
-#: Open breaks the fuzz suite finds; the regression cases pinning each are strict xfails.
+#: Open breaks the fuzz suite finds, each with the corpus cases (strict xfails) that pin it.
 KNOWN: list[Known] = [
     # Slicer landmark files (sectiontps.io.markups)
-    Known("landmarks not UTF-8", "UnicodeDecodeError", "", "fixed."),
-    Known("landmarks: .fcsv field limit", "Error", "field larger than field limit", "fixed.fcsv"),
-    Known("landmarks: JSON int too big", "TypeError", "isfinite", "fixed.mrk.json"),
-    Known("landmarks: JSON int limit", "ValueError", "Exceeds the limit", "fixed.mrk.json"),
-    Known("landmarks: JSON deep", "RecursionError", "", "fixed.mrk.json"),
+    Known("landmarks not UTF-8", "UnicodeDecodeError", "", "fixed.", ("mrk-non-utf8", "fcsv-non-utf8")),
+    Known("landmarks: .fcsv field limit", "Error", "field larger than field limit", "fixed.fcsv",
+          ("fcsv-huge-field",)),
+    Known("landmarks: JSON int too big", "TypeError", "isfinite", "fixed.mrk.json",
+          ("mrk-position-400-digits",)),
+    Known("landmarks: JSON int limit", "ValueError", "Exceeds the limit", "fixed.mrk.json",
+          ("mrk-million-digits",)),
+    Known("landmarks: JSON deep", "RecursionError", "", "fixed.mrk.json", ("mrk-deep-nesting",)),
     # ITK files (sectiontps.io.itk)
-    Known("tfm: NaN or inf parameters give NaN", "ok", "", "transform.tfm"),
-    Known("mha: NaN in the header gives NaN", "ok", "", "field.mha"),
-    Known("mha: header key without value", "IndexError", "", "field.mha"),
-    Known("mha: non-integer count", "OverflowError", "", "field.mha"),
-    Known("mha: reshape message", "ValueError", "cannot reshape", "field.mha"),
-    Known("mha: int() message", "ValueError", "invalid literal for int", "field.mha"),
-    Known("mha: float() message", "ValueError", "could not convert string to float", "field.mha"),
+    Known("tfm: NaN or inf parameters give NaN", "ok", "", "transform.tfm",
+          ("tfm-parameter-nan", "tfm-parameter-1e999", "tfm-fixed-parameter-inf")),
+    Known("mha: NaN in the header gives NaN", "ok", "", "field.mha", ("mha-spacing-nan",)),
+    Known("mha: header key without value", "IndexError", "", "field.mha", ("mha-channels-cut",)),
+    Known("mha: non-integer count", "OverflowError", "", "field.mha", ("mha-channels-1e999",)),
+    Known("mha: reshape message", "ValueError", "cannot reshape", "field.mha", ("mha-matrix-3-numbers",)),
     # RECONSTRUCT sections (sectiontps.io.reconstruct)
     Known("section points non-finite, no file", "ValueError", "points contain non-finite values",
-          "Cube_Ideal"),
+          "Cube_Ideal", ("ser-points-1e308",)),
     # VTK multiblock (sectiontps.filters.readers): VTK crashes on some damaged .vtm files
-    Known("vtm: VTK segfaults", "crash", "", "demo_stack.vtm"),
+    Known("vtm: VTK segfaults", "crash", "", "demo_stack.vtm", ("vtm-index-minus-1",)),
     # core landmarks (sectiontps.landmarks.as_landmark_pairs)
-    Known("core: complex dropped", "ok", "", "complex with imaginary parts"),
-    Known("core: strings converted", "ok", "", "the numbers as strings"),
-    Known("core: duplicate moving accepted", "ok", "", "moving: row"),
-    Known("core: numpy string message", "ValueError", "could not convert string to float", ""),
-    Known("core: numpy sequence message", "ValueError", "setting an array element with a sequence", ""),
-    Known("core: object arrays", "TypeError", "", "an object array"),
+    Known("core: complex dropped", "ok", "", "complex with imaginary parts", ("register-complex",)),
+    Known("core: strings converted", "ok", "", "the numbers as strings", ("register-number-strings",)),
+    Known("core: duplicate moving accepted", "ok", "", "moving: row", ("register-duplicate-moving",)),
+    Known("core: numpy string message", "ValueError", "could not convert string to float", "",
+          ("register-string-a", "stack-contour-string", "register-center-ab", "procrustes-center-ab")),
+    Known("core: numpy sequence message", "ValueError", "setting an array element with a sequence", "",
+          ("register-object-list", "register-ragged")),
+    Known("core: object arrays", "TypeError", "", "an object array", ("register-object-dict",)),
     # core units (sectiontps.tps normalisation, tolerances)
-    Known("units: GCV", "RegistrationError", "no regular smoothing value", ""),
-    Known("units: false collinear", "RegistrationError", "collinear", "scaled by 1e-"),
-    Known("units: false duplicate", "RegistrationError", "duplicate", "scaled by 1e-"),
-    # core options
-    Known("options: TypeError", "TypeError", "must be|not callable|must be an \\(m, 2\\) contour", ""),
-    Known("options: TypeError (other)", "TypeError", "unhashable|unknown match option|isfinite", ""),
-    Known("options: dict() message", "ValueError", "dictionary update sequence", ""),
-    Known("units: singular", "RegistrationError", "singular", "scaled by 1e"),
+    Known("units: GCV", "RegistrationError", "no regular smoothing value", "", ("register-1e200",)),
+    Known("units: false collinear", "RegistrationError", "collinear", "scaled by 1e-",
+          ("register-1e-150", "register-1e-300")),
+    Known("units: singular", "RegistrationError", "singular", "scaled by 1e", ("fit-tps-1e259",)),
     Known("units: procrustes overflow", "ValueError", "translation must be two finite numbers",
-          "scaled by 1e"),
-    Known("stack: overflow", "ValueError", "center must be two finite numbers", "scaled by 1e"),
-    Known("stack: numpy size", "ValueError", "Maximum allowed size exceeded", "scaled by 1e"),
-    Known("procrustes: truthy options", "ok", "", "register_procrustes("),
+          "scaled by 1e", ("procrustes-1e259",)),
+    # core options
+    Known("options: TypeError", "TypeError", "must be|not callable|must be an \\(m, 2\\) contour", "",
+          ("register-smoothing-true", "register-smoothing-list", "register-robust-yes", "register-robust-1",
+           "register-progress-5", "match-flat", "match-refine-no", "stack-z-none")),
+    Known("options: TypeError (other)", "TypeError", "unhashable|unknown match option|isfinite", "",
+          ("register-method-list", "stack-match-options-bogus", "stack-drift-sigma-string")),
+    Known("options: dict() message", "ValueError", "dictionary update sequence", "",
+          ("match-landmarks-string", "stack-match-options-string")),
+    Known("stack: overflow", "ValueError", "center must be two finite numbers", "scaled by 1e",
+          ("stack-contour-1e127",)),
+    Known("stack: numpy size", "ValueError", "Maximum allowed size exceeded", "scaled by 1e",
+          ("stack-contour-1e-100",)),
+    Known("procrustes: truthy options", "ok", "", "register_procrustes(",
+          ("procrustes-scaling-no", "procrustes-scaling-none", "procrustes-robust-no",
+           "procrustes-center-3")),
     # match_sections on degenerate contours
-    Known("match: empty min()", "ValueError", "min\\(\\) arg is an empty sequence", ""),
-    Known("match: huge allocation", "MemoryError", "", ""),
-    Known("match: count of a one-point contour", "ValueError", "count must be an integer >= 2, got -", ""),
+    Known("match: empty min()", "ValueError", "min\\(\\) arg is an empty sequence", "", ("match-1e192",)),
+    Known("match: huge allocation", "MemoryError", "", "",
+          ("match-int64-ramp", "match-count-huge", "register-10000-landmarks")),
+    Known("match: count of a one-point contour", "ValueError", "count must be an integer >= 2, got -", "",
+          ("match-bool-all-false",)),
     # filters: setters raise plain ValueError/TypeError (sectiontps.filters register_sections, reconstruct)
-    Known("filters: not FilterError", "ValueError", "", "register_sections("),
-    Known("filters: not FilterError", "ValueError", "", "reconstruct("),
-    Known("filters: not FilterError", "TypeError", "", "reconstruct("),
-    Known("filters: units (GCV)", "FilterError", "no regular smoothing value", "huge"),
-    Known("filters: empty landmark array name", "FilterError", "has no point array ''", "landmarks="),
+    Known("filters: not FilterError", "ValueError", "", "register_sections(",
+          ("sections-method-x", "sections-center-ab", "sections-robust-yes", "sections-grid-spacing-nan")),
+    Known("filters: not FilterError", "ValueError", "", "reconstruct(",
+          ("reconstruct-drift-x", "reconstruct-samples-0", "reconstruct-loft-x", "reconstruct-spacing-nan")),
+    Known("filters: not FilterError", "TypeError", "", "reconstruct(", ("reconstruct-max-rotation-string",)),
+    Known("filters: units (GCV)", "FilterError", "no regular smoothing value", "huge",
+          ("sections-huge-points",)),
+    Known("filters: empty landmark array name", "FilterError", "has no point array ''", "landmarks=",
+          ("sections-landmarks-5",)),
 ]
 
 

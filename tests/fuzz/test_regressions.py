@@ -15,7 +15,6 @@ of docs/fuzz.md from these cases as they behave now.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import threading
 import warnings
@@ -34,6 +33,7 @@ import sectiontps.filters.stack
 import sectiontps.io
 from sectiontps.data import SAMPLE_FIXED, SAMPLE_MOVING
 
+from .fuzzing import KNOWN
 from .harness import run_case, violation
 from .mutations import CUBE, DATA, DATASETS, JSER, TFORMS, add_odd_name, contour, copy_series, landmark_pair
 
@@ -620,6 +620,9 @@ CASES = [
     Case("register-object-list", "an object array with a list [1, 2] as a coordinate", "register",
          _register(moving=np.array([*MOVING.tolist()[:-1], [[1, 2], 0.0]], dtype=object)), ("moving",),
          expect="fail"),
+    Case("register-object-dict", "an object array with a dict {} as a coordinate", "register",
+         _register(moving=np.array([*MOVING.tolist()[:-1], [{}, 0.0]], dtype=object)), ("moving",),
+         expect="fail"),
     Case("register-ragged", "fixed landmarks as a ragged list (a row of 3 values)", "register",
          _register(fixed=[*FIXED.tolist()[:-1], [1.0, 2.0, 3.0]]), ("fixed",), expect="fail"),
     Case("register-duplicate-moving", "two moving landmarks at the same place", "register",
@@ -743,6 +746,8 @@ CASES = [
          ("samples",), expect="fail", error="FilterError"),
     Case("reconstruct-loft-x", 'reconstruct(loft="x")', "reconstruct", _reconstruct(loft="x"), ("loft",),
          expect="fail", error="FilterError"),
+    Case("reconstruct-max-rotation-string", 'reconstruct(max_rotation="x")', "reconstruct",
+         _reconstruct(max_rotation="x"), ("max_rotation", "maxrotation"), expect="fail", error="FilterError"),
     Case("reconstruct-spacing-nan", "reconstruct(spacing=nan)", "reconstruct",
          _reconstruct(spacing=float("nan")), ("spacing",), expect="fail", error="FilterError"),
 ]
@@ -785,6 +790,8 @@ BROKEN: dict[str, tuple[str, str]] = {
                              "sectiontps.landmarks.as_landmark_pairs"),
     "register-ragged": ("numpy's 'inhomogeneous shape' message, not naming fixed",
                         "sectiontps.landmarks.as_landmark_pairs"),
+    "register-object-dict": ("TypeError from float(), not naming moving",
+                             "sectiontps.landmarks.as_landmark_pairs"),
     "register-duplicate-moving": ("two fixed landmarks sent to one moving point accepted",
                                   "sectiontps.landmarks.as_landmark_pairs"),
     "register-1e200": ("units matter: GCV 'found no regular smoothing value' at x 1e200",
@@ -857,6 +864,8 @@ BROKEN: dict[str, tuple[str, str]] = {
                               "sectiontps.filters.stack.reconstruct"),
     "reconstruct-loft-x": ("plain ValueError naming 'Method' (the loft's), not FilterError naming loft",
                            "sectiontps.filters.stack.reconstruct"),
+    "reconstruct-max-rotation-string": ("TypeError from the core's check, not FilterError",
+                                        "sectiontps.filters.stack.reconstruct"),
     "reconstruct-spacing-nan": ("plain ValueError from the setter, not FilterError",
                                 "sectiontps.filters.stack.reconstruct"),
 }
@@ -919,4 +928,10 @@ def test_every_case_has_a_distinct_id_and_the_broken_ones_exist():
     ids = [c.id for c in CASES]
     assert len(ids) == len(set(ids))
     assert set(BROKEN) <= set(ids)
-    assert os.path.basename(__file__) == "test_regressions.py"
+
+
+def test_every_break_the_properties_let_pass_is_still_pinned_by_an_open_xfail():
+    """A known break whose cases were all fixed must go from KNOWN too, or it would hide a regression."""
+    stale = {k.key: [c for c in k.cases if c not in BROKEN] for k in KNOWN}
+    assert all(k.cases for k in KNOWN)
+    assert not {key: cases for key, cases in stale.items() if cases}
