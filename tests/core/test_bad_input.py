@@ -128,11 +128,12 @@ def test_nearly_collinear_landmarks_are_told_from_collinear_ones():
     """The two singular values without an SVD: 1e-9 of the extent off a line is a line, 1e-6 is not."""
     x = np.linspace(0, 100, 12)
     line = np.column_stack([x, 0.5 * x + 2])
-    moving = line + [4.0, -1.0]
+    shift = np.array([4.0, -1.0])
+    moving = line + shift
     with pytest.raises(RegistrationError, match="collinear"):
         register(line + [[0, 1e-9 * 100 * (i % 2)] for i in range(12)], moving, method="paper")
     bent = line + [[0, 1e-6 * 100 * (i % 2)] for i in range(12)]
-    bent_moving = bent + [4.0, -1.0]
+    bent_moving = bent + shift
     with pytest.raises(RegistrationError, match="moving landmarks are collinear"):
         register(bent, moving, method="paper")
     assert np.isfinite(register(bent, bent_moving, method="paper").rotation_deg)

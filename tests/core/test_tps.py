@@ -303,7 +303,7 @@ def test_auto_smoothing_solves_at_its_lambda_exactly_as_an_explicit_fit(eigh_up_
 
 
 def test_the_gathered_schur_complement_is_the_matrix_products_exactly():
-    """The index tables of _linear_part and the GCV stacks pick the entries E_A^T G E_A + E_B^T G E_B picks."""
+    """_linear_part's and the GCV stacks' index tables pick what E_A^T G E_A + E_B^T G E_B picks."""
     from sectiontps.tps import _E_A, _E_B, _linear_part, _schur_rhs_stack, _schur_stack
 
     gram = np.random.default_rng(3).normal(size=(5, 5)) + 5 * np.eye(5)
