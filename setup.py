@@ -34,7 +34,10 @@ setup(
         # ParaView and Slicer ship their own VTK: never pip-install vtk into them.
         "vtk": ["vtk>=9.2", "pyvista>=0.42", "matplotlib>=3.6", "tqdm>=4.60"],
         "fast": ["numba>=0.58"],
-        "test": ["pytest>=7", "hypothesis>=6.70", "SimpleITK>=2.2", "ruff>=0.4", "distributed>=2023.1"],
+        "test": ["pytest>=7", "hypothesis>=6.70", "SimpleITK>=2.2", "ruff>=0.4", "distributed>=2023.1",
+                 "pynrrd>=1.0", "tifffile>=2023.1"],
+        # section images: TIFF, PNG/JPEG fallback reader, NIfTI/MetaImage volumes
+        "images": ["tifffile>=2023.1", "imageio>=2.30", "SimpleITK>=2.2"],
     },
     entry_points={"console_scripts": ["sectiontps=sectiontps.cli:main"]},
 )

@@ -10,6 +10,8 @@ handling.
 - :class:`StackRegistration`: an ordered stack of sections -> the aligned
   stack and a per-section table.
 - :class:`LoftSections`: an aligned stack -> a closed surface.
+- :class:`ResampleSections`: section images and an aligned stack -> one
+  aligned image volume.
 - :func:`register_sections`, :func:`reconstruct`, :func:`loft_sections`:
   the same for pyvista scripts.
 - :func:`export_structures`, :func:`structure_colours`: a surface per
@@ -21,6 +23,7 @@ from .export import export_structures, structure_colours
 from .loft import LoftSections, LoftSectionsWarning, loft_sections
 from .registration import SectionRegistration, SectionRegistrationWarning, register_sections
 from .render import render_registration
+from .resample import ResampleSections, ResampleSectionsWarning, resample_images
 from .stack import StackRegistration, StackRegistrationWarning, reconstruct
 
 __all__ = [
@@ -28,6 +31,8 @@ __all__ = [
     "FilterError",
     "LoftSections",
     "LoftSectionsWarning",
+    "ResampleSections",
+    "ResampleSectionsWarning",
     "SectionAlgorithm",
     "SectionRegistration",
     "SectionRegistrationWarning",
@@ -38,5 +43,6 @@ __all__ = [
     "reconstruct",
     "register_sections",
     "render_registration",
+    "resample_images",
     "structure_colours",
 ]

@@ -124,7 +124,8 @@ def series_to_stack(series):
     series' aligned frame, mapped exactly by the stored alignment (also a
     RECONSTRUCT polynomial), and the field data ``StoredTransform`` its 3x3
     matrix (row-major, image -> aligned; a polynomial's affine fit),
-    ``SectionZ`` and ``SectionIndex`` the section's z and number. A section
+    ``SectionZ`` and ``SectionIndex`` the section's z and number, ``Units``
+    the series' length unit when it names one. A section
     without traces is one point at the origin of its image frame and no
     cells (VTK's ``.vtm`` writer drops a block without points).
     """
@@ -156,6 +157,8 @@ def series_to_stack(series):
         poly.field_data["SectionZ"] = np.array([section.z])
         poly.field_data["SectionIndex"] = np.array([section.index])
         poly.field_data["StoredTransform"] = np.asarray(section.transform, float).reshape(-1)
+        if getattr(series, "units", None):
+            poly.field_data["Units"] = np.array([str(series.units)])
         blocks.append(poly, f"section_{section.index:03d}")
     return blocks
 
@@ -257,9 +260,11 @@ def run_reconstruction(
         summary["ground_truth"]["volume_ratio"] = demo_volume_ratios(summary["structures"])
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
     if pictures:
-        render_stack([(sections, "Sections as acquired"), (aligned, "Sections aligned")], out / "stack.png")
-        render_surface(surface, out / "surface.png")
-        plot_parameters(rows, out / "parameters.png")
+        units = _units(sections)
+        panels = [(sections, "Sections as acquired"), (aligned, "Sections aligned")]
+        render_stack(panels, out / "stack.png", units=units)
+        render_surface(surface, out / "surface.png", units=units)
+        plot_parameters(rows, out / "parameters.png", units=units, aligned=aligned)
     return format_summary(summary)
 
 
@@ -294,6 +299,15 @@ def write_back(series_path, aligned, out_dir) -> Path:
     return write_reconstruct_series(source, out / "series", transforms)
 
 
+def _units(sections) -> str | None:
+    """The stack's length unit: the field data ``Units`` that :func:`series_to_stack` writes, else None."""
+    for k in range(sections.n_blocks):
+        block = sections[k]
+        if block is not None and "Units" in block.field_data:
+            return str(block.field_data["Units"][0])
+    return None
+
+
 def _table_rows(table) -> list[dict]:
     if isinstance(table, dict):
         keys = list(table)
@@ -304,8 +318,9 @@ def _table_rows(table) -> list[dict]:
 
 #: Columns a section without contours has no value for: left empty in ``sections.csv``.
 _TRANSFORM_COLUMNS = (
-    "RotationDeg", "TranslationX", "TranslationY", "StepRotationDeg", "StepTranslationX",
-    "StepTranslationY", "Scale", "BendingEnergy", "Anisotropy", "CorrespondenceResidual", "Ambiguity",
+    "RotationDeg", "TranslationX", "TranslationY", "CentroidX", "CentroidY", "StepRotationDeg",
+    "StepTranslationX", "StepTranslationY", "Scale", "BendingEnergy", "Anisotropy", "CorrespondenceResidual",
+    "Ambiguity",
 )
 
 

@@ -170,6 +170,20 @@ class PairResult:
         return self.error is None and self.registration is not None
 
     @property
+    def composable(self) -> bool:
+        """True when the sections beyond may be composed through this one: trusted, and the
+        traces determine both its turn and its shift (a step kept at its prior places this
+        section as well as can be, but passes no information on)."""
+        return self.ok and not {Flag.ROTATION_UNDETERMINED, Flag.TRANSLATION_UNDETERMINED} & set(self.flags)
+
+    @property
+    def why_not_composable(self) -> str:
+        """Why :attr:`composable` is False, in words (empty when it is True)."""
+        if self.composable:
+            return ""
+        return self.error or "; ".join(self.correspondence.reasons if self.correspondence else ()) or "no fit"
+
+    @property
     def transform(self) -> RigidTransform:
         """The rigid step (fixed -> moving) that the stack composes: the identity without a fit."""
         if self.rigid is not None:
@@ -285,8 +299,8 @@ class StackResult:
         :func:`sectiontps.register`: the map from the fixed frame to the
         moving section as acquired. ``RotationDeg``, ``TranslationX``,
         ``TranslationY``: the section's misalignment, aligned frame ->
-        section, at the section's aligned centroid (the inverse of
-        :attr:`transforms`, which align it). ``StepRotationDeg``,
+        section, at the section's aligned centroid ``CentroidX``,
+        ``CentroidY`` (the inverse of :attr:`transforms`, which align it). ``StepRotationDeg``,
         ``StepTranslationX``, ``StepTranslationY``, ``Scale``,
         ``BendingEnergy``, ``Anisotropy``: the pairwise registration, fixed =
         neighbour, moving = this section (the rigid step composed, about the
@@ -310,7 +324,8 @@ class StackResult:
         centre = _section_centre(section)
         # reported as every output reports it: aligned frame -> section as acquired
         # (fixed -> moving, as register() does), the inverse of what aligns it
-        misaligned = centre - final(centre[None])[0]
+        aligned_centre = final(centre[None])[0]
+        misaligned = centre - aligned_centre
         step = self.steps[i]
         reg = step.registration if step is not None else None
         corr = step.correspondence if step is not None else None
@@ -325,6 +340,8 @@ class StackResult:
             "RotationDeg": -final.angle_deg,
             "TranslationX": misaligned[0],
             "TranslationY": misaligned[1],
+            "CentroidX": aligned_centre[0],
+            "CentroidY": aligned_centre[1],
             "StepRotationDeg": step.transform.angle_deg if step is not None else 0.0,
             "StepTranslationX": step.transform.translation[0] if step is not None else 0.0,
             "StepTranslationY": step.transform.translation[1] if step is not None else 0.0,
@@ -354,6 +371,8 @@ TABLE_COLUMNS = {
                     "counter-clockwise (the inverse of what aligns it)"),
     "TranslationX": ("length", "misalignment: shift of the section's aligned centroid by that map, x"),
     "TranslationY": ("length", "misalignment: shift of the section's aligned centroid by that map, y"),
+    "CentroidX": ("length", "the section's centroid in the aligned frame, x: where that map is taken"),
+    "CentroidY": ("length", "the section's centroid in the aligned frame, y"),
     "StepRotationDeg": ("degrees", "turn of the rigid step composed: neighbour -> this section"),
     "StepTranslationX": ("length", "shift of that step at the neighbour's matched centroid, x"),
     "StepTranslationY": ("length", "shift of that step at the neighbour's matched centroid, y"),
@@ -1137,6 +1156,18 @@ def register_stack(
             )
             notes.append(message)
             warnings.warn(message, StackWarning, stacklevel=2)
+        elif step is not None and not step.composable and neighbours[i] >= 0:
+            kept = [what for flag, what in ((Flag.ROTATION_UNDETERMINED, "turn"),
+                                            (Flag.TRANSLATION_UNDETERMINED, "shift"))
+                    if flag in step.flags]
+            message = (
+                f"{ordered[i].name}: the outlines do not fix its {' and '.join(kept)} against "
+                f"{ordered[neighbours[i]].name}: kept as there (no relative {' or '.join(kept)}), "
+                f"flagged {', '.join(f.value for f in step.flags if f.value.endswith('undetermined'))}, "
+                f"not composed further"
+            )
+            notes.append(message)
+            warnings.warn(message, StackWarning, stacklevel=2)
     return StackResult(
         sections=tuple(ordered),
         reference=ref,
@@ -1339,9 +1370,10 @@ MAX_SKIP = 2
 def _register_chain(ordered, roots, kwargs, executor, progress, steps=None):
     """Register every section but the roots to its neighbour; re-register past failed sections.
 
-    A failed pair must not be composed into the sections beyond it, so those
-    are registered again to the failed section's own neighbour (at most
-    ``MAX_SKIP`` failed sections skipped in a row). ``steps`` holds the roots'
+    A failed pair, or one whose turn or shift the traces do not determine,
+    must not be composed into the sections beyond it (:attr:`PairResult.composable`),
+    so those are registered again to that section's own neighbour (at most
+    ``MAX_SKIP`` such sections skipped in a row). ``steps`` holds the roots'
     own registrations, if any.
     """
     neighbours = _neighbours(ordered, roots)
@@ -1362,14 +1394,14 @@ def _register_chain(ordered, roots, kwargs, executor, progress, steps=None):
             report(min(1.0, done / max(total, 1)))
         _rematch(ordered, neighbours, steps, list(pairs), kwargs, executor)
         for i, first in tried.items():  # failed the other way too: the first try stands
-            if not steps[i].ok:
+            if not steps[i].composable:
                 neighbours[i], steps[i] = first
         tried = {}
         todo = []
         # a root that its neighbour on one side cannot be registered onto does
         # not seed that side: those sections go to the root beyond them
         sides = {(nb, 1 if i > nb else -1) for i, nb in enumerate(neighbours)
-                 if nb in roots and not steps[i].ok}
+                 if nb in roots and not steps[i].composable}
         if len(roots) > 1 and sides - blocked:
             before = _neighbours(ordered, roots, blocked)
             blocked |= sides
@@ -1381,7 +1413,7 @@ def _register_chain(ordered, roots, kwargs, executor, progress, steps=None):
         # where the section there does not depend on it (registered past
         # it, or chained to another root)
         for i in range(len(ordered)):
-            if i in crossed or steps[i] is None or steps[i].ok:
+            if i in crossed or steps[i] is None or steps[i].composable:
                 continue
             other = _other_side(ordered, neighbours, roots, i)
             if other is not None:
@@ -1391,7 +1423,7 @@ def _register_chain(ordered, roots, kwargs, executor, progress, steps=None):
                 todo.append(i)
         for i in _chain_order(neighbours, roots):
             parent = neighbours[i]
-            if parent < 0 or parent in roots or steps[parent] is None or steps[parent].ok:
+            if parent < 0 or parent in roots or steps[parent] is None or steps[parent].composable:
                 continue
             further = neighbours[parent]
             # sections with contours strictly between i and its new neighbour
@@ -1531,9 +1563,9 @@ def _align_to_references(ordered, targets, ref, kwargs, executor, progress):
     roots = {
         i: _about(steps[i].transform.inverse(), _section_centre(ordered[i]))
         for i in pairs
-        if steps[i].ok
+        if steps[i].composable
     }
-    unplaced = {i: steps[i].error or "no fit" for i in pairs if not steps[i].ok}
+    unplaced = {i: steps[i].why_not_composable for i in pairs if not steps[i].composable}
     for i in unplaced:
         steps[i] = None
     if not roots:

@@ -277,22 +277,24 @@ def test_reconstruct_a_reconstruct_series_and_a_pyreconstruct_file(tmp_path):
 
 def test_max_rotation_settles_the_cubes_quarter_turns(tmp_path):
     """The RECONSTRUCT cube's square sections fit themselves a quarter turn round: without a
-    limit 6 of its 16 sections are flagged ambiguous; told that neighbours turn by at most 30
-    degrees, one is, for a turn the outlines say is beyond the limit."""
+    limit their turns are undetermined and kept as stored (the cube is aligned: nothing turns);
+    told that neighbours turn by at most 30 degrees, the outlines fix them."""
     cube = DATASETS / "reconstruct-cube" / "Cube_Ideal.ser"
     if not cube.exists():
         pytest.skip(f"public datasets not found under {DATASETS}")
-    flagged = {}
+    rows = {}
     for limit in (None, "30"):
         out = tmp_path / f"cube_{limit}"
         extra = ["--max-rotation", limit] if limit else []
         done = run("reconstruct", cube, "-o", out, "--no-png", "--quiet", "--alignment", "auto", *extra)
         assert done.returncode == 0, done.stderr[-3000:]
-        rows = list(csv.DictReader((out / "sections.csv").read_text().splitlines()))
-        flagged[limit] = [r["Flags"] for r in rows if r["Failed"] in ("1", "True")]
-    assert len(flagged[None]) == 6
-    assert all("ambiguous" in f for f in flagged[None])
-    assert len(flagged["30"]) == 1
+        rows[limit] = list(csv.DictReader((out / "sections.csv").read_text().splitlines()))
+    open_turn = [r for r in rows[None] if "rotation-undetermined" in r["Flags"]]
+    assert len(open_turn) >= len(rows[None]) - 2  # all but the reference, and one too small to match
+    assert all(abs(float(r["RotationDeg"])) < 0.1 for r in rows[None])
+    assert sum("rotation-undetermined" in r["Flags"] for r in rows["30"]) <= 1
+    # the cube's 9th section is a quarter of the others' area: a degenerate scale, flagged
+    assert "scale" in rows[None][8]["Flags"]
 
 
 def test_a_corrupted_series_names_the_file(tmp_path):

@@ -222,19 +222,22 @@ def test_structures_missing_on_a_neighbour_are_matched_where_possible():
     assert np.median(rot) < 0.2
 
 
-def test_a_failed_correspondence_is_flagged_and_not_composed():
-    """A near-circular section cannot tell its rotation: flagged, and skipped by the next one."""
+def test_a_round_section_keeps_its_neighbours_turn_is_flagged_and_skipped_by_the_next():
+    """A circular section cannot tell its rotation: it keeps no turn against its neighbour
+    (the prior), is flagged rotation-undetermined, and the next section is registered past it."""
     stack, truth = misaligned_stack(9)
     t = np.linspace(0, 2 * np.pi, 100, endpoint=False)
     centre = stack[6][1]["body"].mean(axis=0)
     stack[6] = (stack[6][0], {"body": 50 * np.column_stack([np.cos(t), np.sin(t)]) + centre})
-    with pytest.warns(StackWarning, match="section 6: registration onto section 5 failed"):
+    undetermined = "section 6: the outlines do not fix its turn( and shift)? against section 5"
+    with pytest.warns(StackWarning, match=undetermined):
         result = register_stack(stack, method="procrustes")
-    assert "failed" in result.flags[6]
-    assert result.neighbours[7] == 5  # registered past the failed section
+    assert "rotation-undetermined" in result.flags[6]
+    assert "failed" not in result.flags[6]
+    assert result.neighbours[7] == 5  # registered past the undetermined section
     rot, _ = errors_without(result, truth, 6)
     assert np.median(rot) < 0.2
-    assert result.table()["Failed"][6]
+    assert result.table()["StepRotationDeg"][6] == 0.0
 
 
 @pytest.mark.parametrize(
@@ -349,9 +352,10 @@ def test_where_two_chains_meet_a_section_failing_onto_one_side_takes_the_other()
     made_round(stack, 1)
     faces = block_faces(stack, truth, keep=(0, 4))
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # sections 1-3 have no face; 1 fails both ways
+        warnings.simplefilter("ignore")  # sections 1-3 have no face; 1 is round both ways
         result = register_stack(stack, references=faces)
-    assert result.failed == (1,)
+    assert result.failed == ()
+    assert "rotation-undetermined" in result.flags[1]
     assert result.neighbours[2] == 3  # the tie went to section 0's side first
     ideal = truth[2].inverse()
     assert abs((result.transforms[2].angle_deg - ideal.angle_deg + 180) % 360 - 180) < 0.1
@@ -366,7 +370,8 @@ def test_a_placed_section_its_neighbour_fails_onto_does_not_seed_that_side():
         warnings.simplefilter("ignore")
         result = register_stack(stack, references=faces)
     assert result.neighbours[4] == 3  # was 5, towards section 6
-    assert result.failed == (5,)
+    assert result.failed == ()
+    assert "rotation-undetermined" in result.flags[5]
     for k in (1, 2, 3, 4):
         ideal = truth[k].inverse()
         assert abs((result.transforms[k].angle_deg - ideal.angle_deg + 180) % 360 - 180) < 0.1
