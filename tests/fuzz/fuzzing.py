@@ -105,6 +105,8 @@ KNOWN: list[Known] = [
     Known("mha: NaN in the header gives NaN", "ok", "", "field.mha", ("mha-spacing-nan",)),
     Known("mha: header key without value", "IndexError", "", "field.mha", ("mha-channels-cut",)),
     Known("mha: non-integer count", "OverflowError", "", "field.mha", ("mha-channels-1e999",)),
+    Known("mha: NaN count", "ValueError", "cannot convert float NaN to integer", "field.mha",
+          ("mha-channels-nan",)),
     Known("mha: reshape message", "ValueError", "cannot reshape", "field.mha", ("mha-matrix-3-numbers",)),
     # RECONSTRUCT sections (sectiontps.io.reconstruct)
     Known("section points non-finite, no file", "ValueError", "points contain non-finite values",
@@ -125,6 +127,7 @@ KNOWN: list[Known] = [
     Known("units: false collinear", "RegistrationError", "collinear", "scaled by 1e-",
           ("register-1e-150", "register-1e-300")),
     Known("units: singular", "RegistrationError", "singular", "scaled by 1e", ("fit-tps-1e259",)),
+    Known("units: LinAlgError", "LinAlgError", "", "scaled by 1e", ("fit-tps-1e306",)),
     Known("units: procrustes overflow", "ValueError", "translation must be two finite numbers",
           "scaled by 1e", ("procrustes-1e259",)),
     # core options

@@ -296,7 +296,7 @@ def damaged_array(draw, points: np.ndarray):
     if kind == "bool":
         return pts > 50, kind, "a bool array"
     if kind == "huge":
-        k = draw(st.integers(100, 307))
+        k = draw(st.integers(100, 305))  # coordinates reach 110: 1.1e307 still fits a float64
         return pts * 10.0**k, kind, f"scaled by 1e{k}"
     if kind == "tiny":
         k = draw(st.integers(100, 307))
