@@ -255,6 +255,7 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
         self._glyph_geometry = False
         self._scale_factor = 1.0
         self._pair_by_order = False
+        self._max_rotation = 0.0
         self._registration = None
         self._landmark_pairs = None
 
@@ -310,6 +311,17 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
 
     def GetPairByOrder(self):
         return self._pair_by_order
+
+    def SetMaxRotation(self, value):
+        """The largest turn between the sections in (0, 180] degrees, for pairs from the contours; 0: any."""
+        value = check_number("MaxRotation", value, minimum=0)
+        if value > 180:
+            msg = f"MaxRotation must be in [0, 180] degrees (0: any turn), got {value!r}"
+            raise ValueError(msg)
+        self.set_property("_max_rotation", float(value))
+
+    def GetMaxRotation(self):
+        return self._max_rotation
 
     def PairByOrderOn(self):
         self.SetPairByOrder(True)
@@ -385,7 +397,8 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
                 # the one helper produces the standard message naming the arrays there are.
                 self.input_array(0, fixed, integer=True)
                 self.input_array(1, moving, integer=True)
-            return _pairs_from_contours(fixed, moving, fixed_points, moving_points, name_f)
+            return _pairs_from_contours(fixed, moving, fixed_points, moving_points, name_f,
+                                        self._max_rotation or None)
         table_f = _landmark_rows(ids_f, "fixed section", name_f)
         table_m = _landmark_rows(ids_m, "moving section", name_m)
         only_f = sorted(set(table_f) - set(table_m))
@@ -519,7 +532,7 @@ class _Pairs(NamedTuple):
     note: str | None
 
 
-def _pairs_from_contours(fixed, moving, fixed_points, moving_points, name: str) -> _Pairs:
+def _pairs_from_contours(fixed, moving, fixed_points, moving_points, name: str, max_rotation=None) -> _Pairs:
     """Landmark pairs found by matching the contours, as the stack registration finds them."""
     sections = []
     for what, section, points in (("fixed", fixed, fixed_points), ("moving", moving, moving_points)):
@@ -531,7 +544,7 @@ def _pairs_from_contours(fixed, moving, fixed_points, moving_points, name: str) 
                    "pair the points by their order (PairByOrder on, --pair-by-order)")
             raise FilterError(msg)
         sections.append(loops)
-    corr = match_sections(sections[0], sections[1])
+    corr = match_sections(sections[0], sections[1], max_rotation=max_rotation)
     if corr.failed or corr.mirrored or len(corr.fixed) < 3:
         reasons = "; ".join(corr.reasons) or "too few pairs"
         msg = (f"neither section has the landmark point array {name!r}, and matching the "
@@ -725,7 +738,7 @@ def register_sections(fixed, moving, *, method: str = "default", linear=None, sm
                       moving_landmarks: str | None = None, glyph_sampling: str = "landmarks",
                       grid_spacing: float = 0.0, glyph_geometry: bool = False,
                       scale_factor: float = 1.0, pair_by_order: bool = False,
-                      progress_bar: bool = False):
+                      max_rotation: float | None = None, progress_bar: bool = False):
     """Register `moving` onto `fixed` through :class:`SectionRegistration`.
 
     Parameters
@@ -754,6 +767,10 @@ def register_sections(fixed, moving, *, method: str = "default", linear=None, sm
     pair_by_order : bool, default: False
         Pair point ``i`` of `fixed` with point ``i`` of `moving`, ignoring
         landmark arrays (both must have as many points).
+    max_rotation : float, optional
+        Without landmark ids: the largest turn, in degrees, of `moving`
+        against `fixed` that the matching considers (``MaxRotation``;
+        default any turn).
     progress_bar : bool, default: False
         Show a tqdm bar driven by the filter's ``ProgressEvent``.
 
@@ -797,7 +814,7 @@ def register_sections(fixed, moving, *, method: str = "default", linear=None, sm
                           ("Center", center),
                           ("GlyphSampling", glyph_sampling), ("GridSpacing", grid_spacing),
                           ("GlyphGeometry", glyph_geometry), ("ScaleFactor", scale_factor),
-                          ("PairByOrder", pair_by_order)):
+                          ("PairByOrder", pair_by_order), ("MaxRotation", max_rotation or 0.0)):
         getattr(algorithm, f"Set{setter}")(value)
     for port, data in enumerate((fixed, moving)):
         if not isinstance(data, vtkPolyData):

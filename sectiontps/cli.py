@@ -86,6 +86,9 @@ def _parser() -> argparse.ArgumentParser:
                      "section has it, landmark pairs are found by matching the contours)")
     reg.add_argument("--pair-by-order", action="store_true",
                      help="pair point i of FIXED with point i of MOVING, ignoring landmark arrays")
+    reg.add_argument("--max-rotation", type=float, metavar="DEG",
+                     help="without landmark ids: the largest turn of MOVING against FIXED, in "
+                     "(0, 180] degrees, that matching the contours considers (default: any)")
     reg.add_argument("--glyphs", choices=("landmarks", "contour", "grid"), default="grid",
                      help="where to sample the deformation field (default: grid)")
     reg.add_argument("--field-spacing", type=float, default=0.0,
@@ -532,6 +535,7 @@ def _register(args, options, pair, out: _Output) -> int:
             getattr(algorithm, f"Set{name.capitalize()}")(value)
     algorithm.SetGlyphSampling(args.glyphs)
     algorithm.SetPairByOrder(args.pair_by_order)
+    algorithm.SetMaxRotation(_max_rotation(args) or 0.0)
     algorithm.SetInputDataObject(0, fixed)
     algorithm.SetInputDataObject(1, moving)
     _silence(algorithm)
@@ -634,7 +638,6 @@ def _print_registration(params: dict, folder: Path) -> None:
 
 
 def _run_reconstruct(args) -> int:
-    from .correspondence import check_max_rotation
     from .data import DEMO_STACK
 
     stack = args.stack if args.stack is not None else Path(DEMO_STACK)
@@ -659,16 +662,25 @@ def _run_reconstruct(args) -> int:
         _check_reference(stack, reference)
     options = _register_options(args)
     if args.max_rotation is not None:
-        try:
-            options["max_rotation"] = check_max_rotation(args.max_rotation)
-        except ValueError:
-            msg = f"--max-rotation must be in (0, 180] degrees, got {args.max_rotation!r}"
-            raise UsageError(msg) from None
+        options["max_rotation"] = _max_rotation(args)
     demo = args.stack is None
     options["compression"] = _compression(args, demo, reference)
     options["references"] = args.references
     options["alignment"], options["alignment_name"] = _alignment(args, stack)
     return _with_output(args, lambda out: _reconstruct(args, stack, reference, options, demo, out))
+
+
+def _max_rotation(args) -> float | None:
+    """``--max-rotation`` checked: None (any turn) or degrees in (0, 180]."""
+    from .correspondence import check_max_rotation
+
+    if args.max_rotation is None:
+        return None
+    try:
+        return check_max_rotation(args.max_rotation)
+    except ValueError:
+        msg = f"--max-rotation must be in (0, 180] degrees, got {args.max_rotation!r}"
+        raise UsageError(msg) from None
 
 
 def _alignment(args, stack: Path) -> tuple[str, str | None]:

@@ -571,6 +571,13 @@ class SectionRegistration(_InParaView, _filters.SectionRegistration):
     def SetPairByOrder(self, value):
         self._delegate("PairByOrder", super().SetPairByOrder, value)
 
+    @smproperty.doublevector(name="MaxRotation", default_values=_REGISTRATION.GetMaxRotation())
+    @smdomain.doublerange(min=0.0, max=180.0)
+    @_doc("Without landmark ids: the largest turn, in degrees, of the moving section against the "
+          "fixed one that matching the contours considers; 0: any.")
+    def SetMaxRotation(self, value):
+        self._delegate("MaxRotation", super().SetMaxRotation, value)
+
 
 # ---- LoftSections ------------------------------------------------------------------------
 

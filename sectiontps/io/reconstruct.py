@@ -502,4 +502,5 @@ def read_reconstruct_series(path) -> Series:
             SeriesWarning,
             stacklevel=2,
         )
-    return Series(ser.stem, tuple(sections), str(ser))
+    units = (root.attrs.get("units") or "").strip() or None
+    return Series(ser.stem, tuple(sections), str(ser), units=units)

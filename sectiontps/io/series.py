@@ -397,6 +397,9 @@ class Series:
         (PyReconstruct: the series' current ``alignment`` unless another was
         asked for); None when the transforms are not a named alignment
         (RECONSTRUCT series, or matrices given by the caller).
+    units : str or None, optional
+        The series' length unit as the file names it (RECONSTRUCT's
+        ``<Series units="microns">``); None when it names none.
 
     Examples
     --------
@@ -414,11 +417,15 @@ class Series:
     sections: tuple[Section, ...]
     source: str
     alignment: str | None = None
+    units: str | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "sections", tuple(self.sections))
         if self.alignment is not None and not isinstance(self.alignment, str):
             msg = f"series {self.name!r} ({self.source}): alignment must be a name, got {self.alignment!r}"
+            raise ValueError(msg)
+        if self.units is not None and not isinstance(self.units, str):
+            msg = f"series {self.name!r} ({self.source}): units must be a name, got {self.units!r}"
             raise ValueError(msg)
 
     def alignment_names(self) -> list[str]:
