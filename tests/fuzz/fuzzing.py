@@ -102,6 +102,7 @@ KNOWN: list[Known] = [
     # ITK files (sectiontps.io.itk)
     Known("tfm: NaN or inf parameters give NaN", "ok", "", "transform.tfm",
           ("tfm-parameter-nan", "tfm-parameter-1e999", "tfm-fixed-parameter-inf")),
+    Known("tfm: infinite angle", "ValueError", "math domain error", "transform.tfm", ("tfm-angle-inf",)),
     Known("mha: NaN in the header gives NaN", "ok", "", "field.mha", ("mha-spacing-nan",)),
     Known("mha: header key without value", "IndexError", "", "field.mha", ("mha-channels-cut",)),
     Known("mha: non-integer count", "OverflowError", "", "field.mha", ("mha-channels-1e999",)),
