@@ -407,9 +407,16 @@ def _resolve(method, **explicit) -> dict:
     return options
 
 
-def _check_labels(labels, n: int) -> list[str]:
+class _RowNames:
+    """The default landmark names, the row indices, spelt only when a warning needs one."""
+
+    def __getitem__(self, row) -> str:
+        return str(int(row))
+
+
+def _check_labels(labels, n: int) -> list[str] | _RowNames:
     if labels is None:
-        return [str(i) for i in range(n)]
+        return _RowNames()
     names = [str(v) for v in np.asarray(labels).reshape(-1)]
     if len(names) != n:
         msg = f"labels must name each of the {n} landmark rows, got {len(names)} labels"
