@@ -113,7 +113,9 @@ KNOWN: list[Known] = [
     Known("section points non-finite, no file", "ValueError", "points contain non-finite values",
           "Cube_Ideal", ("ser-points-1e308",)),
     # VTK multiblock (sectiontps.filters.readers): VTK crashes on some damaged .vtm files
-    Known("vtm: VTK segfaults", "crash", "", "demo_stack.vtm", ("vtm-index-minus-1",)),
+    Known("VTK readers crash", "crash", "", ".vt", ("vtm-index-minus-1", "vtp-chunk-cut")),
+    Known("vtm: block name too long", "OSError", "File name too long", "demo_stack.vtm",
+          ("vtm-long-file-name",)),
     # core landmarks (sectiontps.landmarks.as_landmark_pairs)
     Known("core: complex dropped", "ok", "", "complex with imaginary parts", ("register-complex",)),
     Known("core: strings converted", "ok", "", "the numbers as strings", ("register-number-strings",)),
@@ -141,6 +143,7 @@ KNOWN: list[Known] = [
           ("match-landmarks-string", "stack-match-options-string")),
     Known("stack: overflow", "ValueError", "center must be two finite numbers", "scaled by 1e",
           ("stack-contour-1e127",)),
+    Known("stack: division by zero", "ZeroDivisionError", "", "scaled by 1e-", ("stack-contour-1e-164",)),
     Known("stack: numpy size", "ValueError", "Maximum allowed size exceeded", "scaled by 1e",
           ("stack-contour-1e-100",)),
     Known("procrustes: truthy options", "ok", "", "register_procrustes(",

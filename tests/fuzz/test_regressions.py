@@ -297,6 +297,17 @@ def _vtp(change: Callable[[bytes], bytes]):
     return setup
 
 
+def _block(name: str, change: Callable[[bytes], bytes]):
+    def setup(tmp: Path):
+        from sectiontps.filters.readers import read_polydata_file
+
+        path = tmp / name
+        path.write_bytes(change((DATA / "demo_stack" / name).read_bytes()))
+        return lambda: read_polydata_file(path)
+
+    return setup
+
+
 def _vtm(change: Callable[[bytes], bytes]):
     def setup(tmp: Path):
         from sectiontps.filters.reconstruction import read_stack
@@ -605,6 +616,11 @@ CASES = [
          _vtp(lambda b: b[: len(b) // 2]), ("sample_fixed.vtp",)),
     Case("vtp-empty", "sample_fixed.vtp empty", "read_polydata_file", _vtp(lambda b: b""),
          ("sample_fixed.vtp",)),
+    Case("vtp-chunk-cut", "demo_stack_24.vtp with bytes 4510:4613 of its compressed data cut out",
+         "read_polydata_file", _block("demo_stack_24.vtp", lambda b: b[:4510] + b[4613:]),
+         ("demo_stack_24.vtp",)),
+    Case("vtm-long-file-name", "demo_stack.vtm naming a block file of 5000 characters", "read_stack",
+         _vtm(_replace(b"demo_stack/demo_stack_7.vtp", b"1" * 5000)), ("demo_stack.vtm",)),
     Case("vtm-block-outside", "demo_stack.vtm naming a block file ../../etc/hostname", "read_stack",
          _vtm(_replace(b"demo_stack/demo_stack_0.vtp", b"../../../../etc/hostname")), ("demo_stack.vtm",)),
     Case("vtm-index-minus-1", 'demo_stack.vtm with a <DataSet index="-1">', "read_stack",
@@ -719,6 +735,9 @@ CASES = [
          ("section 1", "organ", "contour")),
     Case("stack-duplicate-z", "two sections at the same z", "register_stack", _stack(z1=0.0), ("z",),
          expect="fail"),
+    Case("stack-contour-1e-164", "one section's contour in coordinates x 1e-164, the others not",
+         "register_stack", _stack(organ1=contour(48, phase=0.1, shift=(1, -1)) * 1e-164),
+         ("section 1", "organ", "contour")),
     Case("stack-reference-99", "register_stack(reference=99) for 3 sections", "register_stack",
          _stack(reference=99), ("reference",), expect="fail"),
     Case("stack-compression-zero", "register_stack(compression=(0, 0))", "register_stack",
@@ -767,6 +786,10 @@ BROKEN: dict[str, tuple[str, str]] = {
     "ser-mag-minus-1": ('<Image mag="-1"> accepted: the domain is mirrored', "sectiontps.io.reconstruct"),
     "vtm-index-minus-1": ("VTK's multiblock reader segfaults (the process dies)",
                           "sectiontps.filters.readers.read_multiblock_file (check the .vtm first)"),
+    "vtp-chunk-cut": ("VTK's XML reader aborts the process (std::bad_alloc from a damaged block size)",
+                      "sectiontps.filters.readers.read_polydata_file (check sizes, or read in a child)"),
+    "vtm-long-file-name": ("OSError: [Errno 36] File name too long, not ValueError",
+                           "sectiontps.filters.readers.read_multiblock_file"),
     "mrk-non-utf8": ("UnicodeDecodeError without the file name", "sectiontps.io.markups.read_landmarks"),
     "fcsv-non-utf8": ("UnicodeDecodeError without the file name", "sectiontps.io.markups.read_landmarks"),
     "mrk-position-400-digits": ("TypeError: ufunc 'isfinite' not supported (a JSON int too big for float)",
@@ -859,6 +882,8 @@ BROKEN: dict[str, tuple[str, str]] = {
                             "sectiontps.stack.register_pair / correspondence (scale before matching)"),
     "stack-contour-1e-100": ("numpy's 'Maximum allowed size exceeded', naming nothing",
                              "sectiontps.correspondence.match_sections (sample counts)"),
+    "stack-contour-1e-164": ("ZeroDivisionError: float division by zero",
+                             "sectiontps.correspondence / stack (scale before matching)"),
     "sections-method-x": ("plain ValueError from the setter, not FilterError",
                           "sectiontps.filters.registration.register_sections"),
     "sections-center-ab": ("plain ValueError from the setter, not FilterError",
