@@ -15,8 +15,9 @@ copy of each ``.jser`` in the older file-name-mapping layout, made here):
    trace areas times section thickness) for every structure traced on at
    least 3 sections.
 3. **auto** and **refine**: each section's change from its stored
-   alignment (rotation, and translation of its centroid relative to the
-   object size) after taking out the change of the reference section (the
+   alignment (the turn of its nearest rotation, the stored alignment may
+   scale and shear; and the move of its centroid relative to the object
+   size) after taking out the change of the reference section (the
    aligned frame of ``auto`` is the reference section's, not the series',
    unless the table's ``Frame`` says it kept the input's); ``refine`` is
    scored as it is (its frame is the series'). Reported:
@@ -110,7 +111,8 @@ def changes(series, aligned, table, rereference: bool):
         rows = [(k, undo @ c, centre, flags) for k, c, centre, flags in rows]
     out = []
     for _, change, centre, flags in rows:
-        turn = abs(np.degrees(np.arctan2(change[1, 0], change[0, 0])))
+        # the turn of the nearest rotation (polar decomposition): a stored alignment may scale and shear
+        turn = abs(np.degrees(np.arctan2(change[1, 0] - change[0, 1], change[0, 0] + change[1, 1])))
         moved = change[:2, :2] @ centre + change[:2, 2] - centre
         flagged = any(f in flags for f in ("failed", "ambiguous", "jump", "rotation-undetermined"))
         out.append((turn, float(np.linalg.norm(moved)) / size, flagged))
