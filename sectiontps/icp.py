@@ -85,6 +85,8 @@ HOLD = 1e12
 MARGIN = 0.75
 #: ... and has at most this many cells along a side (else cells of the dense spacing).
 MAX_CELLS = 400
+#: Steps along the outline from the table's point to the nearest one (a cell holds a few).
+CLIMB_STEPS = 8
 #: The turn that :func:`rotation_determinacy` probes: the failure threshold of issue 17.
 PROBE_TURN_DEG = 10.0
 #: The shift that :func:`translation_determinacy` probes, as a share of the RMS radius
@@ -190,11 +192,30 @@ class Outline:
         )
 
     def nearest(self, points: np.ndarray, owner: np.ndarray) -> np.ndarray:
-        """``(h, n)`` int: the dense point (nearly) nearest each of ``(h, n)`` points on its structure."""
+        """``(h, n)`` int: the dense point nearest each of ``(h, n)`` points on its structure.
+
+        The table's cell gives a point within a cell of the nearest; steps
+        to a nearer neighbour along the outline then make it the nearest
+        (locally), so the answer does not depend on where the cell
+        boundaries fall.
+        """
         out = np.empty(points.shape, dtype=int)
         for k, table in enumerate(self.tables):
             mine = owner == k
             out[:, mine] = table(points[:, mine])
+        best = np.abs(self.dense[out] - points)
+        for _ in range(CLIMB_STEPS):
+            moved = False
+            for side in self.neighbours:
+                step = side[out]
+                closer = np.abs(self.dense[step] - points)
+                better = closer < best
+                if better.any():
+                    moved = True
+                    out = np.where(better, step, out)
+                    best = np.where(better, closer, best)
+            if not moved:
+                break
         return out
 
     def distance(self, points: np.ndarray, owner: np.ndarray) -> np.ndarray:
