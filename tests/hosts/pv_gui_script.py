@@ -161,7 +161,7 @@ def apply_filters(result, left, right):
     names = column(measurements, "StructureName")
     result["loft"] = {"cells": surface.GetNumberOfCells(), "points": surface.GetNumberOfPoints(),
                       "boundary_edges": boundary, "non_manifold_edges": non_manifold,
-                      "structures": dict(zip(names, column(measurements, "Volume")))}
+                      "structures": dict(zip(names, column(measurements, "Volume"), strict=True))}
     result["sources_in_pipeline"] = sorted(name for name, _ in simple.GetSources())
 
     # Left: the registered pair in the GUI's own render view.

@@ -303,10 +303,8 @@ def _solid(display, color, width=None, opacity=None):
         display.Opacity = opacity
 
 
-#: Organ colours (Okabe-Ito sky blue, vermillion, a darker yellow that reads on
-#: white, reddish purple, blue-grey).
-ORGANS = [(0.34, 0.71, 0.91), (0.84, 0.37, 0.0), (0.80, 0.68, 0.0), (0.80, 0.47, 0.65),
-          (0.45, 0.55, 0.65)]
+#: Opacity of the enclosing ``body`` (as in surface.png: it hides no organ).
+BODY_OPACITY = 0.18
 ARROW_SCALE = 3.0
 
 
@@ -351,6 +349,12 @@ def picture(path, fixed, moving, registration, stack, loft):
     measurements = sm.Fetch(loft, None, None, 1)
     names = column(measurements, "StructureName")
     volumes = column(measurements, "Volume")
+    # Each structure in its structure_colours colour, as in surface.png and every export. The
+    # plugin registered sectiontps.filters (pip-installed or from this checkout) on loading;
+    # filters/export.py is numpy and the standard library only.
+    from sectiontps.filters.export import structure_colours
+
+    colours = structure_colours(names)
     organ = 0
     for sid, name in enumerate(names):
         part = Threshold(Input=loft, Scalars=["CELLS", "StructureId"])
@@ -359,10 +363,10 @@ def picture(path, fixed, moving, registration, stack, loft):
         else:  # ParaView < 5.10
             part.ThresholdRange = [sid, sid]
         display = Show(part, right)
-        if name == "body":
-            _solid(display, (0.55, 0.55, 0.55), opacity=0.14)
+        color = colours[name]
+        if name == "body" and len(names) > 1:
+            _solid(display, color, opacity=BODY_OPACITY)
             continue
-        color = ORGANS[organ % len(ORGANS)]
         _solid(display, color)
         display.Specular = 0.3
         _caption(right, f"{name}: volume {volumes[sid]:,.0f}", color=color,
