@@ -112,6 +112,8 @@ KNOWN: list[Known] = [
     # RECONSTRUCT sections (sectiontps.io.reconstruct)
     Known("section points non-finite, no file", "ValueError", "points contain non-finite values",
           "Cube_Ideal", ("ser-points-1e308",)),
+    Known("section domain without points, no file", "ValueError", "zero-size array to reduction",
+          "Cube_Ideal", ("ser-domain-points-commas",)),
     # VTK multiblock (sectiontps.filters.readers): VTK crashes on some damaged .vtm files
     Known("VTK readers crash", "crash", "", ".vt", ("vtm-index-minus-1", "vtp-chunk-cut")),
     Known("vtm: block name too long", "OSError", "File name too long", "demo_stack.vtm",

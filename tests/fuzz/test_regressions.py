@@ -126,6 +126,12 @@ def _last_points(text: str, points: str) -> str:
     return text[: at + 8] + points + text[end:]
 
 
+def _first_points(text: str, points: str) -> str:
+    at = text.index('points="')
+    end = text.index('"', at + 8)
+    return text[: at + 8] + points + text[end:]
+
+
 BILLION_LAUGHS = ('<?xml version="1.0"?>\n<!DOCTYPE Section [<!ENTITY a "aaaaaaaaaa">'
                   + "".join(f'<!ENTITY {b} "{("&" + a + ";") * 10}">'
                             for a, b in zip("abcdefgh", "bcdefghi", strict=True))
@@ -491,6 +497,9 @@ CASES = [
     Case("ser-points-1e308", 'Cube_Ideal.3: points "1e308 1e308, ..."', R,
          _ser_with_section_text(lambda t: _last_points(t, "1e308 1e308, 1 1, 2 0,")), ("Cube_Ideal.3",),
          datasets=True),
+    Case("ser-domain-points-commas", 'Cube_Ideal.15 (a polynomial transform): its domain\'s points=",,,"',
+         R, _ser_with_section_text(lambda t: _first_points(t, ",,,"), "Cube_Ideal.15"), ("Cube_Ideal.15",),
+         datasets=True),
     Case("ser-points-odd-count", 'Cube_Ideal.3: points "1 2 3, 4"', R,
          _ser_with_section_text(lambda t: _last_points(t, "1 2 3, 4")), ("Cube_Ideal.3",), datasets=True),
     Case("ser-mag-0", 'Cube_Ideal.3: <Image mag="0">', R,
@@ -782,6 +791,8 @@ CASES = [
 BROKEN: dict[str, tuple[str, str]] = {
     "ser-points-1e308": ("'points contain non-finite values' names neither the file nor the line",
                          "sectiontps.io.reconstruct (points parsed from the Contour)"),
+    "ser-domain-points-commas": ("numpy's 'zero-size array to reduction operation minimum', no file name",
+                                 "sectiontps.io.reconstruct (the domain contour)"),
     "ser-mag-0": ('<Image mag="0"> accepted: the domain is scaled by 0', "sectiontps.io.reconstruct"),
     "ser-mag-minus-1": ('<Image mag="-1"> accepted: the domain is mirrored', "sectiontps.io.reconstruct"),
     "vtm-index-minus-1": ("VTK's multiblock reader segfaults (the process dies)",
