@@ -407,8 +407,9 @@ def main():
         filters = simple
         import sectiontps
 
-        result["sectiontps_file"] = sectiontps.__file__
-        result["filters_file"] = sys.modules["sectiontps.filters"].__file__
+        # Resolved: the checkout's sectiontps/filters and sectiontps/data link to filters/ and data/.
+        result["sectiontps_file"] = str(Path(sectiontps.__file__).resolve())
+        result["filters_file"] = str(Path(sys.modules["sectiontps.filters"].__file__).resolve())
         fixed, moving, registration = registration_part(result, filters)
         if not args.quick:
             result["describe"] = {
