@@ -1157,6 +1157,9 @@ def _within(rotations, limit: float | None) -> np.ndarray:
 def _chosen(outcomes, samples, hypotheses, pairs, reflected, limit) -> tuple[dict, float]:
     """The refined answer of least trimmed cost (both directions), and its ambiguity.
 
+    Refinements that reach that answer (within 10 degrees) are ranked by the
+    refinement's own score, which measures the pairs themselves.
+
     Ambiguity: the best cost over the best cost of an answer or rigid
     placement more than 10 degrees away (both raised by the cost the
     sampling resolves). Without the rigid search (hand landmarks, a mirror
@@ -1170,7 +1173,11 @@ def _chosen(outcomes, samples, hypotheses, pairs, reflected, limit) -> tuple[dic
     for o, c in zip(allowed, costs, strict=True):
         o["cost"] = float(c)
     best = min(allowed, key=lambda o: o["cost"])
-    _rescore(outcomes, best, pairs, reflected)  # the refinement's score on one scale, for the limit test
+    _rescore(outcomes, best, pairs, reflected)  # the refinement's score on one scale
+    # the cost tells answers apart; among the refinements of that one answer, the
+    # refinement's own score (on the pairs, not sampled) ranks more finely
+    same = [o for o in allowed if not _away([o["rotation"]], best["rotation"])[0]]
+    best = min(same, key=lambda o: o["robust"])
     others = _other_costs(allowed, hypotheses, best, limit)
     if not others.size:
         return best, 0.0
