@@ -880,6 +880,7 @@ def register_stack(
     compression=None,
     references=None,
     alignment: str = "auto",
+    input_aligned: bool | None = None,
     **register_options,
 ) -> StackResult:
     """Register every section of a stack to its neighbour and compose towards a reference.
@@ -972,6 +973,12 @@ def register_stack(
         ``references``). ``transforms`` then map the aligned frame to the
         corrected one: they are each section's change from the stored
         alignment.
+    input_aligned : bool, optional
+        With ``alignment="auto"``: whether the sections came in aligned, so
+        that they are corrected against where they are (as ``"refine"``
+        does) instead of chained. None (default): decided from the pairs
+        (:data:`ALIGNED_TURN_DEG`, :data:`ALIGNED_SHIFT`), with a warning
+        when they did; True or False says so.
     **register_options
         Passed to :func:`sectiontps.register` (``linear``, ``smoothing``,
         ``anchor``, ``robust``) or :func:`sectiontps.register_procrustes`.
@@ -1094,6 +1101,9 @@ def register_stack(
     for note in notes:
         warnings.warn(note, StackWarning, stacklevel=2)
     ref = _reference_position(reference, ordered)
+    if input_aligned is not None and not isinstance(input_aligned, bool):
+        msg = f"input_aligned must be True, False or None (decided from the pairs), got {input_aligned!r}"
+        raise ValueError(msg)
     kwargs = {
         "method": method,
         "match_options": match_options,
@@ -1110,19 +1120,19 @@ def register_stack(
     if compression is not None:
         # the first pass only says how each section is turned into the
         # reference frame, where the knife ran the same way for all of them
-        *_, first, _, _ = _align(
-            ordered, targets, ref, drift, sigma, notes, kwargs, executor, _share(progress, 0.0, 0.5)
-        )
+        first = _align(
+            ordered, targets, ref, drift, sigma, notes, kwargs, executor, _share(progress, 0.0, 0.5),
+            input_aligned,
+        )[3]
         directions = tuple(_wrapped(compression[1] - t.angle_deg) for t in first)
         ordered = [
             _decompressed(s, compression[0], d) for s, d in zip(ordered, directions, strict=True)
         ]
         progress = _share(progress, 0.5, 1.0)
-    neighbours, steps, composed, transforms, shares, unplaced = _align(
-        ordered, targets, ref, drift, sigma, notes, kwargs, executor, progress
+    neighbours, steps, composed, transforms, shares, unplaced, anchored = _align(
+        ordered, targets, ref, drift, sigma, notes, kwargs, executor, progress, input_aligned
     )
     extra = {i: {Flag.REFERENCE_FAILED} for i in unplaced}
-    anchored = drift == "anchored" or (targets is None and _came_aligned(ordered, neighbours, steps))
     for i, trend in _jumps(ordered, steps, transforms, anchored):
         extra.setdefault(i, set()).add(Flag.JUMP)
         message = (
@@ -1194,17 +1204,20 @@ def register_stack(
     )
 
 
-def _align(ordered, targets, ref, drift, sigma, notes, kwargs, executor, progress):
-    """``(neighbours, steps, composed, transforms, shares, unplaced)`` of one registration.
+def _align(ordered, targets, ref, drift, sigma, notes, kwargs, executor, progress, input_aligned=None):
+    """``(neighbours, steps, composed, transforms, shares, unplaced, anchored)`` of one registration.
 
     ``unplaced``: the sections whose registration onto their reference
     outline failed, with why (they are registered onto a neighbour instead).
+    ``anchored``: the sections were corrected against where they were
+    (``drift="anchored"``, or they came in aligned), not chained.
     """
     if targets is not None:
-        return _align_to_references(ordered, targets, ref, kwargs, executor, progress)
+        return (*_align_to_references(ordered, targets, ref, kwargs, executor, progress), False)
     roots = {ref: RigidTransform()}
     neighbours, steps = _register_chain(ordered, roots, kwargs, executor, progress)
-    if drift != "anchored" and _came_aligned(ordered, neighbours, steps):
+    came = _came_aligned(ordered, neighbours, steps) if input_aligned is None else input_aligned
+    if drift != "anchored" and came and input_aligned is None:
         notes.append(
             f"the sections came in aligned (half of the confident pairs turn by less than "
             f"{ALIGNED_TURN_DEG:g} degrees, and their shifts change from pair to pair by less than "
@@ -1212,19 +1225,20 @@ def _align(ordered, targets, ref, drift, sigma, notes, kwargs, executor, progres
             f"alignment='refine', instead of chained"
         )
         warnings.warn(notes[-1], StackWarning, stacklevel=3)
+    if came:
         drift = "anchored"
     if drift == "anchored":
         anchored = _anchored(ordered, neighbours, steps, ref)
-        return neighbours, steps, anchored, anchored, (), {}
+        return neighbours, steps, anchored, anchored, (), {}, True
     composed = _compose(ordered, neighbours, steps, roots)
     if drift != "trend":
-        return neighbours, steps, composed, composed, (), {}
+        return neighbours, steps, composed, composed, (), {}, False
     trusted = np.array(
         [bool(s.structures) and (step is None or step.ok) for s, step in zip(ordered, steps, strict=True)],
         dtype=float,
     )
     transforms, shares = _remove_trend(ordered, composed, ref, sigma, trusted)
-    return neighbours, steps, composed, transforms, shares, {}
+    return neighbours, steps, composed, transforms, shares, {}, False
 
 
 def _stored_result(ordered, ref, notes, earned, kwargs) -> StackResult:

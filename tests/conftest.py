@@ -100,8 +100,11 @@ def _fail_on_vtk_messages(request):
         yield
     finally:
         messages.close()
-    if messages.unexpected:
-        pytest.fail("unexpected VTK output:\n" + "\n".join(messages.unexpected))
+    unexpected = messages.unexpected
+    if request.node.get_closest_marker("vtk_warnings_expected"):  # a script shows them to its user
+        unexpected = [m for m in unexpected if not m.startswith("WarningEvent")]
+    if unexpected:
+        pytest.fail("unexpected VTK output:\n" + "\n".join(unexpected))
 
 
 _MESSAGES = pytest.StashKey()

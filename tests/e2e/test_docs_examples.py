@@ -32,6 +32,7 @@ def test_the_pages_have_python_examples():
 
 
 @pytest.mark.slow
+@pytest.mark.vtk_warnings_expected  # a pipeline on the demo warns about the sections it flags
 @pytest.mark.filterwarnings("ignore")  # the demo's flagged sections warn; the block decides what it prints
 @pytest.mark.parametrize("code", BLOCKS)
 def test_a_documented_python_block_runs_as_written(code, tmp_path, monkeypatch):

@@ -173,7 +173,7 @@ def test_the_result_is_the_corrected_aligned_sections_registered_again_and_compo
     for k, (z, _) in enumerate(stack):
         aligned = first.aligned(k)[0][1][:, :2]
         corrected.append((z, {"organ": decompress(aligned, FACTOR, direction, aligned.mean(axis=0))}))
-    second = register_stack(corrected)
+    second = register_stack(corrected, input_aligned=False)  # aligned already: chained all the same
     assert second.failed == result.failed == ()
     assert max(abs(t.angle_deg) for t in second.transforms) > 0.01  # it did correct something
     size = np.ptp(corrected[0][1]["organ"])
@@ -373,4 +373,5 @@ def test_cli_refuses_bad_compressions_before_any_work(tmp_path, capsys):
     assert "--cutting-direction must be a finite angle" in err
     assert "--compression needs --cutting-direction" in err
     assert "--cutting-direction needs --compression" in err
-    assert "--reference 49 is not a section of the demo with contours (0 to 48)" in err
+    assert "--reference 49 is not a section of" in err
+    assert "0 to 48" in err

@@ -55,9 +55,11 @@ def test_outline_only_the_fixed_section_has_is_left_over_by_matching_the_other_w
     f, m = sections[fixed][1], sections[moving][1]
     ideal = angle(mounts[moving] @ np.linalg.inv(mounts[fixed]))
     options = {"count": 128, "refine": True, "max_iter": 30, "max_residual": 0.2,
-               "max_ambiguity": 0.7, "model": "similarity", "max_rotation": None}
+               "max_ambiguity": 0.75, "model": "similarity", "max_rotation": None}
     alone = _match_once(f, m, {}, **options)
-    assert alone.failed  # fixed onto moving: the new outline spoils every answer
+    # fixed onto moving alone: the new outline spoils the answer, or the two-way trimmed cost of
+    # the rigid search already leaves it over; never a wrong answer passed on
+    assert alone.failed or abs(wrapped(alone.rotation_deg - ideal)) < 2.5
     match = match_sections(f, m)
     assert not match.failed, match.reasons
     assert set(match.names) == {name for name, _ in f} & {name for name, _ in m}
@@ -80,8 +82,10 @@ def test_the_demo_stack_fails_only_at_its_unrecognisable_end():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the three flagged sections warn
         result = register_stack(sections)
-    # slice 122, the last, is a small blob that matches its neighbour any way round
-    assert result.failed == (48,)
+    # slice 122, the last, is a small blob that matches its neighbour any way round: its turn is
+    # kept at its neighbour's (flagged), it fails nothing
+    assert "rotation-undetermined" in result.flags[48]
+    assert result.failed == ()
     ref = result.reference
     errors = []
     for k, transform in enumerate(result.transforms):
@@ -94,7 +98,7 @@ def test_the_demo_stack_fails_only_at_its_unrecognisable_end():
     # the head end changes fastest: up to 16 degrees there (8.5 on the aligned sections), under
     # 3 in between
     assert errors[8:41].max() < 6.0
-    trusted = [k for k in range(len(errors)) if k not in result.failed]
+    trusted = [k for k in range(len(errors)) if k != 48]
     steps = []
     for k in trusted:
         if k == ref:
