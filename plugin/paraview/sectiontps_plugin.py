@@ -182,10 +182,6 @@ def _import_filters():
 
 _filters = _import_filters()
 
-from sectiontps.filters import loft as _loft  # noqa: E402
-from sectiontps.filters import registration as _registration  # noqa: E402
-from sectiontps.filters import stack as _stack  # noqa: E402
-from sectiontps.filters.base import FilterError  # noqa: E402
 from vtkmodules.vtkCommonCore import (  # noqa: E402
     VTK_CHAR,
     VTK_ID_TYPE,
@@ -203,6 +199,11 @@ from vtkmodules.vtkCommonCore import (  # noqa: E402
 )
 from vtkmodules.vtkCommonDataModel import vtkDataObject  # noqa: E402
 from vtkmodules.vtkCommonExecutionModel import vtkAlgorithm  # noqa: E402
+
+from sectiontps.filters import loft as _loft  # noqa: E402
+from sectiontps.filters import registration as _registration  # noqa: E402
+from sectiontps.filters import stack as _stack  # noqa: E402
+from sectiontps.filters.base import FilterError  # noqa: E402
 
 try:
     from paraview.modules.vtkPVVTKExtensionsCore import vtkPVPostFilterExecutive

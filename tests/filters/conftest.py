@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import pytest
-from sectiontps.data import SAMPLE_FIXED, SAMPLE_MOVING
 from vtkmodules.vtkCommonDataModel import vtkPolyData
 from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
+
+from sectiontps.data import SAMPLE_FIXED, SAMPLE_MOVING
 
 
 def _read(path) -> vtkPolyData:

@@ -5,10 +5,9 @@ import pytest
 
 pv = pytest.importorskip("pyvista")
 
+import sectiontps  # noqa: E402
 from sectiontps.data import SAMPLE_FIXED, SAMPLE_MOVING  # noqa: E402
 from sectiontps.filters import SectionRegistration, register_sections  # noqa: E402
-
-import sectiontps  # noqa: E402
 
 
 def _landmarks(section):

@@ -290,8 +290,9 @@ def test_properties_documented_with_domains(run):
 
 def _stack_rotations(*paths) -> list[float]:
     """StackRegistration in this Python on the stack file (and the references file): rotations."""
-    from sectiontps.filters.stack import StackRegistration
     from vtkmodules.vtkIOXML import vtkXMLMultiBlockDataReader
+
+    from sectiontps.filters.stack import StackRegistration
 
     algorithm = StackRegistration()
     readers = []

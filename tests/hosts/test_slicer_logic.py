@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from sectiontps.data import DEMO_STACK, SAMPLE_FIXED, SAMPLE_MOVING
 from vtkmodules.util.numpy_support import vtk_to_numpy
 from vtkmodules.vtkCommonDataModel import vtkPolyData
 from vtkmodules.vtkFiltersCore import vtkFeatureEdges
@@ -26,6 +25,7 @@ from vtkmodules.vtkIOXML import vtkXMLMultiBlockDataReader, vtkXMLPolyDataReader
 
 import sectiontps
 from sectiontps.contours import area_centroid
+from sectiontps.data import DEMO_STACK, SAMPLE_FIXED, SAMPLE_MOVING
 from sectiontps.io import read_landmarks, write_landmarks
 
 MODULE_DIR = Path(__file__).resolve().parents[2] / "plugin" / "slicer" / "SectionTPS"

@@ -106,7 +106,6 @@ from sectiontps.filters import loft as _loft  # noqa: E402
 from sectiontps.filters import registration as _registration  # noqa: E402
 from sectiontps.filters import stack as _stack  # noqa: E402
 from sectiontps.filters.base import FilterError  # noqa: E402
-
 from sectiontps.io import pair_landmarks  # noqa: E402
 
 # The choices offered by the module, in the library's own words, and the
