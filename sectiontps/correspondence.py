@@ -48,6 +48,7 @@ from sectiontps.refinement import (
 )
 
 __all__ = [
+    "FAILURES",
     "Correspondence",
     "CyclicMatch",
     "check_match_options",
@@ -249,6 +250,23 @@ _CONTRADICTED = 0.25
 _CONTRADICTED_BY = 0.02
 #: Maps the refinement may fit between the sections.
 MODELS = ("similarity", "affine")
+#: The codes of :attr:`Correspondence.failures`: a mirror image, a residual
+#: above ``max_residual``, a turn or shift the outlines do not fix, another
+#: turn that fits almost as well, no answer within ``max_rotation``, one
+#: beyond it that fits clearly better, the two directions of matching
+#: disagreeing, no structure pairing at all.
+FAILURES = (
+    "mirrored",
+    "residual",
+    "rotation-undetermined",
+    "translation-undetermined",
+    "ambiguous",
+    "outside-limit",
+    "beyond-limit",
+    "directions-disagree",
+    "no-match",
+)
+
 #: Hypotheses taken from each structure's residual curve (its lowest local minima).
 _HYPOTHESES = 8
 #: Refinements started from the best placements of the rigid search at distinct rotations
@@ -347,6 +365,10 @@ class Correspondence:
         shifted fits as well; near 1: everything else fits far worse); 1
         with hand landmarks and for a mirror image, where the rigid search
         does not run.
+    failures : tuple of str
+        Why ``failed``, one code per reason, in the order of ``reasons``
+        (:data:`FAILURES`): the same facts for a program to decide on, where
+        ``reasons`` words them for a person.
     """
 
     fixed: np.ndarray
@@ -374,6 +396,7 @@ class Correspondence:
     rotation_determined: bool = True
     translation_determined: bool = True
     determinacy: float = 1.0
+    failures: tuple[str, ...] = ()
 
 
 def _structures(section, side: str) -> list[tuple[str | None, np.ndarray]]:
@@ -906,7 +929,8 @@ def match_sections(
         f"{corr.rotation_deg:.1f} degrees, the other way round by {turned.rotation_deg:.1f} "
         f"(ambiguity {back.ambiguity:.3f}, kept as the best guess)"
     )
-    return replace(turned, ambiguity=1.0, failed=True, reasons=(*corr.reasons, reason))
+    return replace(turned, ambiguity=1.0, failed=True, reasons=(*corr.reasons, reason),
+                   failures=(*corr.failures, "directions-disagree"))
 
 
 def _match_once(
@@ -1007,38 +1031,45 @@ def _match_once(
         ]
     f = np.concatenate([p.a for p in pairs])
     m = best["moving"]
-    reasons = []
+    reasons, codes = [], []
     if mirrored:
+        codes.append("mirrored")
         reasons.append(
             f"the moving section is a mirror image (reflected residual {best_r[0]:.3f} "
             f"against {best_p[0]:.3f} for the best rotation): flip it over"
         )
     if residual > max_residual:
+        codes.append("residual")
         reasons.append(f"residual {residual:.3f} is above max_residual {max_residual:g}")
     if determinacy[0] < ROTATION_DETERMINED:
+        codes.append("rotation-undetermined")
         reasons.append(
             f"rotation-undetermined: the outlines fit about as well turned {PROBE_TURN_DEG:g} degrees "
             f"or more (rotation determinacy {determinacy[0]:.3f} < {ROTATION_DETERMINED:g}); the "
             f"least-turning placement that fits as well is kept ({rotation:.1f} degrees)"
         )
     if determinacy[1] < TRANSLATION_DETERMINED:
+        codes.append("translation-undetermined")
         reasons.append(
             f"translation-undetermined: the outlines fit about as well shifted by "
             f"{PROBE_SHIFT:g} of their radius (translation determinacy {determinacy[1]:.3f} < "
             f"{TRANSLATION_DETERMINED:g})"
         )
     if ambiguity > max_ambiguity:
+        codes.append("ambiguous")
         reasons.append(
             f"ambiguous rotation: an answer more than {_DISTINCT_DEG:g} degrees away fits almost "
             f"as well (ambiguity {ambiguity:.3f} > {max_ambiguity:g})"
         )
     if limit is not None and abs(rotation) > limit:
+        codes.append("outside-limit")
         reasons.append(
             f"no answer turns by at most max_rotation {limit:g} degrees: the best turns by "
             f"{rotation:.1f}"
         )
     elif beyond:
         other = min(beyond, key=lambda o: o["robust"])
+        codes.append("beyond-limit")
         reasons.append(
             f"an answer turning by {other['rotation']:.1f} degrees, beyond max_rotation "
             f"{limit:g}, fits clearly better (score {other['robust']:.3f} against "
@@ -1068,6 +1099,7 @@ def _match_once(
         converged=converged,
         failed=bool(reasons),
         reasons=tuple(reasons),
+        failures=tuple(codes),
         rotation_determined=bool(determinacy[0] >= ROTATION_DETERMINED),
         translation_determined=bool(determinacy[1] >= TRANSLATION_DETERMINED),
         determinacy=float(min(determinacy)),
@@ -1348,6 +1380,7 @@ def _no_match(unmatched_f, unmatched_m) -> Correspondence:
         rotation_determined=False,
         translation_determined=False,
         determinacy=0.0,
+        failures=("no-match",),
     )
 
 

@@ -706,8 +706,9 @@ def register_pair(
     corr = match_sections(list(fixed.structures), list(moving.structures), **options)
     # a turn the outlines do not fix (a round one) is the prior's to keep, not a
     # failure: the pairs still place the rest (Correspondence.rotation_determined)
-    turn_open = not getattr(corr, "rotation_determined", True)
-    reasons = [r for r in corr.reasons if not r.startswith(_KEPT_AT_PRIOR if turn_open else _UNDETERMINED)]
+    turn_open = not corr.rotation_determined
+    kept = _KEPT_AT_PRIOR if turn_open else _UNDETERMINED
+    reasons = [r for r, code in zip(corr.reasons, corr.failures, strict=True) if code not in kept]
     problem = "; ".join(reasons) if corr.failed and reasons else None
     ambiguous = corr.ambiguity > options.get("max_ambiguity", DEFAULT_MAX_AMBIGUITY)
     poor = corr.residual > BEST_GUESS_RESIDUAL * options.get("max_residual", DEFAULT_MAX_RESIDUAL)
@@ -735,9 +736,9 @@ def register_pair(
     return PairResult(corr, reg, problem, flags, _kept_prior(corr, reg))
 
 
-#: How :class:`~sectiontps.correspondence.Correspondence` reasons start for a
-#: component the outlines do not determine, and for the ambiguity that an
-#: undetermined turn is the same fact as.
+#: The :attr:`~sectiontps.correspondence.Correspondence.failures` of a
+#: component the outlines do not determine (kept at its prior, not a failure
+#: of the pair), and the ambiguity that an undetermined turn is the same fact as.
 _UNDETERMINED = ("rotation-undetermined", "translation-undetermined")
 _KEPT_AT_PRIOR = (*_UNDETERMINED, "ambiguous")
 
@@ -751,17 +752,16 @@ def _match_flags(corr: Correspondence, ambiguous: bool) -> tuple[Flag, ...]:
         flags.append(Flag.AMBIGUOUS)
     if corr.unmatched_fixed or corr.unmatched_moving:
         flags.append(Flag.UNMATCHED)
-    if not getattr(corr, "rotation_determined", True):
+    if not corr.rotation_determined:
         flags.append(Flag.ROTATION_UNDETERMINED)
-    if not getattr(corr, "translation_determined", True):
+    if not corr.translation_determined:
         flags.append(Flag.TRANSLATION_UNDETERMINED)
     return tuple(flags)
 
 
 def _kept_prior(corr: Correspondence, reg: Registration) -> RigidTransform | None:
     """The step with what the traces do not determine kept at no change (None: the fit's own)."""
-    turn = getattr(corr, "rotation_determined", True)
-    shift = getattr(corr, "translation_determined", True)
+    turn, shift = corr.rotation_determined, corr.translation_determined
     if turn and shift:
         return None
     rigid = reg.rigid
