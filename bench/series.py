@@ -181,6 +181,8 @@ def synthetic_series(folder: Path, sections: int = 200, structures: int = 10) ->
     for k in range(1, sections + 1):
         parts = ['<?xml version="1.0"?>', f'<Section index="{k}" thickness="0.05">']
         parts.append('<Transform dim="0" xcoef="0 1 0 0 0 0" ycoef="0 0 1 0 0 0">')
+        parts.append(f'<Image mag="0.01" src="synth{k:03d}.tif"/></Transform>')
+        parts.append('<Transform dim="0" xcoef="0 1 0 0 0 0" ycoef="0 0 1 0 0 0">')
         for j, c in enumerate(centres):
             r = 0.4 + 0.1 * np.sin(k / 15 + j) + 0.05 * np.cos(3 * t + j)
             pts = np.column_stack([c[0] + 0.01 * k + r * np.cos(t), c[1] + r * np.sin(t) * 0.7])

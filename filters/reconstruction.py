@@ -12,6 +12,7 @@ import csv
 import json
 import os
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -254,7 +255,11 @@ def run_reconstruction(
     summary["alignment"] = alignment if alignment_name is None else f"stored ({alignment_name})"
     summary["written_back"] = None
     if alignment != "stored" and is_series(stack_path):
-        summary["written_back"] = str(write_back(stack_path, aligned, out).relative_to(out))
+        try:
+            summary["written_back"] = str(write_back(stack_path, aligned, out).relative_to(out))
+        except ValueError as exc:  # the writer checks everything before it writes anything
+            summary["write_back_error"] = str(exc)
+            warnings.warn(f"the series was not written back: {exc}", UserWarning, stacklevel=2)
     if demo_truth:
         summary["ground_truth"] = truth_errors(aligned)
         summary["ground_truth"]["volume_ratio"] = demo_volume_ratios(summary["structures"])
