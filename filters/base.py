@@ -514,6 +514,21 @@ def check_number(name: str, value, *, minimum: float | None = None,
     return value
 
 
+def check_turn_limit(name: str, value) -> float:
+    """A turn limit property in degrees, [0, 180], 0 meaning any turn (``ValueError`` naming it).
+
+    Examples
+    --------
+    >>> check_turn_limit("MaxRotation", 30)
+    30.0
+    """
+    value = float(check_number(name, value, minimum=0))
+    if value > 180:
+        msg = f"{name} must be in [0, 180] degrees (0: any turn), got {value!r}"
+        raise ValueError(msg)
+    return value
+
+
 def check_bool(name: str, value) -> bool:
     """Return `value` as bool; accepts bool and the ints 0 / 1 (VTK's on/off).
 

@@ -39,6 +39,7 @@ from .base import (
     check_choice,
     check_number,
     check_point,
+    check_turn_limit,
     format_ids,
 )
 from .convert import (
@@ -314,11 +315,7 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
 
     def SetMaxRotation(self, value):
         """The largest turn between the sections in (0, 180] degrees, for pairs from the contours; 0: any."""
-        value = check_number("MaxRotation", value, minimum=0)
-        if value > 180:
-            msg = f"MaxRotation must be in [0, 180] degrees (0: any turn), got {value!r}"
-            raise ValueError(msg)
-        self.set_property("_max_rotation", float(value))
+        self.set_property("_max_rotation", check_turn_limit("MaxRotation", value))
 
     def GetMaxRotation(self):
         return self._max_rotation

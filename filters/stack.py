@@ -43,6 +43,7 @@ from .base import (
     check_bool,
     check_choice,
     check_number,
+    check_turn_limit,
     plane_z,
 )
 from .convert import (
@@ -197,11 +198,7 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
 
     def SetMaxRotation(self, value):
         """The largest turn of a section against its neighbour, degrees in (0, 180]; 0: any."""
-        value = check_number("MaxRotation", value, minimum=0)
-        if value > 180:
-            msg = f"MaxRotation must be in [0, 180] degrees (0: any turn), got {value!r}"
-            raise ValueError(msg)
-        self.set_property("_max_rotation", value)
+        self.set_property("_max_rotation", check_turn_limit("MaxRotation", value))
 
     def GetMaxRotation(self):
         return self._max_rotation
