@@ -136,11 +136,20 @@ def test_an_image_that_does_not_cover_its_contours_is_reported_by_section(aligne
         assert algorithm.Update()
 
 
-def test_the_table_alone_does_not_say_about_which_point_sections_turn(aligned, expect_vtk_error):
+def test_a_table_without_the_centroids_does_not_say_about_which_point_sections_turn(
+    aligned, expect_vtk_error
+):
+    """StackRegistration's table carries CentroidX/Y; one without them cannot place a turned section."""
     _, images, _, table = aligned
+    assert table.GetColumnByName("CentroidX") is not None
+    bare = vtkTable()
+    for k in range(table.GetNumberOfColumns()):
+        column = table.GetColumn(k)
+        if column.GetName() not in ("CentroidX", "CentroidY"):
+            bare.AddColumn(column)
     algorithm = ResampleSections()
     algorithm.SetInputDataObject(0, images)
-    algorithm.SetInputDataObject(1, table)
+    algorithm.SetInputDataObject(1, bare)
     with expect_vtk_error("which it does not give (columns CentroidX, CentroidY)"):
         assert not algorithm.Update()
     assert algorithm.GetOutputDataObject(0).GetNumberOfPoints() == 0
