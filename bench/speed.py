@@ -37,7 +37,7 @@ What is measured
 All landmarks lie in the unit square: VTK solves its system by a Jacobi eigen
 decomposition that drops eigenvalues below 1e-16 of the largest, which in
 pixel coordinates discards a genuine mode and makes VTK wrong off the
-landmarks (PEERS.md); on normalised coordinates it agrees with the others to
+landmarks (docs/method.md#numerical-traps); on normalised coordinates it agrees with the others to
 ~1e-10, so it is compared there. sectiontps and scipy normalise internally.
 """
 
@@ -506,7 +506,7 @@ def diagnostics(args) -> None:
     print(
         '\nregister(method="paper") also fits the plain TPS for the anisotropy '
         "diagnostic; the drops are every landmark's leave-one-out energy drop from one "
-        "factorisation (MATH.md section 4)."
+        "factorisation (docs/method.md#leave-one-out)."
     )
 
 

@@ -847,7 +847,7 @@ def match_sections(
     not tied to arc length where outline was inserted or lost. The fits are
     least squares on point-to-line distances (pairs may slide along the
     outline; the interpolating spline's linear part would amplify landmark
-    noise many times, MATH.md section 2), with Tukey biweights after 3
+    noise many times, docs/method.md#the-constrained-spline), with Tukey biweights after 3
     iterations.
 
     All refined answers compete on one cost, the trimmed relative RMS

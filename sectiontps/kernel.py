@@ -33,7 +33,7 @@ __all__ = ["backend", "kernel_apply", "kernel_matrix"]
 # The numpy path works on blocks of points whose two scratch arrays of
 # distances hold 2**15 doubles each (256 KiB, L2-resident): measured at
 # n = 1000, 32-point blocks beat 131-point ones (2**17 doubles) by 1.3x and
-# 262-point ones by 1.6x; blocks of 10^5 points are 3x slower (PEERS.md).
+# 262-point ones by 1.6x; blocks of 10^5 points are 3x slower (docs/method.md#numerical-traps).
 _BLOCK_DOUBLES = 2**15
 _MIN_BLOCK_POINTS = 16
 # The compiled path keeps a block's coordinates and sums in L1 instead.

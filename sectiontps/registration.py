@@ -2,7 +2,7 @@
 
 :func:`register` fits the similarity-constrained thin-plate spline and takes
 its rigid part (acquisition misalignment) apart from the rest (deformation),
-with the diagnostics of MATH.md section 4. :func:`register_procrustes` is
+with the diagnostics of docs/method.md (leave-one-out, anisotropy test). :func:`register_procrustes` is
 the least-squares baseline that RECONSTRUCT, PyReconstruct and TrakEM2 fit.
 """
 
@@ -101,7 +101,7 @@ class Registration:
     tps : ThinPlateSpline or None
         The fitted spline, fixed -> moving (None for Procrustes fits).
     bending_energy : float or None
-        8 pi w^T K w (MATH.md section 4); a stationary value for the
+        8 pi w^T K w (docs/method.md#bending-energy); a stationary value for the
         similarity-constrained fit.
     anisotropy : float or None
         ``|N|_F / |Sim|_F`` of the plain TPS's linear part.
@@ -235,7 +235,7 @@ def register(
 
     Notes
     -----
-    Rigid extraction (MATH.md section 3): with ``S(x) = a R(phi) x + t`` the
+    Rigid extraction (docs/method.md#rigid-extraction): with ``S(x) = a R(phi) x + t`` the
     linear part, ``T(x) = R(phi) (x - C) + S(C)`` (or ``f(C)``), so the
     translation is ``S(C) - C``. The scale ``a`` is deformation.
 

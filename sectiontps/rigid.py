@@ -1,7 +1,7 @@
 """Rigid and similarity transforms of the section plane, and their fits.
 
-Everything here maps **fixed -> moving** unless it says otherwise (MATH.md
-section 1): ``T(p_i) ~ q_i``. To bring a moving section into the fixed
+Everything here maps **fixed -> moving** unless it says otherwise
+(docs/method.md#names-and-directions): ``T(p_i) ~ q_i``. To bring a moving section into the fixed
 frame apply ``T.inverse()``.
 """
 
@@ -187,7 +187,7 @@ class SimilarityTransform:
 def rigid_about_center(rotation_deg: float, image_of_center, center) -> RigidTransform:
     """The paper's rigid part: rotate about ``C``, then move ``C`` to ``S(C)``.
 
-    ``T(x) = R(phi) (x - C) + S(C)`` (MATH.md section 3), so the translation
+    ``T(x) = R(phi) (x - C) + S(C)`` (docs/method.md#rigid-extraction), so the translation
     is ``S(C) - C``. Removing the scale about ``C`` instead of the origin is
     what keeps the translation right.
     """

@@ -1,6 +1,6 @@
 """Fit and evaluate 2D thin-plate splines with a similarity or affine linear part.
 
-The spline maps the fixed section to the moving one (MATH.md section 1):
+The spline maps the fixed section to the moving one (docs/method.md#names-and-directions):
 
 .. math::
 
@@ -42,7 +42,7 @@ LINEAR_PARTS = ("similarity", "affine")
 # picked ~1e-4 for noise-free deformation and ~100 for 1-3 px landmark noise.
 GCV_GRID = np.logspace(-6, 4, 41)
 # Below this many landmarks threaded BLAS loses badly on a loaded machine
-# (PEERS.md: a 200-landmark LU went from 1.2 ms to 152 ms); above it, two
+# (docs/method.md#numerical-traps: a 200-landmark LU went from 1.2 ms to 152 ms); above it, two
 # threads pay for themselves.
 SINGLE_THREAD_BELOW = 1500
 # Below this many landmarks OpenBLAS runs sytrf/sycon/sytri and the
@@ -54,7 +54,7 @@ BLAS_SERIAL_BELOW = 200
 _RCOND_MIN = 1e-13
 
 # Column selections of R = [1, x, y, u, v] (normalised coordinates).
-#   similarity: A = [1, 0, -y, x], B = [0, 1, x, y]   (MATH.md section 2)
+#   similarity: A = [1, 0, -y, x], B = [0, 1, x, y]   (docs/method.md#the-constrained-spline)
 #   affine:     P = [1, x, y]
 _E_A = np.array([[1, 0, 0, 0], [0, 0, 0, 1], [0, 0, -1, 0], [0, 0, 0, 0], [0, 0, 0, 0]], float)
 _E_B = np.array([[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [0, 0, 0, 0], [0, 0, 0, 0]], float)
@@ -169,7 +169,7 @@ class _Normalised:
 def normalise(fixed: np.ndarray, moving: np.ndarray) -> _Normalised:
     """Centre both sets and divide them by the fixed landmarks' RMS radius.
 
-    MATH.md centres both on the fixed centroid; centring the moving set on its
+    Centring both on the fixed centroid (docs/method.md#normalisation) or the moving set on its
     own is the same solution (the constant columns absorb it) and keeps stage
     coordinates (a shift of 1e6 between sections) from costing precision.
     The results land in the columns ``R = [1, x, y, u, v]`` directly; stored
@@ -204,7 +204,7 @@ class _BlasThreads:
     one thread) and a large solve can run with whatever count another
     thread's small solve set. Here calls are grouped instead:
 
-    - ``single()``: medium systems, one BLAS thread (PEERS.md: threaded
+    - ``single()``: medium systems, one BLAS thread (docs/method.md#numerical-traps: threaded
       BLAS collapses when another process keeps a core busy). The first
       call to enter lowers the count, the last to leave restores what it
       found; calls in between only count themselves.
@@ -480,7 +480,7 @@ def fit_tps(fixed, moving, *, linear: str = "similarity", smoothing=0.0) -> Thin
 
     Notes
     -----
-    The similarity-constrained system (MATH.md section 2) is
+    The similarity-constrained system (docs/method.md#the-constrained-spline) is
 
     .. math::
 
@@ -682,7 +682,7 @@ def leave_one_out_drop(fit: Fit) -> np.ndarray:
     """Drop of the (penalised) bending energy when each landmark is left out.
 
     With ``s = M^-1 d`` and ``J_i = {i, n + i}``,
-    ``drop_i = 8 pi s_J^T ((M^-1)_JJ)^-1 s_J`` (MATH.md section 4), every
+    ``drop_i = 8 pi s_J^T ((M^-1)_JJ)^-1 s_J`` (docs/method.md#leave-one-out), every
     drop from one factorisation: ``(M^-1)_JJ`` is ``diag(K^-1)`` corrected
     by the Schur complement's rank-4 (or rank-3) term. Values are ``inf``
     where leaving a landmark out makes the system singular (too few left).
@@ -766,8 +766,8 @@ def gcv_smoothing(kernel: np.ndarray, norm: _Normalised, kind: str, grid=GCV_GRI
 def gcv_scores(spectrum, kind: str, lambdas) -> np.ndarray:
     """``GCV(lambda) = 2n |lambda w|^2 / trace(lambda G)^2`` for each lambda.
 
-    ``G`` is the top-left ``2n x 2n`` block of ``M(lambda)^-1`` (MATH.md
-    section 2), ``w`` the kernel weights; lambda cancels, leaving
+    ``G`` is the top-left ``2n x 2n`` block of ``M(lambda)^-1``
+    (docs/method.md#smoothing-and-gcv), ``w`` the kernel weights; lambda cancels, leaving
     ``2n |w|^2 / trace(G)^2``. From ``spectrum`` (:func:`spectral_form`)
     come, for every lambda, the Gram matrices ``R^T (K + lambda I)^-1 R``
     and ``R^T (K + lambda I)^-2 R`` and ``trace (K + lambda I)^-1``; all

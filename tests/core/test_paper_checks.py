@@ -1,4 +1,4 @@
-"""The paper's own checks (MATH.md section 5), run on the exact published method."""
+"""The paper's own checks (docs/method.md#the-papers-checks), run on the exact published method."""
 
 import numpy as np
 import pytest
@@ -43,7 +43,7 @@ def test_pepper_slice_deformed_then_rotated_60_and_shifted(case, max_px, max_deg
     """Tests a-c: a 31-point section outline comes back within the paper's tolerances.
 
     The published method is sensitive to where the displaced vertices sit
-    (MATH.md: its linear part weights protrusions heavily): 3 px pushes on
+    (docs/method.md#the-constrained-spline: its linear part weights protrusions heavily): 3 px pushes on
     these vertices stay under 1 px, 5 px pushes on the lobe tips give 2-4 px
     of translation error. ``test_default_is_robust_to_displaced_vertices``
     holds the default method to the tolerance for those too.

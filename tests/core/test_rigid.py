@@ -41,7 +41,7 @@ def _vtk_landmark_matrix(fixed, moving, mode):
     from vtkmodules.vtkCommonCore import vtkPoints
 
     src, dst = vtkPoints(), vtkPoints()
-    src.SetDataTypeToDouble()  # float32 points otherwise (PEERS.md)
+    src.SetDataTypeToDouble()  # float32 points otherwise (docs/method.md#numerical-traps)
     dst.SetDataTypeToDouble()
     for p, q in zip(fixed, moving, strict=True):
         src.InsertNextPoint(p[0], p[1], 0.0)

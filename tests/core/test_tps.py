@@ -69,7 +69,7 @@ def test_interpolates_the_landmarks(p, seed):
 @settings(max_examples=30, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.sampled_from([1e-3, 1e3]), st.booleans())
 def test_units_and_stage_origin_do_not_change_the_rotation(seed, factor, shift):
-    """MATH.md: solved in pixels or micrometres, the rotation must be the same."""
+    """docs/method.md#normalisation: solved in pixels or micrometres, the rotation must be the same."""
     rng = np.random.default_rng(seed)
     p = pepper(31) + rng.normal(0, 3, (31, 2))
     q = rotate(bump(p, 40, 10) * 1.05, 25, (30, -12))
@@ -181,7 +181,7 @@ def test_leave_one_out_drops_equal_refitting_without_each_landmark(linear):
     for i in range(len(p)):
         keep = np.arange(len(p)) != i
         # The same normalisation: the similarity-constrained energy depends on
-        # the unit of length (MATH.md section 2), the drop formula keeps it.
+        # the unit of length (docs/method.md#normalisation), the drop formula keeps it.
         sub = replace(norm, columns=norm.columns[keep])
         refit = _fit(sub, p[keep], linear, 0.0).spline
         assert drops[i] == pytest.approx(full - refit.bending_energy, rel=1e-8, abs=1e-10 * abs(full))

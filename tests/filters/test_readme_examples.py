@@ -1,8 +1,7 @@
 """The README's VTK and pyvista examples run as written on the bundled pair.
 
-The text below is the README's (``/tmp/team/README_filter.md`` hands it to the
-lead); when the repository README carries the examples, the test also checks
-that they are still this exact text.
+The text below is the README's VTK and pyvista section as first written; when
+the repository README carries the examples, the test also checks that they are still this exact text.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ entries are removed.
 ``SECTIONTPS_FUZZ_EXAMPLES`` and ``SECTIONTPS_FUZZ_LONG_EXAMPLES`` change the
 two budgets (5 and 400 examples per property).
 
-Exploring: ``SECTIONTPS_FUZZ_EXAMPLES=200 SECTIONTPS_FUZZ_REPORT=/tmp/breaks.jsonl
+Exploring: ``SECTIONTPS_FUZZ_EXAMPLES=200 SECTIONTPS_FUZZ_REPORT=breaks.jsonl
 pytest tests/fuzz`` runs 200 examples per property and writes every new break
 to that file (one JSON object a line) instead of failing at the first.
 """

@@ -151,7 +151,7 @@ def test_cylinder_volume_each_method_within_one_percent():
 
 
 def test_loops_starting_120_degrees_apart_do_not_twist_unlike_vtk_ruled_surface():
-    """PEERS.md: vtkRuledSurfaceFilter twists such a cylinder (+73 % area)."""
+    """docs/method.md#numerical-traps: vtkRuledSurfaceFilter twists such a cylinder (+73 % area)."""
     radius, height = 10.0, 10.0
     loops = [ring(circle(radius, 90, start_deg=0.0), 0.0), ring(circle(radius, 90, 120.0), height)]
     true_side = 2 * np.pi * radius * height
