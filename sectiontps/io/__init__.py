@@ -15,8 +15,20 @@ Core layer: standard library and numpy only (no VTK, no SimpleITK).
   Slicer ``.mrk.json`` / ``.fcsv`` point lists (RAS).
 - :func:`write_itk_transform`, :func:`write_displacement_field`,
   :func:`write_registration` and readers: ITK ``.tfm`` and MetaImage ``.mha``.
+- :func:`read_image_folder`, :func:`read_series_images`, :func:`write_volume`,
+  :class:`NrrdSlabWriter`: section images in, aligned volumes out
+  (:mod:`sectiontps.io.images`).
 """
 
+from .images import (
+    ImageFile,
+    NrrdSlabWriter,
+    read_folder_sidecar,
+    read_image,
+    read_image_folder,
+    read_series_images,
+    write_volume,
+)
 from .itk import (
     displacement_grid,
     read_displacement_field,
@@ -32,6 +44,8 @@ from .series import PolynomialTransform, Section, Series, SeriesWarning, Trace
 from .writers import write_pyreconstruct, write_reconstruct_series
 
 __all__ = [
+    "ImageFile",
+    "NrrdSlabWriter",
     "PolynomialTransform",
     "Section",
     "Series",
@@ -40,10 +54,14 @@ __all__ = [
     "displacement_grid",
     "pair_landmarks",
     "read_displacement_field",
+    "read_folder_sidecar",
+    "read_image",
+    "read_image_folder",
     "read_itk_transform",
     "read_landmarks",
     "read_pyreconstruct",
     "read_reconstruct_series",
+    "read_series_images",
     "read_transform_list",
     "write_displacement_field",
     "write_itk_transform",
@@ -51,4 +69,5 @@ __all__ = [
     "write_pyreconstruct",
     "write_reconstruct_series",
     "write_registration",
+    "write_volume",
 ]

@@ -13,11 +13,13 @@ is read at once (shape, channels, dtype, pixel size), the pixels only when
 :func:`sectiontps.resample.resample_sections`.
 
 Image frames: an image of a folder has its pixel ``(col, row)`` centre at
-``(col, row) * pixel_size`` (rows downwards, as ITK and scikit-image read a
-PNG). A series image is placed as RECONSTRUCT and PyReconstruct place it:
-the origin at the image's lower-left corner, y up, one pixel ``mag`` units,
-so the centre of pixel ``(col, row)`` (row 0 at the top of the file) is
-``((col + 1/2) mag, (rows - row - 1/2) mag)``.
+``origin + (col, row) * pixel_size`` (rows downwards, as ITK and scikit-image
+read a PNG; origin ``(0, 0)`` unless given). A folder may say both in a
+sidecar ``images.json`` (:func:`read_folder_sidecar`): ``{"pixel_size": 2.0,
+"origin": [-39.5, -39.5], "labels": false, "units": "um"}``. A series image
+is placed as RECONSTRUCT and PyReconstruct place it: the origin at the
+image's lower-left corner, y up, one pixel ``mag`` units, so the centre of
+pixel ``(col, row)`` (row 0 at the top of the file) is ``((col + 1/2) mag, (rows - row - 1/2) mag)``.
 
 Writing
 -------
@@ -34,6 +36,7 @@ origin the first voxel's centre.
 
 from __future__ import annotations
 
+import json
 import re
 import zlib
 from dataclasses import dataclass
@@ -45,8 +48,10 @@ from ..resample import SectionImage, VolumeGrid
 
 __all__ = [
     "IMAGE_SUFFIXES",
+    "SIDECAR",
     "ImageFile",
     "NrrdSlabWriter",
+    "read_folder_sidecar",
     "read_image",
     "read_image_folder",
     "read_series_images",
@@ -55,6 +60,11 @@ __all__ = [
 
 #: File name endings read as section images.
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff")
+
+#: The file of a folder of section images that states their pixel size and origin.
+SIDECAR = "images.json"
+
+_SIDECAR_KEYS = {"pixel_size", "origin", "labels", "units", "description"}
 
 _MICROMETRES = {"micron": 1.0, "microns": 1.0, "um": 1.0, "\u00b5m": 1.0, "\\u00B5m": 1.0,
                 "nm": 1e-3, "nanometer": 1e-3, "mm": 1e3, "millimeter": 1e3, "cm": 1e4, "m": 1e6}
@@ -249,17 +259,84 @@ def _image_file(path: Path, pixel_size, origin, size_from_file: bool = True) -> 
     return ImageFile(path, tuple(shape), channels, dtype, spacing, tuple(origin), source)
 
 
-def read_image_folder(folder, *, pixel_size=None, pattern: str | None = None) -> list[ImageFile]:
+def read_folder_sidecar(folder) -> dict:
+    """What a folder's ``images.json`` says about its images (an empty dict without one).
+
+    Parameters
+    ----------
+    folder : str or Path
+
+    Returns
+    -------
+    dict
+        Any of ``pixel_size`` (float or (float, float), > 0), ``origin``
+        ((float, float): the centre of every image's first pixel), ``labels``
+        (bool: the images are label maps), ``units`` (str), ``description``.
+
+    Raises
+    ------
+    ValueError
+        Malformed JSON, an unknown key or a bad value, naming the file.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> _ = (folder / SIDECAR).write_text('{"pixel_size": 2, "origin": [-0.5, 1]}')
+    >>> read_folder_sidecar(folder)
+    {'pixel_size': (2.0, 2.0), 'origin': (-0.5, 1.0)}
+    """
+    path = Path(folder) / SIDECAR
+    if not path.is_file():
+        return {}
+    try:
+        found = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        msg = f"{path}: not valid JSON ({exc})"
+        raise ValueError(msg) from None
+    if not isinstance(found, dict) or set(found) - _SIDECAR_KEYS:
+        unknown = sorted(set(found) - _SIDECAR_KEYS) if isinstance(found, dict) else found
+        msg = f"{path}: expected an object with keys {', '.join(sorted(_SIDECAR_KEYS))}, got {unknown!r}"
+        raise ValueError(msg)
+    out = {}
+    for key, count in (("pixel_size", 2), ("origin", 2)):
+        if key in found:
+            values = np.broadcast_to(np.asarray(found[key], dtype=object).ravel(), (count,)) \
+                if np.size(found[key]) == 1 else np.asarray(found[key], dtype=object).ravel()
+            ok = values.size == count and all(isinstance(v, int | float) and not isinstance(v, bool)
+                                              and np.isfinite(v) for v in values)
+            if not ok or (key == "pixel_size" and min(values) <= 0):
+                kind = "a number > 0 or two" if key == "pixel_size" else "two finite numbers"
+                msg = f"{path}: {key} must be {kind}, got {found[key]!r}"
+                raise ValueError(msg)
+            out[key] = (float(values[0]), float(values[1]))
+    if "labels" in found:
+        if not isinstance(found["labels"], bool):
+            msg = f"{path}: labels must be true or false, got {found['labels']!r}"
+            raise ValueError(msg)
+        out["labels"] = found["labels"]
+    for key in ("units", "description"):
+        if key in found:
+            out[key] = str(found[key])
+    return out
+
+
+def read_image_folder(folder, *, pixel_size=None, pattern: str | None = None,
+                      origin=None) -> list[ImageFile]:
     """List a folder's section images, one per section, ordered as the stack.
 
     Parameters
     ----------
     folder : str or Path
     pixel_size : float or (float, float), optional
-        The pixel size of every image. Default: what the files state (then
-        they must all state the same, or none, which means 1 per pixel).
+        The pixel size of every image. Default: the folder's ``images.json``
+        (:func:`read_folder_sidecar`), else what the files state (then they
+        must all state the same, or none, which means 1 per pixel).
     pattern : str, optional
         A glob (``"*.tif"``); default every PNG, JPEG and TIFF file.
+    origin : (float, float), optional
+        The centre of every image's first pixel; default the ``images.json``'s,
+        else ``(0, 0)``.
 
     Returns
     -------
@@ -293,7 +370,11 @@ def read_image_folder(folder, *, pixel_size=None, pattern: str | None = None) ->
         wanted = pattern or ", ".join(IMAGE_SUFFIXES)
         msg = f"{folder}: no section images ({wanted})"
         raise ValueError(msg)
-    files = [_image_file(p, pixel_size, (0.0, 0.0)) for p in paths]
+    sidecar = read_folder_sidecar(folder)
+    if pixel_size is None and "pixel_size" in sidecar:
+        pixel_size = sidecar["pixel_size"]
+    origin = _pair_of(origin if origin is not None else sidecar.get("origin", (0.0, 0.0)), "origin")
+    files = [_image_file(p, pixel_size, origin) for p in paths]
     if pixel_size is None:
         sizes: dict[str, list[str]] = {}
         for f in files:
@@ -306,6 +387,14 @@ def read_image_folder(folder, *, pixel_size=None, pattern: str | None = None) ->
                    "state the pixel size (pixel_size=)")
             raise ValueError(msg)
     return files
+
+
+def _pair_of(value, name: str) -> tuple[float, float]:
+    values = np.asarray(value, dtype=float).ravel()
+    if values.size != 2 or not np.all(np.isfinite(values)):
+        msg = f"{name} must be two finite numbers, got {value!r}"
+        raise ValueError(msg)
+    return (float(values[0]), float(values[1]))
 
 
 def _series_file(path: Path) -> Path:
