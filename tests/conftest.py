@@ -27,10 +27,44 @@ try:
 except ImportError:  # the hosts' Pythons may lack hypothesis; their tests skip
     settings = None
 else:
-    # CI runs the same examples every time, so a red run can be replayed.
-    settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
-    if os.environ.get("CI"):
-        settings.load_profile("ci")
+    # Every run, local or CI, tries the same examples (a seed from each test's
+    # own code, no example database), so a failure seen anywhere is seen
+    # everywhere and replays; "ci" is the same profile under the name CI asks for.
+    _FIXED = {"derandomize": True, "deadline": None, "print_blob": True}
+    settings.register_profile("sectiontps", **_FIXED)
+    settings.register_profile("ci", **_FIXED)
+    # The nightly-style search: fresh random examples each run, NIGHTLY_FACTOR
+    # times each test's own budget (see pytest_collection_modifyitems);
+    # chosen by SECTIONTPS_HYPOTHESIS_PROFILE=nightly or --hypothesis-profile=nightly.
+    settings.register_profile("nightly", max_examples=1000, deadline=None, print_blob=True)
+    settings.load_profile(os.environ.get("SECTIONTPS_HYPOTHESIS_PROFILE", "ci" if os.environ.get("CI") else
+                                         "sectiontps"))
+
+#: Under the "nightly" profile each property test runs this many times its own
+#: ``max_examples`` (at least the profile's 1000).
+NIGHTLY_FACTOR = 20
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under the "nightly" profile, scale every property test's own example budget.
+
+    A test's ``@settings(max_examples=...)`` takes precedence over any profile,
+    so without this the nightly profile would change only the tests that set
+    no budget of their own.
+    """
+    if settings is None or settings.get_current_profile_name() != "nightly":
+        return
+    nightly = settings.get_profile("nightly")
+    scaled = set()
+    for item in items:
+        test = getattr(item, "obj", None)
+        own = getattr(test, "_hypothesis_internal_use_settings", None)
+        if own is None or id(test) in scaled:
+            continue
+        scaled.add(id(test))
+        budget = max(own.max_examples * NIGHTLY_FACTOR, nightly.max_examples)
+        test._hypothesis_internal_use_settings = settings(own, max_examples=budget, derandomize=False)
+
 
 # Without a display VTK tries X first and warns "bad X server connection"
 # before falling back to EGL; ask for EGL at once (only before any window).

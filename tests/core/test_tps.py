@@ -35,23 +35,70 @@ def spread_points(min_n=3, max_n=25):
     return build()
 
 
+# Scale, angle (degrees) and a translation in units of the moved set's size: the
+# stage offsets the code promises to take (test_units_and_stage_origin... has the
+# larger ones), not an absolute 1e4 that dwarfs a 0.01-wide set.
 similarities = st.tuples(
-    st.floats(0.2, 5.0), st.floats(-179.0, 179.0), st.floats(-1e4, 1e4), st.floats(-1e4, 1e4)
+    st.floats(0.2, 5.0), st.floats(-179.0, 179.0), st.floats(-100.0, 100.0), st.floats(-100.0, 100.0)
 )
+# The first-order bound below is met with a margin of 1.2x or more on 9000
+# random sets (sizes 1e-2 to 1e4, 3 to 25 landmarks); 10x leaves room for the
+# solver's own rounding.
+ROUNDING_MARGIN = 10.0
 
 
-@settings(max_examples=60, deadline=None)
+def similarity_sensitivity(p) -> float:
+    """2-norm of the map from the normalised moving landmarks to ``(s, c)`` of the fit.
+
+    The constrained spline's linear part is ``theta = G d`` with ``G`` the
+    linear rows of ``M^-1`` (docs/method.md#the-constrained-spline), ``d`` the
+    moving landmarks in normalised coordinates; this is ``|G|_2`` restricted to
+    ``(s, c)``, computed densely and independently of the code under test.
+    """
+    centred = p - p.mean(axis=0)
+    x = centred / np.sqrt((centred**2).sum(axis=1).mean())
+    n = len(x)
+    k = kernel_matrix(x)
+    one, zero = np.ones(n), np.zeros(n)
+    a = np.column_stack([one, zero, -x[:, 1], x[:, 0]])
+    b = np.column_stack([zero, one, x[:, 0], x[:, 1]])
+    c = np.vstack([a, b])
+    m = np.block([[np.kron(np.eye(2), k), c], [c.T, np.zeros((4, 4))]])
+    return float(np.linalg.norm(np.linalg.inv(m)[2 * n + 2 :, : 2 * n], 2))
+
+
+def rounding_in_normalised_units(p, q) -> float:
+    """Norm of the input's own rounding, as the solver sees it (normalised, all 2n values).
+
+    ``q`` is rounded at ``eps |q|`` when it is formed and both sets at
+    ``eps |x|`` when they are centred; in units of each set's RMS radius.
+    """
+    def rms_radius(a):
+        return np.sqrt(((a - a.mean(axis=0)) ** 2).sum(axis=1).mean())
+
+    eps = np.finfo(float).eps
+    relative = np.abs(q).max() / rms_radius(q) + np.abs(p).max() / rms_radius(p)
+    return eps * relative * np.sqrt(2 * len(p))
+
+
+@settings(max_examples=60)
 @given(spread_points(), similarities)
 def test_exact_similarity_is_recovered_with_no_bending(p, sim):
+    """An exact similarity image comes back as that similarity, to what the input's rounding allows.
+
+    The rotation and the relative scale may be off by the input's rounding
+    times the conditioning of the linear part (:func:`similarity_sensitivity`),
+    divided by the scale, and no more.
+    """
     scale, angle, tx, ty = sim
-    q = rotate(scale * p, angle, (tx, ty))
+    size = np.ptp(p, axis=0).max()
+    q = rotate(scale * p, angle, (tx * scale * size, ty * scale * size))
     reg = register(p, q, method="paper")
-    # a shift far larger than the landmark spread costs input precision (relative, held), which
-    # a thin set of few landmarks amplifies: up to 4000x in hypothesis's worst cases
-    held = 1e4 * np.finfo(float).eps * np.abs(q).max() / np.ptp(q, axis=0).max()
-    assert reg.rotation_deg == pytest.approx(angle, abs=1e-7 + np.degrees(held))
-    assert reg.scale == pytest.approx(scale, rel=1e-9 + held)
-    expected = rotate(scale * reg.center[None], angle, (tx, ty))[0] - reg.center
+    held = ROUNDING_MARGIN * similarity_sensitivity(p) * rounding_in_normalised_units(p, q) / scale
+    turn = (reg.rotation_deg - angle + 180) % 360 - 180
+    assert abs(turn) <= np.degrees(held)
+    assert reg.scale == pytest.approx(scale, rel=held)
+    expected = rotate(scale * reg.center[None], angle, (tx * scale * size, ty * scale * size))[0] - reg.center
     np.testing.assert_allclose(reg.translation, expected, rtol=1e-9, atol=1e-9 * (1 + np.abs(q).max()))
     assert abs(reg.bending_energy) < 1e-12
 
