@@ -24,6 +24,17 @@ label images (values are never blended), ``"cubic"`` (Keys' cubic
 convolution, a = -1/2, clipped to the dtype's range for integers). Integer
 results are rounded to the nearest integer.
 
+The deformation path (``transform="deformation"`` with a registered stack,
+:func:`stack_transforms`): each section is also pulled through the pairwise
+splines beyond their rigid steps, composed towards the reference
+(:class:`StackDeformation`, fixed -> moving as MATH.md section 1 defines the
+direction: the reference frame's point goes through every spline of the
+chain to the section's own frame), so that its bending is undone too. The
+composed map is evaluated exactly on a lattice every :data:`WARP_STEP`
+output pixels, bilinearly between its nodes, and every spline once per
+lattice however deep the chain (each section's values are its next
+neighbour's starting points).
+
 The kernels run compiled with numba when it is installed (rows in parallel,
 source coordinates affine in the column index: one multiply-add per pixel
 instead of a matrix product), else with numpy on blocks of rows.
@@ -41,13 +52,22 @@ import numpy as np
 __all__ = [
     "INTERPOLATIONS",
     "MEMORY_BUDGET",
+    "TRANSFORMS",
+    "WARP_STEP",
     "ResampleWarning",
     "ResampledStack",
     "SectionImage",
+    "SectionWarp",
+    "StackDeformation",
     "VolumeGrid",
     "covering_grid",
+    "decompression_matrix",
+    "pair_spline",
     "resample_section",
     "resample_sections",
+    "spline_from_array",
+    "spline_to_array",
+    "stack_transforms",
 ]
 
 #: Interpolation methods of :func:`resample_section`.
@@ -55,6 +75,21 @@ INTERPOLATIONS = ("linear", "nearest", "cubic")
 
 #: Default bound, in bytes, on what :func:`resample_sections` keeps in memory.
 MEMORY_BUDGET = 4 * 2**30
+
+#: What a registered stack's images are pulled through (:func:`stack_transforms`): ``"rigid"``,
+#: each section's rigid alignment; ``"deformation"``, also the pairwise splines beyond their rigid
+#: steps, composed towards the reference, so that a section's bending is undone too.
+TRANSFORMS = ("rigid", "deformation")
+
+#: Output pixels between the nodes of the lattice on which a nonlinear pull (the composed
+#: splines) is evaluated exactly; between the nodes it is interpolated bilinearly. A nearly
+#: interpolating spline bends sharply near its landmarks: on a 200 x 160 section bent by a known
+#: spline (tests/images) the lattice moved the median source position by 0.013 pixel and the
+#: worst by 0.9 pixel at 8 (1.9 at 16), and the label Dice was that of the exact pull.
+WARP_STEP = 8
+
+#: Newton steps that invert a warp (aligned frame -> image frame) for :meth:`SectionWarp.to_section`.
+INVERSE_ITERATIONS = 30
 
 
 class ResampleWarning(UserWarning):
@@ -483,7 +518,8 @@ def resample_sections(images, transforms, z=None, *, grid: VolumeGrid | None = N
                       section_spacing=None, box=None, interpolation: str = "linear", background=0,
                       contours=None, out=None, max_bytes: int = MEMORY_BUDGET,
                       progress: Callable[[float], None] | None = None,
-                      engine: str = "auto") -> ResampledStack:
+                      engine: str = "auto", transform: str = "rigid",
+                      warp_step: int = WARP_STEP) -> ResampledStack:
     """Resample every section's image through its alignment into one 3D volume.
 
     Sections are read and resampled one at a time (a lazy image is loaded
@@ -499,13 +535,18 @@ def resample_sections(images, transforms, z=None, *, grid: VolumeGrid | None = N
         None: the section has no image; its slice is filled with the
         background and it is reported (:class:`ResampleWarning`,
         :attr:`ResampledStack.missing`).
-    transforms : sequence of (3, 3) array_like or Section
+    transforms : sequence of (3, 3) array_like, Section or SectionWarp, or a StackResult
         Per section: image frame -> aligned frame (VTK's 4x4 ``AlignedMatrix``
         accepted too), or an object with ``to_section`` and ``to_image``
         (``(m, 2)`` points each way), such as a
         :class:`sectiontps.io.Section` of a series: its stored alignment, exact
         also for RECONSTRUCT's polynomials (pulled through ``to_image`` with
-        numpy; an affine section takes the compiled path).
+        numpy; an affine section takes the compiled path). A
+        :class:`SectionWarp` (the composed splines) is evaluated exactly every
+        `warp_step` output pixels and bilinearly between (compiled). A
+        :class:`sectiontps.stack.StackResult`: its sections' transforms, as
+        `transform` says (:func:`stack_transforms`; `images` then in the
+        stack's input order, `z` by default the sections').
     z : sequence of float, optional
         The sections' positions; default 0, 1, 2, ... (then slice k is section k).
     grid : VolumeGrid, optional
@@ -528,6 +569,12 @@ def resample_sections(images, transforms, z=None, *, grid: VolumeGrid | None = N
     progress : callable, optional
         ``progress(fraction)`` after each slice.
     engine : {"auto", "numba", "numpy"}, default: "auto"
+    transform : {"rigid", "deformation"}, default: "rigid"
+        With a StackResult as `transforms`: the rigid alignment, or also the
+        pairwise splines composed towards the reference (:data:`TRANSFORMS`).
+    warp_step : int, default: WARP_STEP (8)
+        Output pixels between the nodes where a :class:`SectionWarp` is
+        evaluated exactly (1: at every pixel).
 
     Returns
     -------
@@ -564,6 +611,16 @@ def resample_sections(images, transforms, z=None, *, grid: VolumeGrid | None = N
     True
     """
     images = list(images)
+    if _is_stack_result(transforms):
+        transforms, stack_z = stack_transforms(transforms, transform)
+        z = stack_z if z is None else z
+    elif transform != "rigid":
+        msg = (f"transform={transform!r} needs the registered stack (a StackResult) as transforms; "
+               "given matrices or sections are used as they are")
+        raise ValueError(msg)
+    if int(warp_step) != warp_step or warp_step < 1:
+        msg = f"warp_step must be an integer >= 1, got {warp_step!r}"
+        raise ValueError(msg)
     matrices = _check_transforms(transforms, len(images))
     z = np.arange(len(images), dtype=float) if z is None else np.asarray(z, dtype=float).ravel()
     if grid is None:
@@ -613,6 +670,9 @@ def resample_sections(images, transforms, z=None, *, grid: VolumeGrid | None = N
                 pull = np.linalg.inv(image.index_matrix()) @ np.linalg.inv(matrices[s]) @ to_grid
                 resample_section(image.pixels, pull, grid.shape[1:], interpolation=interpolation,
                                  background=background, out=buffer, engine=engine)
+            elif isinstance(matrices[s], SectionWarp):
+                _resample_warped(image, matrices[s], grid, _interpolation(interpolation), background, buffer,
+                                 engine, int(warp_step))
             else:
                 _resample_mapped(image, matrices[s], grid, _interpolation(interpolation), background, buffer)
         volume[k] = buffer
@@ -797,3 +857,384 @@ def _numba_kernels() -> dict[str, Callable]:
     from . import _resample_kernels as kernels
 
     return {"linear": kernels.linear, "nearest": kernels.nearest, "cubic": kernels.cubic}
+
+
+# ---- the deformation path ---------------------------------------------------------------------
+
+#: Field of a flattened spline (:func:`spline_to_array`): the header before the landmarks.
+_SPLINE_HEADER = 10
+
+
+def spline_to_array(spline) -> np.ndarray:
+    """A fitted :class:`sectiontps.tps.ThinPlateSpline` as one flat float array (VTK field data).
+
+    Layout: ``n, radius, origin (2), offset (2), linear (4, row-major)``,
+    then the ``n`` landmarks and the ``n`` kernel weights, ``(x, y)`` each.
+    :func:`spline_from_array` reads it back; the map is the same to the last bit.
+    """
+    landmarks = np.asarray(spline.landmarks, dtype=float).reshape(-1, 2)
+    weights = np.asarray(spline.weights, dtype=float).reshape(-1, 2)
+    header = [len(landmarks), float(spline.radius), *np.ravel(spline.origin), *np.ravel(spline.offset),
+              *np.ravel(spline.linear)]
+    return np.concatenate([np.asarray(header, dtype=float), landmarks.ravel(), weights.ravel()])
+
+
+def spline_from_array(values, what: str = "spline"):
+    """The :class:`sectiontps.tps.ThinPlateSpline` that :func:`spline_to_array` flattened.
+
+    Raises
+    ------
+    ValueError
+        A length that does not match the header's landmark count, or values that are not finite.
+    """
+    from .tps import ThinPlateSpline
+
+    values = np.asarray(values, dtype=float).ravel()
+    n = int(values[0]) if values.size and np.isfinite(values[0]) and values[0] >= 1 else -1
+    if n < 1 or values.size != _SPLINE_HEADER + 4 * n or not np.all(np.isfinite(values)) or values[1] <= 0:
+        msg = (f"{what} is not a flattened spline (n, radius, origin, offset, linear, landmarks, weights): "
+               f"{values.size} values")
+        raise ValueError(msg)
+    body = values[_SPLINE_HEADER:]
+    return ThinPlateSpline(
+        landmarks=body[:2 * n].reshape(n, 2), weights=body[2 * n:].reshape(n, 2),
+        linear=values[6:10].reshape(2, 2), offset=values[4:6].copy(), bending_energy=0.0,
+        smoothing=0.0, linear_kind="similarity", origin=values[2:4].copy(), radius=float(values[1]))
+
+
+def _composed_with(rigid: np.ndarray, spline):
+    """``rigid o spline`` as one spline (a rigid map of a spline is a spline: its terms turn)."""
+    from dataclasses import replace
+
+    turn, shift = rigid[:2, :2], rigid[:2, 2]
+    return replace(spline, linear=turn @ spline.linear, offset=turn @ spline.offset + shift,
+                   weights=spline.weights @ turn.T)
+
+
+def pair_spline(step):
+    """The spline of one :class:`sectiontps.stack.PairResult`, fixed -> moving, on its composed rigid step.
+
+    ``T o R^-1 o f``: the fitted spline ``f`` with its own rigid part ``R``
+    (the registration's) replaced by the step ``T`` the stack composed (they
+    differ where a component the traces do not determine was kept at its
+    prior). None when the pair has no spline to trust: no fit, a failed
+    pair, a Procrustes fit.
+    """
+    if step is None or not step.ok or step.registration is None or step.registration.tps is None:
+        return None
+    spline = step.registration.tps
+    if step.rigid is None:
+        return spline
+    return _composed_with(step.transform.matrix @ np.linalg.inv(step.registration.rigid.matrix), spline)
+
+
+def _apply(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return points @ matrix[:2, :2].T + matrix[:2, 2]
+
+
+class StackDeformation:
+    """The pairwise splines of a registered stack, composed towards the reference.
+
+    Per section ``i`` with neighbour ``n(i)`` (the section it was registered
+    onto), rigid step ``T_i`` and spline ``f_i`` (both fixed -> moving, the
+    neighbour's frame to this section's, MATH.md section 1), the deformation
+    of section ``i`` in its own frame is
+
+        E_i = f_i o E_n(i) o T_i^-1,      E = identity without a neighbour
+
+    (the reference, sections without contours). With the composed alignment
+    ``A_i = A_n(i) o T_i^-1`` (section -> reference frame), ``E_i o A_i^-1 =
+    f_i o f_n(i) o ... `` is the chain of splines from the reference frame to
+    section ``i``: pulling section ``i``'s image through it lays it onto the
+    reference's shape, bending included. A pair without a trusted spline
+    (:func:`pair_spline` None) contributes its rigid step only.
+
+    Parameters
+    ----------
+    neighbours : sequence of int
+        Per section, the position of its neighbour (-1: none).
+    steps : sequence of (3, 3) array_like or None
+        Per section, its rigid step ``T_i`` (None: the identity).
+    splines : sequence of ThinPlateSpline or None
+        Per section, ``f_i`` (None: ``T_i`` itself).
+
+    Raises
+    ------
+    ValueError
+        Lengths that differ, a neighbour outside the stack, neighbours that form a loop.
+    """
+
+    def __init__(self, neighbours, steps, splines):
+        self.neighbours = [int(v) for v in neighbours]
+        count = len(self.neighbours)
+        if len(steps) != count or len(splines) != count:
+            msg = f"neighbours, steps and splines must have one entry per section ({count})"
+            raise ValueError(msg)
+        self.steps = [np.eye(3) if s is None else _affine(s, f"steps[{k}]") for k, s in enumerate(steps)]
+        self.splines = list(splines)
+        for k, nb in enumerate(self.neighbours):
+            if nb < -1 or nb >= count or nb == k:
+                msg = f"section {k}: neighbour {nb} is not another section of the {count}"
+                raise ValueError(msg)
+        for k in range(count):
+            self._chain(k)  # raises on a loop
+        self._cache: dict[int, list] = {}
+        self._nodes_key = None
+
+    @classmethod
+    def from_result(cls, result) -> StackDeformation:
+        """The deformation of a :class:`sectiontps.stack.StackResult` (positions as ``result.sections``)."""
+        steps = [None if s is None else s.transform.matrix for s in result.steps]
+        return cls(result.neighbours, steps, [pair_spline(s) for s in result.steps])
+
+    def _chain(self, i: int) -> list[int]:
+        """``[i, n(i), n(n(i)), ...]`` up to a section without a neighbour."""
+        chain, seen = [i], {i}
+        while self.neighbours[chain[-1]] >= 0:
+            nb = self.neighbours[chain[-1]]
+            if nb in seen:
+                msg = f"the neighbours of sections {_ids(sorted(seen))} form a loop"
+                raise ValueError(msg)
+            chain.append(nb)
+            seen.add(nb)
+        return chain
+
+    def _pair(self, i: int, points: np.ndarray) -> np.ndarray:
+        spline = self.splines[i]
+        return _apply(self.steps[i], points) if spline is None else spline(points)
+
+    def __call__(self, i: int, points) -> np.ndarray:
+        """``E_i`` at ``(m, 2)`` points of section ``i``'s frame (exact)."""
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        chain = self._chain(i)
+        matrices = [np.eye(3)]
+        for k in chain[:-1]:  # points of section k -> its neighbour's frame
+            matrices.append(np.linalg.solve(self.steps[k], matrices[-1]))
+        values = _apply(matrices[-1], p)
+        for depth in range(len(chain) - 2, -1, -1):
+            values = self._pair(chain[depth], values)
+        return values
+
+    def lattice(self, i: int, matrix, nodes: np.ndarray) -> np.ndarray:
+        """``E_i(matrix(nodes))`` for a lattice of ``(m, 2)`` points, shared along the chain.
+
+        What each section's evaluation computes for its neighbours is kept
+        (per section, per map of the nodes), so that when the sections'
+        maps of the nodes follow the chain (``matrix_n(i) = T_i^-1
+        matrix_i``, as for a composed alignment) every spline is evaluated
+        once per lattice, however deep the chain. A new lattice clears it.
+        """
+        key = (nodes.shape, nodes[:1].tobytes(), nodes[-1:].tobytes())
+        if key != self._nodes_key:
+            self._cache, self._nodes_key = {}, key
+        chain = self._chain(i)
+        matrices = [np.asarray(matrix, dtype=float)]
+        for k in chain[:-1]:
+            matrices.append(np.linalg.solve(self.steps[k], matrices[-1]))
+        start, values = len(chain) - 1, None
+        for depth, (k, m) in enumerate(zip(chain, matrices, strict=True)):
+            values = self._cached(k, m)
+            if values is not None:
+                start = depth
+                break
+        if values is None:
+            values = _apply(matrices[-1], nodes)
+            self._cache.setdefault(chain[-1], []).append((matrices[-1], values))
+        for depth in range(start - 1, -1, -1):
+            values = self._pair(chain[depth], values)
+            self._cache.setdefault(chain[depth], []).append((matrices[depth], values))
+        return values
+
+    def _cached(self, k: int, matrix: np.ndarray):
+        scale = 1e-9 * max(1.0, float(np.abs(matrix[:2, 2]).max()))
+        for m, values in self._cache.get(k, ()):
+            if np.allclose(m[:2, :2], matrix[:2, :2], rtol=0, atol=1e-12) and \
+                    np.allclose(m[:2, 2], matrix[:2, 2], rtol=0, atol=scale):
+                return values
+        return None
+
+
+@dataclass(frozen=True)
+class SectionWarp:
+    """One section's pull through the composed splines: aligned frame -> image frame.
+
+    ``to_image(y) = after(E(before(y)))`` with ``E`` section ``position``'s
+    deformation (:class:`StackDeformation`), ``before`` the inverse of its
+    rigid alignment (aligned frame -> the frame it was registered in) and
+    ``after`` that frame -> its image frame (the inverse of a compression
+    undone, of a stored affine alignment; the identity otherwise).
+    :func:`resample_sections` takes it as a section's transform and
+    evaluates it exactly every :data:`WARP_STEP` output pixels, bilinearly
+    between.
+
+    Parameters
+    ----------
+    deformation : StackDeformation
+    position : int
+        The section's position in `deformation`.
+    before, after : (3, 3) array_like
+    """
+
+    deformation: StackDeformation
+    position: int
+    before: np.ndarray
+    after: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+    def __post_init__(self):
+        object.__setattr__(self, "before", _affine(self.before, "before"))
+        object.__setattr__(self, "after", _affine(self.after, "after"))
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """The rigid (affine) part alone, image frame -> aligned: ``(after o before)^-1``."""
+        return np.linalg.inv(self.after @ self.before)
+
+    def to_image(self, points) -> np.ndarray:
+        """Aligned-frame ``(m, 2)`` points -> the image frame (exact)."""
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        return _apply(self.after, self.deformation(self.position, _apply(self.before, p)))
+
+    def to_section(self, points) -> np.ndarray:
+        """Image-frame ``(m, 2)`` points -> the aligned frame: :meth:`to_image` inverted by Newton steps."""
+        x = np.asarray(points, dtype=float).reshape(-1, 2)
+        y = _apply(self.matrix, x)
+        h = 1e-6 * max(1.0, float(np.abs(y).max()))
+        for _ in range(INVERSE_ITERATIONS):
+            f = self.to_image(y) - x
+            if np.all(np.abs(f) <= 1e-9 * max(1.0, float(np.abs(x).max()))):
+                break
+            dx, dy = np.array([h, 0.0]), np.array([0.0, h])
+            jx = (self.to_image(y + dx) - self.to_image(y - dx)) / (2 * h)
+            jy = (self.to_image(y + dy) - self.to_image(y - dy)) / (2 * h)
+            det = jx[:, 0] * jy[:, 1] - jy[:, 0] * jx[:, 1]
+            det = np.where(np.abs(det) > 1e-12, det, 1.0)
+            y = y - np.column_stack([(jy[:, 1] * f[:, 0] - jy[:, 0] * f[:, 1]) / det,
+                                     (jx[:, 0] * f[:, 1] - jx[:, 1] * f[:, 0]) / det])
+        return y
+
+    def lattice(self, grid: VolumeGrid, step: int = WARP_STEP) -> tuple[np.ndarray, np.ndarray]:
+        """Image-frame positions of the output lattice nodes, every `step` pixels: ``(lx, ly)`` arrays.
+
+        The nodes are the output pixels ``(i, j) = (a, b) * step`` for
+        ``a * step`` up to the first at or past the last column (likewise
+        rows), at least two along each axis.
+        """
+        rows, cols = grid.shape[1:]
+        ai, aj = _lattice_counts(rows, step), _lattice_counts(cols, step)
+        jj, ii = np.mgrid[0:ai, 0:aj]
+        nodes = np.column_stack([ii.ravel() * float(step), jj.ravel() * float(step)])
+        before = self.before @ grid.index_matrix()
+        values = _apply(self.after, self.deformation.lattice(self.position, before, nodes))
+        return values[:, 0].reshape(ai, aj), values[:, 1].reshape(ai, aj)
+
+
+def _lattice_counts(size: int, step: int) -> int:
+    return max(2, -(-(size - 1) // step) + 1)
+
+
+def _affine_of_decompression(factor: float, direction_deg: float, centre) -> np.ndarray:
+    """3x3 of :func:`sectiontps.stack.decompress` (acquired -> corrected), an affine stretch."""
+    a = np.radians(direction_deg)
+    u = np.array([np.cos(a), np.sin(a)])
+    m = np.eye(3)
+    m[:2, :2] = np.eye(2) + (1.0 / factor - 1.0) * np.outer(u, u)
+    m[:2, 2] = np.asarray(centre, dtype=float) - m[:2, :2] @ np.asarray(centre, dtype=float)
+    return m
+
+
+def decompression_matrix(result, position: int) -> np.ndarray:
+    """3x3 acquired -> corrected frame of section `position` of a stack (identity: no compression)."""
+    section = result.sections[position]
+    if result.compression is None or not section.structures:
+        return np.eye(3)
+    centre = np.vstack([p for _, p in section.structures]).mean(axis=0)
+    return _affine_of_decompression(result.compression[0], result.cutting_directions[position], centre)
+
+
+def stack_transforms(result, transform: str = "rigid") -> tuple[list, np.ndarray]:
+    """What each section's image of a registered stack is pulled through, in the stack's input order.
+
+    Parameters
+    ----------
+    result : sectiontps.stack.StackResult
+        The images must be in the acquired frame of the contours given to
+        :func:`sectiontps.stack.register_stack`, one per input section.
+    transform : {"rigid", "deformation"}, default: "rigid"
+        ``"rigid"``: each section's alignment (``result.transforms``, after
+        the compression undone when there is one), a 3x3 matrix.
+        ``"deformation"``: also the pairwise splines composed towards the
+        reference (:class:`StackDeformation`), a :class:`SectionWarp`.
+
+    Returns
+    -------
+    transforms : list
+        One per input section (``result.sections[k].index`` order), for :func:`resample_sections`.
+    z : ndarray
+        The sections' z, same order.
+
+    Raises
+    ------
+    ValueError
+        An unknown `transform`.
+    """
+    if transform not in TRANSFORMS:
+        msg = f"transform must be one of {', '.join(map(repr, TRANSFORMS))}, got {transform!r}"
+        raise ValueError(msg)
+    count = len(result.sections)
+    out, z = [None] * count, np.zeros(count)
+    deformation = StackDeformation.from_result(result) if transform == "deformation" else None
+    for k, section in enumerate(result.sections):
+        stretch = decompression_matrix(result, k)
+        aligned = result.transforms[k].matrix
+        if deformation is None:
+            out[section.index] = aligned @ stretch
+        else:
+            out[section.index] = SectionWarp(deformation, k, np.linalg.inv(aligned), np.linalg.inv(stretch))
+        z[section.index] = section.z
+    return out, z
+
+
+def _is_stack_result(value) -> bool:
+    return all(hasattr(value, name) for name in ("sections", "steps", "neighbours", "transforms"))
+
+
+def _resample_warped(image, warp, grid: VolumeGrid, kind: str, background, out, engine: str,
+                     step: int = WARP_STEP, block: int = 64):
+    """Pull `image` through a :class:`SectionWarp`: exact on a lattice, bilinear between its nodes."""
+    lx, ly = warp.lattice(grid, step)
+    inverse = np.linalg.inv(image.index_matrix())
+    ix = inverse[0, 0] * lx + inverse[0, 1] * ly + inverse[0, 2]  # -> source pixel indices
+    iy = inverse[1, 0] * lx + inverse[1, 1] * ly + inverse[1, 2]
+    pixels = image.pixels if image.pixels.ndim == 3 else image.pixels[:, :, None]
+    target = out if out.ndim == 3 else out[:, :, None]
+    bg = _background(background, pixels.shape[2])
+    bounds = _dtype_range(pixels.dtype)
+    if _use_numba(engine):
+        from . import _resample_kernels as kernels
+
+        code = INTERPOLATIONS.index(kind)
+        for c in range(pixels.shape[2]):
+            kernels.warped(pixels[:, :, c], ix, iy, step, target[:, :, c], bg[c], bounds[0], bounds[1],
+                           bounds[2], code)
+        return
+    rows, cols = target.shape[:2]
+    for start in range(0, rows, block):
+        stop = min(start + block, rows)
+        x, y = _lattice_positions(ix, iy, step, start, stop, cols)
+        target[start:stop] = _gather(pixels, x, y, bg, kind, bounds).astype(target.dtype)
+
+
+def _lattice_positions(lx, ly, step: int, start: int, stop: int, cols: int):
+    """Bilinear interpolation of the lattice values at output rows ``start:stop``, columns ``0:cols``."""
+    r = np.arange(start, stop, dtype=np.float64) / step
+    j0 = np.minimum(np.floor(r).astype(np.intp), lx.shape[0] - 2)
+    fy = (r - j0)[:, None]
+    c = np.arange(cols, dtype=np.float64) / step
+    i0 = np.minimum(np.floor(c).astype(np.intp), lx.shape[1] - 2)
+    fx = c - i0
+    result = []
+    for lattice in (lx, ly):
+        rows = lattice[j0] + fy * (lattice[j0 + 1] - lattice[j0])
+        a, b = rows[:, i0], rows[:, i0 + 1]
+        result.append(a + fx * (b - a))
+    return result[0], result[1]

@@ -270,3 +270,133 @@ def test_without_numba_the_numpy_fallback_runs_and_asking_for_numba_says_why(mon
     np.testing.assert_array_equal(out, image)
     with pytest.raises(ImportError, match="numba"):
         resample_section(image, np.eye(3), (30, 40), engine="numba")
+
+
+# ---- the deformation path -------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def bent():
+    """The bent stack registered by register_stack: (result, images, truth)."""
+    import warnings
+
+    from sectiontps.stack import register_stack
+
+    from .bent import bent_stack
+
+    sections, images, truth = bent_stack()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = register_stack(sections)
+    return result, [SectionImage(p) for p in images], truth
+
+
+def _dice_per_section(volume, truth):
+    from .bent import LABELS, dice
+
+    return np.array([[dice(volume[k], truth, label) for label in LABELS] for k in range(len(volume))])
+
+
+def test_a_section_bent_by_a_known_spline_comes_back_straight_through_the_composed_splines(bent):
+    from .bent import BENT, COLS, ROWS
+
+    result, images, truth = bent
+    box = (0, COLS - 1, 0, ROWS - 1)
+    rigid_volume = resample_sections(images, result, box=box, interpolation="nearest").volume
+    warped = resample_sections(images, result, box=box, interpolation="nearest", transform="deformation")
+    rigid_dice, warped_dice = _dice_per_section(rigid_volume, truth), _dice_per_section(warped.volume, truth)
+    # the rigid path leaves the bend: the small organ near it loses an eighth of its overlap
+    assert rigid_dice[BENT].min() < 0.9
+    assert np.all(warped_dice[BENT] > rigid_dice[BENT])
+    assert warped_dice[BENT].min() >= 0.97
+    # the section beyond it, registered onto the bent one, is unbent by the composition
+    assert warped_dice[BENT + 1].min() >= 0.99
+    assert warped_dice[[0, 1, 2]].min() >= 0.99
+    assert set(np.unique(warped.volume)) <= {0, 1, 2, 3}
+
+
+def test_the_composed_splines_run_from_the_reference_to_each_section():
+    from sectiontps.resample import SectionWarp, StackDeformation
+    from sectiontps.tps import fit_tps
+
+    rng = np.random.default_rng(3)
+    fixed = rng.uniform(0, 100, (12, 2))
+    turn = rigid(5.0, (3.0, -2.0), (50, 50))
+    bend_one = fit_tps(fixed, fixed @ turn[:2, :2].T + turn[:2, 2] + rng.normal(0, 2, (12, 2)))
+    bend_two = fit_tps(fixed, fixed + rng.normal(0, 2, (12, 2)))
+    steps = [None, turn, np.eye(3)]  # the rigid steps, fixed -> moving
+    deformation = StackDeformation([-1, 0, 1], steps, [None, bend_one, bend_two])
+    # section 2's alignment is the composed rigid steps, A_2 = A_1 T_2^-1 = T_1^-1 T_2^-1
+    aligned = np.linalg.inv(turn)
+    warp = SectionWarp(deformation, 2, before=np.linalg.inv(aligned))
+    points = rng.uniform(0, 100, (50, 2))
+    # reference frame -> section 1 -> section 2: f_2(f_1(y))
+    np.testing.assert_allclose(warp.to_image(points), bend_two(bend_one(points)), atol=1e-9)
+    np.testing.assert_allclose(warp.to_section(warp.to_image(points)), points, atol=1e-6)
+    # the lattice evaluation shares section 1's values and gives the same map
+    grid = VolumeGrid((0, 0, 0), (1, 1, 1), (1, 30, 40))
+    lx, ly = warp.lattice(grid, step=1)
+    yy, xx = np.mgrid[0:30, 0:40]
+    exact = bend_two(bend_one(np.column_stack([xx.ravel(), yy.ravel()]).astype(float)))
+    np.testing.assert_allclose(np.column_stack([lx.ravel(), ly.ravel()]), exact, atol=1e-9)
+
+
+def test_the_lattice_is_close_to_the_exact_pull_and_the_kernels_agree(bent):
+    from sectiontps.resample import _lattice_positions, stack_transforms
+
+    from .bent import BENT, COLS, ROWS
+
+    result, images, _ = bent
+    warps, _ = stack_transforms(result, "deformation")
+    grid = VolumeGrid((0, 0, 0), (1, 1, 1), (1, ROWS, COLS))
+    ex, ey = warps[BENT].lattice(grid, step=1)
+    lx, ly = warps[BENT].lattice(grid, step=8)
+    x, y = _lattice_positions(lx, ly, 8, 0, ROWS, COLS)
+    error = np.hypot(x - ex, y - ey)
+    assert np.median(error) < 0.05
+    assert error.max() < 1.0
+    box = (0, COLS - 1, 0, ROWS - 1)
+    for kind in ("linear", "nearest", "cubic"):
+        fast = resample_sections(images, result, box=box, interpolation=kind, transform="deformation").volume
+        slow = resample_sections(images, result, box=box, interpolation=kind, transform="deformation",
+                                 engine="numpy").volume
+        assert np.abs(fast.astype(int) - slow).max() <= 1, kind
+        assert np.mean(fast == slow) > 0.999, kind
+    exact = resample_sections(images, result, box=box, interpolation="nearest", transform="deformation",
+                              warp_step=1).volume
+    lattice = resample_sections(images, result, box=box, interpolation="nearest",
+                                transform="deformation").volume
+    assert np.mean(exact == lattice) > 0.995
+
+
+def test_a_flattened_spline_reads_back_as_the_same_map():
+    from sectiontps.resample import spline_from_array, spline_to_array
+    from sectiontps.tps import fit_tps
+
+    rng = np.random.default_rng(5)
+    fixed = rng.uniform(0, 50, (9, 2))
+    spline = fit_tps(fixed, fixed + rng.normal(0, 1, (9, 2)))
+    back = spline_from_array(spline_to_array(spline))
+    points = rng.uniform(-10, 60, (20, 2))
+    np.testing.assert_array_equal(back(points), spline(points))
+    with pytest.raises(ValueError, match="not a flattened spline"):
+        spline_from_array(spline_to_array(spline)[:-1])
+
+
+def test_the_deformation_path_needs_a_registered_stack_and_a_whole_warp_step(bent):
+    result, images, _ = bent
+    with pytest.raises(ValueError, match="needs the registered stack"):
+        resample_sections(images, [np.eye(3)] * len(images), transform="deformation")
+    with pytest.raises(ValueError, match="transform must be one of"):
+        resample_sections(images, result, transform="bent")
+    with pytest.raises(ValueError, match="warp_step"):
+        resample_sections(images, result, transform="deformation", warp_step=0)
+
+
+def test_a_stack_of_contour_loops_without_a_neighbour_loop_is_refused():
+    from sectiontps.resample import StackDeformation
+
+    with pytest.raises(ValueError, match="form a loop"):
+        StackDeformation([1, 0], [None, None], [None, None])
+    with pytest.raises(ValueError, match="neighbour 5"):
+        StackDeformation([5, -1], [None, None], [None, None])
