@@ -37,6 +37,20 @@ __all__ = [
 ]
 
 
+#: How much of a bad header value or line a message shows.
+_SHOWN = 60
+#: MetaImage sizes: dimensions read, channel counts of a 2D or 3D vector field.
+_DIMENSIONS = (2, 3)
+#: Longer MetaImage sizes are refused before any arithmetic (10**12 voxels is far beyond any field).
+_MAX_SIZE_DIGITS = 12
+#: zlib's largest compression ratio (deflate: 258 bytes from 2 bits, about 1032:1).
+_ZLIB_MAX_RATIO = 1032
+
+
+def _shown(text: str) -> str:
+    return repr(text) if len(text) <= _SHOWN else repr(text[:_SHOWN]) + f"... ({len(text)} characters)"
+
+
 def _num(v: float) -> str:
     # repr() is the shortest string that parses back to the same float64.
     return repr(float(v))
@@ -230,7 +244,9 @@ def read_itk_transform(path, *, to_ras: bool = False) -> np.ndarray:
     ------
     ValueError
         Unknown transform class, a missing ``Parameters`` line, wrong
-        parameter count (naming the file and line).
+        parameter count, a parameter that is not a finite number, a
+        transform that overflows the float range (naming the file and line,
+        and the parameter).
 
     Examples
     --------
@@ -262,8 +278,15 @@ def read_itk_transform(path, *, to_ras: bool = False) -> np.ndarray:
         try:
             values[key] = np.array([float(v) for v in text.split()])
         except ValueError:
-            msg = f"{path}: line {number}: {key} holds a non-number: {text!r}"
+            msg = f"{path}: line {number}: {key} holds a non-number: {_shown(text)}"
             raise ValueError(msg) from None
+        bad = np.flatnonzero(~np.isfinite(values[key]))
+        if bad.size:
+            msg = (
+                f"{path}: line {number}: {key}[{bad[0]}] = {values[key][bad[0]]} is not a finite "
+                "number"
+            )
+            raise ValueError(msg)
     p, fp = values["Parameters"], values["FixedParameters"]
     expected = {
         "Euler2DTransform_double_2_2": (3, 2),
@@ -295,6 +318,12 @@ def read_itk_transform(path, *, to_ras: bool = False) -> np.ndarray:
     m = np.eye(dim + 1)
     m[:dim, :dim] = a
     m[:dim, dim] = t + c - a @ c
+    if not np.all(np.isfinite(m)):
+        msg = (
+            f"{path}: line {fields['Parameters'][0]}: the transform overflows the float range "
+            f"(Parameters {p.tolist()}, FixedParameters {fp.tolist()})"
+        )
+        raise ValueError(msg)
     if to_ras:
         f = _flip(dim + 1)
         m = f @ m @ f
@@ -485,61 +514,50 @@ def read_displacement_field(path, *, to_ras: bool = False):
     except OSError as exc:
         msg = f"{path}: cannot read file ({exc.strerror})"
         raise ValueError(msg) from exc
-    header, pos = {}, 0
-    while True:
-        end = raw.find(b"\n", pos)
-        if end < 0:
-            msg = f"{path}: header ends without 'ElementDataFile = LOCAL'"
-            raise ValueError(msg)
-        key, _, value = raw[pos:end].decode("ascii", errors="replace").partition("=")
-        header[key.strip()] = value.strip()
-        pos = end + 1
-        if key.strip() == "ElementDataFile":
-            break
-    if header["ElementDataFile"] != "LOCAL":
-        msg = f"{path}: ElementDataFile = {header['ElementDataFile']!r}: only LOCAL data is read"
+    header, pos = _mha_header(path, raw)
+    if header["ElementDataFile"][1] != "LOCAL":
+        msg = f"{path}: ElementDataFile = {_shown(header['ElementDataFile'][1])}: only LOCAL data is read"
         raise ValueError(msg)
-
-    def numbers(key, default=None):
-        if key not in header:
-            if default is not None:
-                return np.asarray(default, dtype=np.float64)
-            msg = f"{path}: header key {key!r} is missing"
-            raise ValueError(msg)
-        try:
-            return np.array([float(v) for v in header[key].split()])
-        except ValueError:
-            msg = f"{path}: header key {key} = {header[key]!r} holds a non-number"
-            raise ValueError(msg) from None
-
-    dim = int(numbers("NDims")[0])
-    sizes = numbers("DimSize").astype(int)
-    channels = int(numbers("ElementNumberOfChannels", [1])[0])
-    if dim not in (2, 3) or sizes.size != dim or channels != dim:
+    dim = _mha_integers(path, header, "NDims", 1)[0]
+    if dim not in _DIMENSIONS:
+        msg = f"{path}: line {header['NDims'][0]}: NDims = {dim}: not a 2D or 3D displacement field"
+        raise ValueError(msg)
+    sizes = np.array(_mha_integers(path, header, "DimSize", dim), dtype=np.int64)
+    channels = _mha_integers(path, header, "ElementNumberOfChannels", 1, default=1)[0]
+    if channels != dim:
         msg = (
-            f"{path}: not a {dim}D displacement field (NDims {dim}, DimSize "
-            f"{sizes.tolist()}, ElementNumberOfChannels {channels})"
+            f"{path}: line {header['ElementNumberOfChannels'][0]}: ElementNumberOfChannels = "
+            f"{channels}: a {dim}D displacement field has {dim}"
         )
         raise ValueError(msg)
     types = {"MET_DOUBLE": "f8", "MET_FLOAT": "f4"}
-    etype = header.get("ElementType")
+    etype = _mha_value(header, "ElementType", "")
     if etype not in types:
-        msg = f"{path}: ElementType {etype!r} is not MET_DOUBLE or MET_FLOAT"
+        msg = f"{path}: ElementType {_shown(etype)} is not MET_DOUBLE or MET_FLOAT"
         raise ValueError(msg)
-    msb = header.get("BinaryDataByteOrderMSB", header.get("ElementByteOrderMSB", "False"))
+    msb = _mha_value(header, "BinaryDataByteOrderMSB", _mha_value(header, "ElementByteOrderMSB", "False"))
     dtype = np.dtype((">" if msb.lower() == "true" else "<") + types[etype])
+    count = math.prod(int(n) for n in sizes) * channels
+    need = count * dtype.itemsize
     data = raw[pos:]
-    if header.get("CompressedData", "False").lower() == "true":
-        data = zlib.decompress(data)
-    count = int(np.prod(sizes)) * channels
-    if len(data) < count * dtype.itemsize:
-        msg = f"{path}: data block holds {len(data)} bytes, DimSize needs {count * dtype.itemsize}"
+    if _mha_value(header, "CompressedData", "False").lower() == "true":
+        data = _inflate(path, data, min(need, _ZLIB_MAX_RATIO * len(data) + _ZLIB_MAX_RATIO))
+    if len(data) < need:
+        msg = f"{path}: data block holds {len(data)} bytes, DimSize needs {need}"
         raise ValueError(msg)
     d = np.frombuffer(data, dtype=dtype, count=count).astype(np.float64)
     d = d.reshape(*sizes[::-1], channels)
-    origin = numbers("Offset") if "Offset" in header else numbers("Origin", np.zeros(dim))
-    spacing = numbers("ElementSpacing", np.ones(dim))
-    direction = numbers("TransformMatrix", np.eye(dim).ravel()).reshape(dim, dim)
+    if not np.all(np.isfinite(d)):
+        msg = f"{path}: the data block holds non-finite displacements (NaN or infinite)"
+        raise ValueError(msg)
+    origin_key = "Offset" if "Offset" in header else "Origin"
+    origin = _mha_floats(path, header, origin_key, dim, np.zeros(dim))
+    spacing = _mha_floats(path, header, "ElementSpacing", dim, np.ones(dim))
+    if np.any(spacing <= 0):
+        where = header["ElementSpacing"][0]
+        msg = f"{path}: line {where}: ElementSpacing = {spacing.tolist()} must be positive"
+        raise ValueError(msg)
+    direction = _mha_floats(path, header, "TransformMatrix", dim * dim, np.eye(dim).ravel()).reshape(dim, dim)
     f = _flip(dim)
     if to_ras and np.allclose(direction, f):
         origin, d = f @ origin, d @ f
@@ -549,6 +567,77 @@ def read_displacement_field(path, *, to_ras: bool = False):
         )
         raise ValueError(msg)
     return d, origin, spacing
+
+
+def _mha_header(path: Path, raw: bytes) -> tuple[dict[str, tuple[int, str]], int]:
+    """MetaImage header keys -> (line, value text), up to ``ElementDataFile``; where the data start."""
+    header: dict[str, tuple[int, str]] = {}
+    pos, number = 0, 0
+    while True:
+        end = raw.find(b"\n", pos)
+        if end < 0:
+            msg = f"{path}: header ends without 'ElementDataFile = LOCAL'"
+            raise ValueError(msg)
+        number += 1
+        key, _, value = raw[pos:end].decode("ascii", errors="replace").partition("=")
+        header.setdefault(key.strip(), (number, value.strip()))
+        pos = end + 1
+        if key.strip() == "ElementDataFile":
+            return header, pos
+
+
+def _mha_value(header: dict, key: str, default: str) -> str:
+    return header[key][1] if key in header else default
+
+
+def _mha_missing(path: Path, key: str):
+    msg = f"{path}: header key {key!r} is missing"
+    raise ValueError(msg)
+
+
+def _mha_integers(path: Path, header: dict, key: str, count: int, default=None) -> list[int]:
+    """``count`` non-negative integers of header ``key`` (NDims, DimSize, ElementNumberOfChannels)."""
+    if key not in header:
+        if default is None:
+            _mha_missing(path, key)
+        return [default] * count
+    number, text = header[key]
+    words = text.split()
+    if len(words) != count or not all(w.isascii() and w.isdigit() and len(w) <= _MAX_SIZE_DIGITS
+                                      for w in words):
+        msg = (
+            f"{path}: line {number}: {key} = {_shown(text)} must be {count} non-negative "
+            f"integer(s) of at most {_MAX_SIZE_DIGITS} digits"
+        )
+        raise ValueError(msg)
+    return [int(w) for w in words]
+
+
+def _mha_floats(path: Path, header: dict, key: str, count: int, default) -> np.ndarray:
+    """``count`` finite numbers of header ``key`` (Offset, ElementSpacing, TransformMatrix)."""
+    if key not in header:
+        return np.asarray(default, dtype=np.float64)
+    number, text = header[key]
+    try:
+        values = np.array([float(v) for v in text.split()], dtype=np.float64)
+    except ValueError:
+        msg = f"{path}: line {number}: header key {key} = {_shown(text)} holds a non-number"
+        raise ValueError(msg) from None
+    if values.size != count or not np.all(np.isfinite(values)):
+        msg = f"{path}: line {number}: header key {key} = {_shown(text)} must be {count} finite number(s)"
+        raise ValueError(msg)
+    return values
+
+
+def _inflate(path: Path, data: bytes, need: int) -> bytes:
+    """Decompress a zlib data block, never to more than ``need`` bytes (a damaged block is named)."""
+    inflater = zlib.decompressobj()
+    try:
+        out = inflater.decompress(data, need)
+    except zlib.error as exc:
+        msg = f"{path}: the compressed data block is damaged ({exc})"
+        raise ValueError(msg) from None
+    return out
 
 
 def write_registration(

@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ._untrusted import decode_utf8, finite_float, load_json, read_bytes
+
 __all__ = ["pair_landmarks", "read_landmarks", "write_landmarks"]
 
 _SCHEMA = (
@@ -36,6 +38,8 @@ _SCHEMA = (
 )
 _FCSV_COLUMNS = "id,x,y,z,ow,ox,oy,oz,vis,sel,lock,label,desc,associatedNodeID"
 _FLIP = np.array([-1.0, -1.0, 1.0])  # RAS <-> LPS
+#: How much of a bad value a message shows.
+_SHOWN = 60
 
 
 def _system(path: Path, where: str, value) -> str:
@@ -45,6 +49,12 @@ def _system(path: Path, where: str, value) -> str:
         msg = f"{path}: {where}: coordinate system {value!r} is not RAS or LPS"
         raise ValueError(msg)
     return text
+
+
+def _short(value):
+    """A parsed JSON value as shown in a message: long strings and nested lists cut short."""
+    text = repr(value)
+    return value if len(text) <= _SHOWN else text[:_SHOWN] + f"... ({len(text)} characters)"
 
 
 def _kind(path: Path) -> str:
@@ -57,12 +67,7 @@ def _kind(path: Path) -> str:
     raise ValueError(msg)
 
 
-def _read_json(path: Path, text: str) -> tuple[list[str], np.ndarray]:
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        msg = f"{path}: malformed JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
-        raise ValueError(msg) from None
+def _read_json(path: Path, data) -> tuple[list[str], np.ndarray]:
     markups = data.get("markups") if isinstance(data, dict) else None
     if not isinstance(markups, list) or not markups:
         msg = f"{path}: missing key 'markups' (a non-empty list) at the top level"
@@ -90,15 +95,12 @@ def _read_json(path: Path, text: str) -> tuple[list[str], np.ndarray]:
                     msg = f"{path}: {here}: missing key {key!r}"
                     raise ValueError(msg)
             pos = cp["position"]
-            if (
-                not isinstance(pos, list)
-                or len(pos) != 3
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in pos)
-                or not np.all(np.isfinite(pos))
-            ):
-                msg = f"{path}: {here}.position must be 3 finite numbers, got {pos!r}"
+            values = [finite_float(v) for v in pos] if isinstance(pos, list) else []
+            if len(values) != 3 or None in values:
+                shown = pos if not isinstance(pos, list) else [_short(v) for v in pos]
+                msg = f"{path}: {here}.position must be 3 finite numbers, got {shown!r}"
                 raise ValueError(msg)
-            p = np.asarray(pos, dtype=np.float64)
+            p = np.asarray(values, dtype=np.float64)
             labels.append(str(cp["label"]))
             points.append(p * _FLIP if system == "LPS" else p)
     return labels, np.array(points, dtype=np.float64).reshape(-1, 3)
@@ -124,7 +126,11 @@ def _read_fcsv(path: Path, text: str) -> tuple[list[str], np.ndarray]:
                     msg = f"{path}: line {number}: '# columns' lacks {', '.join(missing)}"
                     raise ValueError(msg)
             continue
-        row = next(csv.reader(io.StringIO(line)))
+        try:
+            row = next(csv.reader(io.StringIO(line)))
+        except csv.Error as exc:  # a field over csv.field_size_limit(), a stray NUL
+            msg = f"{path}: line {number}: not a CSV row ({exc})"
+            raise ValueError(msg) from None
         need = max(columns.index(c) for c in ("x", "y", "z", "label")) + 1
         if len(row) < need:
             msg = (
@@ -167,7 +173,11 @@ def read_landmarks(path) -> tuple[list[str], np.ndarray]:
     ------
     ValueError
         A malformed file, naming it and the line (``.fcsv``, JSON syntax) or
-        the key (``markups[0].controlPoints[3].position``).
+        the key (``markups[0].controlPoints[3].position``): bytes that are
+        not UTF-8 (offset, line, column), JSON nested deeper than the parser
+        allows, a position that is not 3 finite numbers in float range (a
+        400-digit integer included), a ``.fcsv`` row that is not CSV (a
+        field over ``csv.field_size_limit()``).
 
     Notes
     -----
@@ -184,13 +194,9 @@ def read_landmarks(path) -> tuple[list[str], np.ndarray]:
     (['a', 'b'], [1.0, 2.0, 3.0])
     """
     path = Path(path)
-    kind = _kind(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        msg = f"{path}: cannot read file ({exc.strerror})"
-        raise ValueError(msg) from exc
-    return _read_fcsv(path, text) if kind == "fcsv" else _read_json(path, text)
+    if _kind(path) == "json":
+        return _read_json(path, load_json(path))
+    return _read_fcsv(path, decode_utf8(path, read_bytes(path)))
 
 
 def _check_labels(labels, points) -> tuple[list[str], np.ndarray]:

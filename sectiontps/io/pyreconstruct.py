@@ -30,7 +30,6 @@ Every named alignment is kept in :attr:`Section.alignments`; the series'
 
 from __future__ import annotations
 
-import json
 import math
 import warnings
 from collections.abc import Mapping
@@ -39,64 +38,17 @@ from pathlib import Path
 
 import numpy as np
 
+from ._untrusted import MAX_DIGITS as _MAX_DIGITS
+from ._untrusted import LongInteger as _LongInteger
+from ._untrusted import load_json as _load_json
 from .series import NO_ALIGNMENT, Section, Series, SeriesWarning, Trace
 
 __all__ = ["read_pyreconstruct", "read_transform_list"]
-
-#: Integers longer than this are not turned into Python ints while parsing
-#: (Python refuses more than 4300 digits; no float holds more than 309).
-_MAX_DIGITS = 400
 
 
 def _fail(path: Path, where: str, problem: str):
     msg = f"{path}: {where}: {problem}"
     raise ValueError(msg)
-
-
-@dataclass(frozen=True)
-class _LongInteger:
-    """A JSON integer too long to be a number of a series (kept as its text)."""
-
-    text: str
-
-    def __repr__(self) -> str:
-        return f"<integer of {len(self.text.lstrip('-'))} digits>"
-
-
-def _parse_int(text: str):
-    if len(text) > _MAX_DIGITS:
-        return _LongInteger(text)
-    return int(text)
-
-
-def _load_json(path: Path, *, keep_integers: bool = False):
-    """The JSON value of ``path``; every failure is a ``ValueError`` naming the file.
-
-    Integers longer than ``_MAX_DIGITS`` become ``_LongInteger`` (reported
-    where a number is needed) unless ``keep_integers`` (a writer copying
-    them through), where only Python's own limit applies.
-    """
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        msg = f"{path}: cannot read file ({exc.strerror})"
-        raise ValueError(msg) from exc
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        msg = f"{path}: not UTF-8 text: byte 0x{raw[exc.start]:02x} at offset {exc.start}"
-        raise ValueError(msg) from None
-    try:
-        return json.loads(text, parse_int=int if keep_integers else _parse_int)
-    except json.JSONDecodeError as exc:
-        msg = f"{path}: malformed JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
-        raise ValueError(msg) from None
-    except ValueError as exc:  # an integer beyond Python's digit limit
-        msg = f"{path}: cannot read a number: {exc}"
-        raise ValueError(msg) from None
-    except RecursionError:
-        msg = f"{path}: JSON nested too deeply to be a series file"
-        raise ValueError(msg) from None
 
 
 def _number(path: Path, where: str, value) -> float:
