@@ -318,17 +318,71 @@ def _write_obj(folder: Path, stem: str, parts) -> list[Path]:
             "illum 1",
         ]
     mtl.write_text("\n".join(materials) + "\n")
-    with obj.open("w") as f:
-        f.write(f"# sectiontps: one object, group and material per structure\nmtllib {mtl.name}\n")
+    with obj.open("wb") as f:
+        f.write(f"# sectiontps: one object, group and material per structure\nmtllib {mtl.name}\n".encode())
         offset = 1  # OBJ counts vertices from 1, over the whole file
         for part in parts:
-            f.write(f"\n# structure {part.name!r}\no {part.token}\ng {part.token}\nusemtl {part.token}\n")
-            np.savetxt(f, part.points, fmt="v %.9g %.9g %.9g")
-            np.savetxt(f, part.normals, fmt="vn %.6g %.6g %.6g")
-            ids = np.repeat(part.triangles + offset, 2, axis=1)
-            np.savetxt(f, ids, fmt="f %d//%d %d//%d %d//%d")
+            header = f"\n# structure {part.name!r}\no {part.token}\ng {part.token}\nusemtl {part.token}\n"
+            f.write(header.encode("utf-8"))
+            _write_rows(f, "v %.9g %.9g %.9g\n", part.points)
+            _write_rows(f, "vn %.6g %.6g %.6g\n", part.normals)
+            _write_faces(f, part.triangles + offset)
             offset += len(part.points)
     return [obj, mtl]
+
+
+#: Rows formatted per ``%`` call or per face block: bounds the text held in memory (tens of MB).
+_ROWS_PER_WRITE = 200_000
+
+
+def _write_rows(f, line: str, values: np.ndarray) -> None:
+    """``line % row`` for every row, as ``numpy.savetxt`` writes it, one ``%`` per block of rows."""
+    for start in range(0, len(values), _ROWS_PER_WRITE):
+        block = values[start : start + _ROWS_PER_WRITE]
+        f.write(((line * len(block)) % tuple(block.ravel().tolist())).encode("ascii"))
+
+
+def _write_faces(f, triangles: np.ndarray) -> None:
+    """``f a//a b//b c//c`` per triangle (vertex and normal ids alike), the digits made by numpy.
+
+    Each corner's text is looked up in a table of every vertex's, as one
+    fixed-width record; a mask drops the padding of the shorter numbers.
+    """
+    first, last = int(triangles.min()), int(triangles.max())
+    ids = np.arange(first, last + 1)
+    corners = [_vertex_tokens(ids, before, after) for before, after in (("f ", ""), (" ", ""), (" ", "\n"))]
+    for start in range(0, len(triangles), _ROWS_PER_WRITE):
+        rows = triangles[start : start + _ROWS_PER_WRITE] - first
+        text = np.column_stack([tokens[rows[:, k]] for k, (tokens, _) in enumerate(corners)])
+        keep = np.column_stack([valid[rows[:, k]] for k, (_, valid) in enumerate(corners)])
+        f.write(text.view(np.uint8)[keep.view(bool)].tobytes())
+
+
+def _vertex_tokens(ids: np.ndarray, before: str, after: str) -> tuple[np.ndarray, np.ndarray]:
+    """``before + "i//i" + after`` for every id, as fixed-width records, and the mask of their characters.
+
+    Returns ``(tokens, valid)``, ``(n,)`` arrays of records of 8k bytes
+    (fast to gather): viewed as ``uint8`` rows, the digits are
+    right-aligned, and ``tokens[valid]`` of a row is its text.
+    """
+    count, width = len(ids), len(str(int(ids.max())))
+    powers = 10 ** np.arange(width - 1, -1, -1, dtype=np.int64)
+    digits = (ids[:, None] // powers % 10 + ord("0")).astype(np.uint8)
+    used = (ids[:, None] >= powers) | (powers == 1)  # no leading zeros; 0 is "0"
+
+    def constant(text):
+        return np.tile(np.frombuffer(text.encode("ascii"), np.uint8), (count, 1))
+
+    def shown(text):
+        return np.ones((count, len(text)), bool)
+
+    tokens = np.hstack([constant(before), digits, constant("//"), digits, constant(after)])
+    valid = np.hstack([shown(before), used, shown("//"), used, shown(after)])
+    padding = -tokens.shape[1] % 8
+    tokens = np.hstack([tokens, np.zeros((count, padding), np.uint8)])
+    valid = np.hstack([valid, np.zeros((count, padding), bool)])
+    record = np.dtype(f"V{tokens.shape[1]}")
+    return tokens.view(record).ravel(), valid.view(record).ravel()
 
 
 #: glTF is y-up: this node matrix (column-major) takes (x, y, z) to (x, z, -y).

@@ -149,6 +149,30 @@ def test_obj_has_a_group_and_a_coloured_material_per_structure(surface, written)
         assert part.volume == pytest.approx(expected[name], rel=1e-5)
 
 
+def test_obj_numbers_are_what_savetxt_prints(surface, written):
+    """Every vertex, normal and face line as numpy.savetxt formats it (ids across digit counts)."""
+    folder, _ = written
+    obj = (folder / "surface.obj").read_text().splitlines()
+    mesh = pv.wrap(surface)
+    ids = np.asarray(mesh.cell_data["StructureId"])
+    triangles = mesh.faces.reshape(-1, 4)[:, 1:]
+    points = np.asarray(mesh.points, float)
+    normals = np.asarray(mesh.point_data["Normals"], float)
+    normals = (normals / np.linalg.norm(normals, axis=1, keepdims=True)).astype(np.float32)
+    expected, offset = [], 1
+    for sid in range(len(NAMES)):
+        used, local = np.unique(triangles[ids == sid], return_inverse=True)
+        for fmt, rows in (
+            ("v %.9g %.9g %.9g", points[used]),
+            ("vn %.6g %.6g %.6g", normals[used]),
+            ("f %d//%d %d//%d %d//%d", np.repeat(local.reshape(-1, 3) + offset, 2, axis=1)),
+        ):
+            expected += [fmt % tuple(row) for row in rows]
+        offset += len(used)
+    assert offset > 1000  # face ids of one, two, three and four digits
+    assert [line for line in obj if line[:2] in ("v ", "vn", "f ")] == expected
+
+
 def test_gltf_has_a_named_coloured_node_per_structure_with_z_up(surface, written):
     folder, paths = written
     document = glb_document(folder / "surface.glb")
