@@ -126,7 +126,9 @@ def hardened_expat(encoding: str | None = None):
 
     A document type declaration without an internal subset (``<!DOCTYPE
     Section SYSTEM "section.dtd">``) is allowed; external DTDs and
-    parameter entities are never read. A refused declaration raises
+    parameter entities are never read, and a reference to an entity they
+    might declare is refused in text (in an attribute value expat itself
+    drops it: nothing is expanded). A refused declaration raises
     :class:`DeclarationRefused` (an ``ExpatError`` with ``problem``,
     ``lineno`` and ``offset``) out of ``Parse``.
     """
@@ -149,8 +151,12 @@ def hardened_expat(encoding: str | None = None):
     def external(context, base, system_id, public_id):
         refuse(f"external entity {system_id or public_id!r} is not allowed")
 
+    def skipped(name, is_parameter):
+        refuse(f"reference to entity {name!r}, declared nowhere that is read")
+
     parser.StartDoctypeDeclHandler = doctype
     parser.EntityDeclHandler = entity
     parser.UnparsedEntityDeclHandler = unparsed
     parser.ExternalEntityRefHandler = external
+    parser.SkippedEntityHandler = skipped
     return parser

@@ -316,8 +316,9 @@ def read_itk_transform(path, *, to_ras: bool = False) -> np.ndarray:
     else:
         a, t = p[: dim * dim].reshape(dim, dim), p[dim * dim :]
     m = np.eye(dim + 1)
-    m[:dim, :dim] = a
-    m[:dim, dim] = t + c - a @ c
+    with np.errstate(over="ignore", invalid="ignore"):  # refused below, naming the line
+        m[:dim, :dim] = a
+        m[:dim, dim] = t + c - a @ c
     if not np.all(np.isfinite(m)):
         msg = (
             f"{path}: line {fields['Parameters'][0]}: the transform overflows the float range "

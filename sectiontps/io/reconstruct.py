@@ -29,6 +29,7 @@ from xml.parsers import expat
 
 import numpy as np
 
+from ._untrusted import DeclarationRefused, hardened_expat
 from .series import PolynomialTransform, Section, Series, SeriesWarning, Trace
 
 __all__ = ["read_reconstruct_series"]
@@ -37,6 +38,8 @@ __all__ = ["read_reconstruct_series"]
 # (nform.cpp Nform::X / Nform::Y). dim 1 and 2 keep the unit diagonal that
 # their formulas imply; dim 2 uses b[1] as the y scale, as Nform::Y does.
 _MAX_DIM = 6
+#: An image domain outlines an area: at least a triangle (RECONSTRUCT writes the 4 image corners).
+_DOMAIN_POINTS = 3
 
 
 @dataclass
@@ -49,7 +52,7 @@ class _Node:
 
 
 def _tree(data: bytes, encoding: str | None) -> _Node:
-    parser = expat.ParserCreate(encoding)
+    parser = hardened_expat(encoding)
     root: list[_Node] = []
     stack: list[_Node] = []
 
@@ -85,6 +88,11 @@ def _undeclared_8bit(data: bytes) -> bool:
 def _parse_xml(path: Path, data: bytes | None = None) -> _Node:
     """Parse an XML file into a small tree that remembers element lines and byte offsets.
 
+    The parser is :func:`~sectiontps.io._untrusted.hardened_expat`: a DTD
+    with an internal subset, an entity declaration or an external entity is
+    refused (file, line, column); RECONSTRUCT's own ``<!DOCTYPE Section
+    SYSTEM "section.dtd">`` is allowed and not fetched.
+
     RECONSTRUCT on Windows writes names in the system code page without
     declaring it; a file that is not UTF-8 and declares no encoding is read
     as Windows-1252, with a :class:`SeriesWarning`.
@@ -97,12 +105,15 @@ def _parse_xml(path: Path, data: bytes | None = None) -> _Node:
             raise ValueError(msg) from exc
     try:
         return _tree(data, None)
+    except DeclarationRefused as exc:
+        msg = f"{path}: refused XML at line {exc.lineno}, column {exc.offset}: {exc.problem}"
+        raise ValueError(msg) from None
     except expat.ExpatError as exc:
         error = exc
     if _undeclared_8bit(data):
         try:
             root = _tree(data, "windows-1252")
-        except expat.ExpatError:
+        except expat.ExpatError:  # DeclarationRefused too: the UTF-8 error below is the one to report
             pass
         else:
             warnings.warn(
@@ -184,6 +195,44 @@ def _points(path: Path, node: _Node) -> np.ndarray:
             raise ValueError(msg) from None
     if not np.all(np.isfinite(out)):
         msg = f"{_where(path, node)} attribute points holds a non-finite value"
+        raise ValueError(msg)
+    return out
+
+
+def _mapped(path: Path, node: _Node, transform, points: np.ndarray, what: str) -> np.ndarray:
+    """``transform(points)`` for the points of element ``node``; a failure or overflow names it."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        try:
+            out = transform(points)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            msg = f"{_where(path, node)} attribute points: cannot be mapped by {what} ({exc})"
+            raise ValueError(msg) from None
+    if not np.all(np.isfinite(out)):
+        first = int(np.flatnonzero(~np.all(np.isfinite(out), axis=1))[0])
+        msg = (
+            f"{_where(path, node)} attribute points: point {first + 1} {points[first].tolist()} "
+            f"leaves the float range when mapped by {what}"
+        )
+        raise ValueError(msg)
+    return out
+
+
+def _domain(path: Path, node: _Node, mag: float) -> np.ndarray:
+    """The image domain ``<Contour>`` (pixels) in series units; it must outline an area."""
+    pts = _points(path, node)
+    if len(pts) < _DOMAIN_POINTS:
+        msg = (
+            f"{_where(path, node)} attribute points: the image domain has {len(pts)} point(s), "
+            f"expected at least {_DOMAIN_POINTS}"
+        )
+        raise ValueError(msg)
+    with np.errstate(over="ignore"):
+        out = pts * mag
+    if not np.all(np.isfinite(out)):
+        msg = (
+            f"{_where(path, node)} attribute points: the image domain times mag={mag!r} "
+            "leaves the float range"
+        )
         raise ValueError(msg)
     return out
 
@@ -330,14 +379,21 @@ def _read_section(path: Path, index: int, data: bytes | None = None) -> tuple[Se
                 continue
             image_poly = poly
             mag = _float(path, images[0], "mag")
+            if mag <= 0:
+                msg = (
+                    f"{_where(path, images[0])} attribute mag={mag!r} must be positive "
+                    "(the size of an image pixel in series units)"
+                )
+                raise ValueError(msg)
             if contours:  # the image domain, stored in pixels
-                domain = _points(path, contours[0]) * mag
+                domain = _domain(path, contours[0], mag)
             continue
         for c in contours:
             name = _attr(path, c, "name")
             pts = _points(path, c)
             closed = _bool(path, c, "closed", "true")
-            raw.append((name, poly.inverse(pts) if len(pts) else pts, closed, c))
+            section_pts = _mapped(path, c, poly.inverse, pts, "its transform's inverse") if len(pts) else pts
+            raw.append((name, section_pts, closed, c))
 
     identity = PolynomialTransform([0, 1, 0, 0, 0, 0], [0, 0, 1, 0, 0, 0])
     image_poly = image_poly or identity
@@ -348,7 +404,8 @@ def _read_section(path: Path, index: int, data: bytes | None = None) -> tuple[Se
                 f"section {index}: trace {name!r} (line {node.line}) has {len(section_pts)} point(s)"
             )
             continue
-        traces.append(Trace(name, image_poly(section_pts), closed))
+        image_pts = _mapped(path, node, image_poly, section_pts, "the image transform")
+        traces.append(Trace(name, image_pts, closed))
 
     if image_poly.is_affine:
         transform, polynomial = np.linalg.inv(image_poly.affine), None
@@ -395,9 +452,13 @@ def read_reconstruct_series(path) -> Series:
     Raises
     ------
     ValueError
-        Malformed XML (file, line and column), a missing or non-numeric
-        attribute (file, line, element, attribute), a transform with
-        ``dim`` outside 0-6, no section files for the series.
+        Malformed XML (file, line and column), a DTD internal subset or
+        entity declaration (refused outright, file, line and column), a
+        missing or non-numeric attribute (file, line, element, attribute),
+        a transform with ``dim`` outside 0-6, an ``<Image mag>`` that is not
+        positive, an image domain of fewer than 3 points, trace points that
+        leave the float range when transformed (file, line, point), no
+        section files for the series.
 
     Warns
     -----

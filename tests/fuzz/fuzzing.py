@@ -90,30 +90,6 @@ class Known:
 
 #: Open breaks the fuzz suite finds, each with the corpus cases (strict xfails) that pin it.
 KNOWN: list[Known] = [
-    # Slicer landmark files (sectiontps.io.markups)
-    Known("landmarks not UTF-8", "UnicodeDecodeError", "", "fixed.", ("mrk-non-utf8", "fcsv-non-utf8")),
-    Known("landmarks: .fcsv field limit", "Error", "field larger than field limit", "fixed.fcsv",
-          ("fcsv-huge-field",)),
-    Known("landmarks: JSON int too big", "TypeError", "isfinite", "fixed.mrk.json",
-          ("mrk-position-400-digits",)),
-    Known("landmarks: JSON int limit", "ValueError", "Exceeds the limit", "fixed.mrk.json",
-          ("mrk-million-digits",)),
-    Known("landmarks: JSON deep", "RecursionError", "", "fixed.mrk.json", ("mrk-deep-nesting",)),
-    # ITK files (sectiontps.io.itk)
-    Known("tfm: NaN or inf parameters give NaN", "ok", "", "transform.tfm",
-          ("tfm-parameter-nan", "tfm-parameter-1e999", "tfm-fixed-parameter-inf")),
-    Known("tfm: infinite angle", "ValueError", "math domain error", "transform.tfm", ("tfm-angle-inf",)),
-    Known("mha: NaN in the header gives NaN", "ok", "", "field.mha", ("mha-spacing-nan",)),
-    Known("mha: header key without value", "IndexError", "", "field.mha", ("mha-channels-cut",)),
-    Known("mha: non-integer count", "OverflowError", "", "field.mha", ("mha-channels-1e999",)),
-    Known("mha: NaN count", "ValueError", "cannot convert float NaN to integer", "field.mha",
-          ("mha-channels-nan",)),
-    Known("mha: reshape message", "ValueError", "cannot reshape", "field.mha", ("mha-matrix-3-numbers",)),
-    # RECONSTRUCT sections (sectiontps.io.reconstruct)
-    Known("section points non-finite, no file", "ValueError", "points contain non-finite values",
-          "Cube_Ideal", ("ser-points-1e308",)),
-    Known("section domain without points, no file", "ValueError", "zero-size array to reduction",
-          "Cube_Ideal", ("ser-domain-points-commas",)),
     # VTK multiblock (sectiontps.filters.readers): VTK crashes on some damaged .vtm files
     Known("VTK readers crash", "crash", "", ".vt", ("vtm-index-minus-1", "vtp-chunk-cut")),
     Known("vtm: block name too long", "OSError", "File name too long", "demo_stack.vtm",
