@@ -45,7 +45,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
-from scipy.spatial import cKDTree
 
 from .contours import area_centroid, as_contour, listed, resample, signed_area
 from .correspondence import cyclic_correlations
@@ -680,8 +679,8 @@ def section_signed_distance(contours, origin, spacing: float, shape) -> np.ndarr
     edges). Far from the contour the distance is scipy's Euclidean distance
     transform to the raster's edge pixels plus half a pixel (within a pixel
     of the truth); within three pixels of the contour it is the exact
-    distance to the contour polyline (nearest of its finely resampled
-    vertices, then the segments beside them), so the zero level of the
+    distance to the contour polyline (each edge measured on the pixels
+    around it, every pixel keeping its nearest), so the zero level of the
     interpolated field follows the contour to a small fraction of a pixel
     rather than the raster's staircase.
 
@@ -703,12 +702,10 @@ def section_signed_distance(contours, origin, spacing: float, shape) -> np.ndarr
     edge[:, 1:] |= inside[:, :-1] != inside[:, 1:]
     far = ndimage.distance_transform_edt(~edge) * spacing + 0.5 * spacing
     signed = np.where(inside, -far, far)
-    band = far < 3.5 * spacing
-    rows, cols = np.nonzero(band)
-    if len(rows):
-        centres = origin + np.column_stack([cols, rows]) * spacing
-        exact = _polyline_distance(contours, centres, spacing)
-        signed[rows, cols] = np.where(inside[rows, cols], -exact, exact)
+    band = far < BAND_PIXELS * spacing
+    if band.any():
+        exact = _polyline_distance(contours, origin, spacing, band)
+        signed[band] = np.where(inside[band], -exact, exact)
     return signed
 
 
@@ -746,40 +743,107 @@ def _crossings(contours, origin, spacing, shape) -> np.ndarray:
     return np.cumsum(toggles, axis=1)[:, :nx]
 
 
-def _polyline_distance(contours, queries, spacing) -> np.ndarray:
-    dense, nxt = [], []
-    start = 0
+#: Pixels (as the distance transform to the edge pixels counts them, plus half a pixel)
+#: within which :func:`section_signed_distance` gives the exact distance to the contour.
+BAND_PIXELS = 3.5
+#: Pixels around a piece of contour within which :func:`_polyline_distance` measures it: more
+#: than a band pixel's distance (below ``BAND_PIXELS - 0.5`` to an edge pixel, which is within
+#: a pixel of the contour).
+_REACH_PIXELS = 4.5
+#: Distances up to this many pixels are exact from the windows alone (a margin inside the reach).
+_TRUSTED_PIXELS = 4.0
+#: Largest extent (pixels) of the pieces measured together, each in a window of its class's size.
+_PIECE_PIXELS = (1, 2, 4, 8)
+#: Pixel-piece pairs measured per batch (bounds the temporary arrays).
+_PAIRS_PER_BATCH = 1_000_000
+
+
+def _polyline_distance(contours, origin, spacing, band) -> np.ndarray:
+    """Exact distance from the ``band`` pixels (row-major order) to the contours' edges.
+
+    Each edge is cut into pieces at most ``_PIECE_PIXELS[-1]`` pixels across;
+    each piece is measured on the pixels of a window around it (its box grown
+    by ``_REACH_PIXELS``), and every pixel keeps its smallest distance. A
+    pixel nearer than the reach to the contour is in the window of the piece
+    nearest to it, so its smallest distance is exact; a band pixel left
+    farther away (possible only on grids that cut the contours) is measured
+    against every piece.
+    """
+    ny, nx = band.shape
+    starts, steps = _pieces(contours, spacing)
+    pad = _window(_PIECE_PIXELS[-1])
+    nearest = np.full((ny + 2 * pad, nx + 2 * pad), np.inf)  # squared distances
+    extent = np.abs(steps).max(axis=1) / spacing
+    smaller = 0.0
+    for size in _PIECE_PIXELS:
+        chosen = np.flatnonzero((extent > smaller) & (extent <= size) if smaller else extent <= size)
+        smaller = size
+        window = _window(size)
+        batch = max(1, _PAIRS_PER_BATCH // window**2)
+        for first in range(0, len(chosen), batch):
+            ids = chosen[first : first + batch]
+            _window_distances(nearest, starts[ids], steps[ids], origin, spacing, window, pad)
+    squared = nearest[pad : pad + ny, pad : pad + nx][band]
+    far = np.flatnonzero(squared > (_TRUSTED_PIXELS * spacing) ** 2)
+    if len(far):
+        rows, cols = np.nonzero(band)
+        centres = origin + np.column_stack([cols[far], rows[far]]) * spacing
+        squared[far] = [np.min(_squared_segment_distance(c, starts, steps)) for c in centres]
+    return np.sqrt(squared)
+
+
+def _window(size: float) -> int:
+    """Pixels along the side of the window that holds a piece ``size`` pixels across and its reach."""
+    return int(np.ceil(size + 2 * _REACH_PIXELS)) + 1
+
+
+def _pieces(contours, spacing) -> tuple[np.ndarray, np.ndarray]:
+    """Starts and steps ``(k, 2)`` of the contours' edges, cut to at most ``_PIECE_PIXELS[-1]`` across."""
+    starts, steps = [], []
     for contour in contours:
         p = np.asarray(contour, dtype=float)
-        q = np.roll(p, -1, axis=0)
-        pieces = np.maximum(np.ceil(np.linalg.norm(q - p, axis=1) / (0.5 * spacing)), 1)
-        pieces = pieces.astype(np.int64)
-        edge = np.repeat(np.arange(len(p)), pieces)
-        t = (np.arange(len(edge)) - np.repeat(np.cumsum(pieces) - pieces, pieces)) / pieces[edge]
-        d = p[edge] + t[:, None] * (q[edge] - p[edge])
-        dense.append(d)
-        nxt.append(start + (np.arange(len(d)) + 1) % len(d))
-        start += len(d)
-    vertices, following = np.vstack(dense), np.concatenate(nxt)
-    preceding = np.empty_like(following)
-    preceding[following] = np.arange(len(following))
-    k = min(3, len(vertices))
-    _, nearest = cKDTree(vertices).query(queries, k=k)
-    nearest = nearest.reshape(len(queries), k)
-    best = np.full(len(queries), np.inf)
-    for column in range(k):
-        v = nearest[:, column]
-        for a, b in ((v, following[v]), (preceding[v], v)):
-            best = np.minimum(best, _segment_distance(queries, vertices[a], vertices[b]))
-    return best
+        step = np.concatenate([p[1:], p[:1]]) - p
+        count = np.maximum(np.ceil(np.abs(step).max(axis=1) / (_PIECE_PIXELS[-1] * spacing)), 1)
+        if np.all(count == 1):
+            starts.append(p)
+            steps.append(step)
+            continue
+        count = count.astype(np.int64)
+        edge = np.repeat(np.arange(len(p)), count)
+        k = np.arange(len(edge)) - np.repeat(np.cumsum(count) - count, count)
+        a = p[edge] + (k / count[edge])[:, None] * step[edge]
+        b = p[edge] + ((k + 1) / count[edge])[:, None] * step[edge]
+        starts.append(a)
+        steps.append(b - a)
+    return np.concatenate(starts), np.concatenate(steps)
 
 
-def _segment_distance(x, a, b) -> np.ndarray:
-    ab = b - a
-    length2 = np.einsum("ij,ij->i", ab, ab)
-    t = np.einsum("ij,ij->i", x - a, ab) / np.where(length2 > 0, length2, 1.0)
-    t = np.clip(t, 0.0, 1.0)
-    return np.linalg.norm(x - (a + t[:, None] * ab), axis=1)
+def _window_distances(nearest, starts, steps, origin, spacing, window, pad) -> None:
+    """Lower ``nearest`` (squared distances, grid padded by ``pad``) to each piece's over its window."""
+    ny, nx = nearest.shape[0] - 2 * pad, nearest.shape[1] - 2 * pad
+    low = np.floor((np.minimum(starts, starts + steps) - origin) / spacing - _REACH_PIXELS).astype(np.int64)
+    inside = (low[:, 0] < nx) & (low[:, 0] + window > 0) & (low[:, 1] < ny) & (low[:, 1] + window > 0)
+    if not inside.all():
+        starts, steps, low = starts[inside], steps[inside], low[inside]
+    offsets = np.arange(window)
+    cols = low[:, :1] + offsets  # (k, w) each
+    rows = low[:, 1:] + offsets
+    u = (origin[0] + cols * spacing - starts[:, :1])[:, None, :]  # (k, 1, w): x from the start
+    v = (origin[1] + rows * spacing - starts[:, 1:])[:, :, None]  # (k, w, 1)
+    dx, dy = steps[:, 0, None, None], steps[:, 1, None, None]
+    length2 = dx * dx + dy * dy
+    t = np.clip((u * dx + v * dy) / np.where(length2 > 0, length2, 1.0), 0.0, 1.0)
+    ex, ey = u - t * dx, v - t * dy
+    flat = (rows[:, :, None] + pad) * nearest.shape[1] + (cols[:, None, :] + pad)
+    np.minimum.at(nearest.reshape(-1), flat.ravel(), (ex * ex + ey * ey).ravel())
+
+
+def _squared_segment_distance(x, starts, steps) -> np.ndarray:
+    """Squared distance from the point ``x`` to every piece ``starts + t steps``, 0 <= t <= 1."""
+    length2 = np.einsum("ij,ij->i", steps, steps)
+    t = np.einsum("ij,ij->i", x - starts, steps) / np.where(length2 > 0, length2, 1.0)
+    gap = x - (starts + np.clip(t, 0.0, 1.0)[:, None] * steps)
+    return np.einsum("ij,ij->i", gap, gap)
 
 
 #: Grid cells along a structure's larger side, by default.

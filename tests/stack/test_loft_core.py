@@ -210,6 +210,38 @@ def test_signed_distance_of_a_disk_is_exact_near_its_outline():
     assert np.abs(field - exact).max() < h, "far away within a pixel"
 
 
+def polygon_distance(polygons, points):
+    """Distance from every point to the nearest edge of the polygons, by brute force."""
+    best = np.full(len(points), np.inf)
+    for polygon in polygons:
+        a = np.asarray(polygon, float)
+        ab = np.roll(a, -1, axis=0) - a
+        rel = points[:, None, :] - a[None]
+        t = np.clip(np.einsum("pkj,kj->pk", rel, ab) / np.einsum("kj,kj->k", ab, ab), 0.0, 1.0)
+        gap = rel - t[..., None] * ab[None]
+        best = np.minimum(best, np.sqrt(np.einsum("pkj,pkj->pk", gap, gap)).min(axis=1))
+    return best
+
+
+@pytest.mark.parametrize(
+    ("origin", "shape"),
+    [((-9.0, -7.0), (60, 75)), ((-3.0, -2.0), (30, 40))],  # the whole section; a grid that cuts it
+    ids=["whole", "cut"],
+)
+def test_near_the_outline_the_distance_is_that_to_the_nearest_edge(origin, shape):
+    """Edges from a tenth of a pixel to 60 pixels long, a hole and a sharp notch: exact to round-off."""
+    h = 0.25
+    notched = np.array([[-8, -6], [7, -6], [7, 6], [0.4, 6], [0, -3], [-0.4, 6], [-8, 6]], float)
+    fine = circle(1.5, 400, center=(-4.0, 2.0))  # edges of about a tenth of a pixel: a hole
+    field = section_signed_distance([notched, fine], origin, h, shape)
+    rows, cols = np.mgrid[0 : shape[0], 0 : shape[1]]
+    points = np.column_stack([cols.ravel(), rows.ravel()]) * h + origin
+    exact = polygon_distance([notched, fine], points).reshape(shape)
+    near = np.abs(field) < 3.0 * h
+    assert near.sum() > 200
+    np.testing.assert_allclose(np.abs(field[near]), exact[near], rtol=1e-12, atol=1e-12 * h)
+
+
 def test_a_contour_inside_another_is_a_hole():
     field = section_signed_distance([circle(10.0, 200), circle(4.0, 120)], (-12, -12), 0.5, (49, 49))
     assert field[24, 24] > 0, "the centre is in the hole"
