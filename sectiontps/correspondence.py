@@ -44,7 +44,6 @@ from sectiontps.refinement import (
     _piece_starts,
     _refined,
     _rescore,
-    _spread,
 )
 
 __all__ = [
@@ -250,6 +249,22 @@ _CONTRADICTED = 0.25
 _CONTRADICTED_BY = 0.02
 #: Maps the refinement may fit between the sections.
 MODELS = ("similarity", "affine")
+#: The sample-count budget, checked where ``count`` enters: the anchored
+#: resampling holds ``count x count`` index arrays, so 4096 samples are
+#: about 0.4 GiB at the peak.
+MAX_COUNT = 4096
+#: ... and the dense resampling of the other section: a structure is
+#: resampled at its partner's sample spacing (``_DENSE`` times finer), so
+#: outlines of very different lengths (different units) would need
+#: ``_DENSE * count * ratio`` points; beyond this many the entry check refuses them.
+MAX_DENSE_SAMPLES = 1 << 22
+#: The most samples on a whole section, in units of ``count``: a section of many
+#: structures (ten dendrites, a field of cells) shares them in proportion to
+#: perimeter, so a pair costs what three or four large outlines cost (the fit is
+#: cubic in the samples). Neighbouring samples are then still closer than the
+#: outlines' own detail (at count 128, 512 samples: on the bundled demo, whose
+#: sections hold 160-405, nothing changes).
+SECTION_SAMPLES = 4
 #: The codes of :attr:`Correspondence.failures`: a mirror image, a residual
 #: above ``max_residual``, a turn or shift the outlines do not fix, another
 #: turn that fits almost as well, no answer within ``max_rotation``, one
@@ -695,52 +710,69 @@ def _global_match(pairs: list[_Pair], reflected: bool, limit: float | None = Non
         proposals.extend(
             (c / na, m - (c / na) * ma) for c, m in zip(corr[idx], mb[idx], strict=True)
         )
-    results = []
-    for alpha, t in proposals:
-        choice = []
-        for (corr, na, nb, mb, ma), w in zip(stats, weights, strict=True):
-            energy = nb + abs(alpha) ** 2 * na - 2 * np.real(np.conj(alpha) * corr)
-            choice.append(int(np.argmin(energy + w * np.abs(mb - alpha * ma - t) ** 2)))
-        results.append(_refit(pairs, choice, reflected, alpha, t))
-    return results
+    if not proposals:
+        return []
+    alpha = np.array([a for a, _ in proposals], dtype=complex)
+    t = np.array([b for _, b in proposals], dtype=complex)
+    # under each proposal every structure's best ordering, all proposals at once
+    choices = []
+    for (corr, na, nb, mb, ma), w in zip(stats, weights, strict=True):
+        energy = (
+            nb[None, :]
+            + (np.abs(alpha) ** 2 * na)[:, None]
+            - 2 * np.real(np.conj(alpha)[:, None] * corr[None, :])
+            + w * np.abs(mb[None, :] - (alpha * ma + t)[:, None]) ** 2
+        )
+        choices.append(np.argmin(energy, axis=1))
+    return _refit(pairs, choices, reflected, alpha, t)
 
 
-def _refit(pairs: list[_Pair], choice: list[int], reflected: bool, alpha, t):
-    """Robust joint similarity of the chosen orderings: (score, alpha, t, choice).
+def _refit(pairs: list[_Pair], choices: list, reflected: bool, alpha, t) -> list:
+    """Robust joint similarity of each proposal's orderings: [(score, alpha, t, choice)].
 
-    The structures that fit the proposal (relative residual under
-    ``_CAP``) are fitted together by least squares; the score is the
-    sample-weighted mean of every structure's squared relative residual,
-    capped at ``_CAP**2``, so one outline that changed cannot outvote the
-    rest.
+    ``choices`` holds, per structure, the ordering chosen under each of the
+    proposals ``alpha``, ``t`` (arrays). The structures that fit a proposal
+    (relative residual under ``_CAP``) are fitted together by least squares;
+    the score is the sample-weighted mean of every structure's squared
+    relative residual, capped at ``_CAP**2``, so one outline that changed
+    cannot outvote the rest.
     """
     sources = [np.conj(p.a) if reflected else p.a for p in pairs]
+    # (proposals, samples) per structure
     moving = [
         np.where(p.pinned, p.pinned_at, _along(p.dense, p.u[c]))
-        for p, c in zip(pairs, choice, strict=True)
+        for p, c in zip(pairs, choices, strict=True)
     ]
     sizes = np.array([len(f) for f in sources], dtype=float)
-    spreads = np.array([max(_spread([m]), 1e-300) for m in moving])
+    spreads = np.column_stack(
+        [np.maximum(np.sum(np.abs(m - m.mean(axis=1, keepdims=True)) ** 2, axis=1), 1e-300)
+         for m in moving]
+    )
 
     def relative(alpha, t):
-        return (
-            np.array(
-                [
-                    np.sum(np.abs(m - alpha * f - t) ** 2)
-                    for f, m in zip(sources, moving, strict=True)
-                ]
-            )
-            / spreads
-        )
+        return np.column_stack(
+            [np.sum(np.abs(m - alpha[:, None] * f - t[:, None]) ** 2, axis=1)
+             for f, m in zip(sources, moving, strict=True)]
+        ) / spreads
 
     good = relative(alpha, t) < _CAP**2
-    if good.any():
-        alpha, t = _similarity(
-            np.concatenate([f for f, g in zip(sources, good, strict=True) if g]),
-            np.concatenate([m for m, g in zip(moving, good, strict=True) if g]),
-        )
-    score = np.sum(sizes * np.minimum(relative(alpha, t), _CAP**2)) / sizes.sum()
-    return float(np.sqrt(score)), alpha, t, choice
+    # the closed-form similarity over each proposal's good structures (as
+    # _similarity over their concatenated samples), from per-structure sums
+    n = good @ sizes
+    sum_f = good @ np.array([f.sum() for f in sources])
+    sum_ff = good @ np.array([float(np.vdot(f, f).real) for f in sources])
+    sum_m = np.sum(good * np.column_stack([m.sum(axis=1) for m in moving]), axis=1)
+    sum_fm = np.sum(good * np.column_stack([m @ np.conj(f) for f, m in zip(sources, moving, strict=True)]),
+                    axis=1)
+    any_good = n > 0
+    safe = np.where(any_good, n, 1.0)
+    fitted = (sum_fm - np.conj(sum_f) * sum_m / safe) / np.maximum(sum_ff - np.abs(sum_f) ** 2 / safe, 1e-300)
+    alpha = np.where(any_good, fitted, alpha)
+    t = np.where(any_good, (sum_m - fitted * sum_f) / safe, t)
+    score = np.sqrt(np.minimum(relative(alpha, t), _CAP**2) @ sizes / sizes.sum())
+    return [
+        (float(score[i]), alpha[i], t[i], [int(c[i]) for c in choices]) for i in range(len(alpha))
+    ]
 
 
 def match_sections(
@@ -933,6 +965,40 @@ def match_sections(
                    failures=(*corr.failures, "directions-disagree"))
 
 
+def _sample_counts(perimeters: np.ndarray, count: int) -> np.ndarray:
+    """Samples per structure: ``count`` on the longest, the others in proportion
+    (at least ``_MIN_SAMPLES``), all within ``SECTION_SAMPLES * count``."""
+    share = count * perimeters / perimeters.max()
+    share *= min(1.0, SECTION_SAMPLES * count / share.sum())
+    return np.maximum(_MIN_SAMPLES, np.round(share)).astype(int)
+
+
+def _check_sizes(fs, ms, count: int) -> None:
+    """Refuse sections whose outlines have no length, or lengths too far apart for the sample budget.
+
+    Each section's outline is resampled at the other's sample spacing
+    (``_DENSE`` times finer), so their lengths may differ by at most
+    ``MAX_DENSE_SAMPLES / (_DENSE * count)`` (8192 at count 128): sections in
+    different units. The lengths are compared as ratios (units do not matter).
+    """
+    lengths = {}
+    for side, structures in (("fixed", fs), ("moving", ms)):
+        total = sum(arc_length(points) for _, points in structures)
+        if not total > 0:
+            msg = f"the {side} section's outline has no length: all its points coincide"
+            raise ValueError(msg)
+        lengths[side] = total
+    ratio = max(lengths["fixed"] / lengths["moving"], lengths["moving"] / lengths["fixed"])
+    limit = MAX_DENSE_SAMPLES / (_DENSE * count)
+    if ratio > limit:
+        longer = "moving" if lengths["moving"] > lengths["fixed"] else "fixed"
+        shorter = "fixed" if longer == "moving" else "moving"
+        msg = (f"the {longer} section's outline is {ratio:.3g} times as long as the {shorter} "
+               f"section's, beyond the {limit:.0f} that the sample budget allows at count {count}: "
+               "are both sections in the same units?")
+        raise ValueError(msg)
+
+
 def _match_once(
     fixed,
     moving,
@@ -966,7 +1032,7 @@ def _match_once(
     # in the joint fit, so a large outline (long lever arm) is not outvoted by
     # small organs that twist along the stack.
     perimeters = np.array([arc_length(fs[i][1]) for i, _ in pairing])
-    counts = np.maximum(_MIN_SAMPLES, np.round(count * perimeters / perimeters.max())).astype(int)
+    counts = _sample_counts(perimeters, count)
     pairs = [
         _prepare(fs[i][1], ms[j][1], int(n), landmarks.get(name), name)
         for (i, j), name, n in zip(pairing, names, counts, strict=True)
