@@ -28,7 +28,8 @@ setup(
     python_requires=">=3.10",
     packages=["sectiontps", "sectiontps.io", "sectiontps.filters", "sectiontps.data"],
     package_dir={"sectiontps.filters": "filters", "sectiontps.data": "data"},
-    package_data={"sectiontps.data": ["*.vtp", "*.vtm", "*.json", "*.csv", "*.md", "*/*.vtp"]},
+    package_data={"sectiontps.data": ["*.vtp", "*.vtm", "*.json", "*.csv", "*.md", "*/*.vtp",
+                                      "demo_images/*.md", "demo_images/*/*.png", "demo_images/*/*.json"]},
     install_requires=["numpy>=1.24", "scipy>=1.10", "threadpoolctl>=3.1"],
     extras_require={
         # ParaView and Slicer ship their own VTK: never pip-install vtk into them.

@@ -1,4 +1,4 @@
-"""The command line: ``sectiontps register`` and ``sectiontps reconstruct``.
+"""The command line: ``sectiontps register``, ``sectiontps reconstruct`` and ``sectiontps resample``.
 
 The top of the stack: it reads files, runs the VTK filters of
 :mod:`sectiontps.filters` and writes aligned sections, surfaces, tables and
@@ -137,8 +137,46 @@ def _parser() -> argparse.ArgumentParser:
                      "photographs), in any form STACK takes: a section with one at its z is "
                      "registered onto it instead of onto its neighbour, the others onto their "
                      "neighbours towards the nearest such section (needs --drift none)")
+    _image_options(rec, "with the alignment found, beside the surfaces (default: a series' own "
+                   "images when they exist; the bundled demo's stain images on the demo)")
     rec.set_defaults(run=_run_reconstruct)
+
+    res = sub.add_parser(
+        "resample",
+        help="resample section images with an alignment already computed into a volume",
+        description="Resample the section images into one aligned volume with the alignment "
+        "TRANSFORMS holds: the output folder of 'sectiontps reconstruct' (or its aligned.vtm or "
+        "sections.csv), or a RECONSTRUCT/PyReconstruct series (its stored alignment). Writes "
+        "volume.nrrd, volume.png and summary.json into OUT.",
+    )
+    res.add_argument("transforms", type=Path, metavar="STACK_OR_TABLE",
+                     help="what 'sectiontps reconstruct' wrote (OUT, OUT/aligned.vtm, "
+                     "OUT/sections.csv) or a series (.ser, .jser)")
+    res.add_argument("-o", "--output", type=Path, required=True,
+                     help="output folder (new or empty; written all at once, on success only)")
+    res.add_argument("--overwrite", action="store_true",
+                     help="replace an existing output folder as a whole")
+    _image_options(res, "(default: a series' own images)")
+    res.add_argument("--max-memory", metavar="SIZE",
+                     help="memory the volume may take, e.g. 500M, 8G: a larger volume is refused "
+                     "before any work (default: half of this machine's memory)")
+    res.add_argument("--no-png", action="store_true", help="skip the picture")
+    res.add_argument("--quiet", action="store_true", help="no summary")
+    res.set_defaults(run=_run_resample)
     return parser
+
+
+def _image_options(p: argparse.ArgumentParser, default: str) -> None:
+    p.add_argument("--images", type=Path, metavar="DIR",
+                   help="a folder of section images (PNG, TIFF, JPEG; named as the sections, or one "
+                   "per section in stack order; pixel size and origin from its images.json or the "
+                   "files) resampled into OUT/volume.nrrd and pictured in OUT/volume.png " + default)
+    p.add_argument("--labels", action=argparse.BooleanOptionalAction, default=None,
+                   help="the images are label maps: resampled nearest, never blended (default: "
+                   "as images.json says, else integer images of at most 64 values)")
+    p.add_argument("--pixel-size", type=float, metavar="SIZE",
+                   help="the images' pixel size, in the stack's units (default: images.json's, "
+                   "else the files' own; needed when they differ)")
 
 
 def _registration_options(p: argparse.ArgumentParser) -> None:
@@ -421,7 +459,7 @@ def _workers_die_with_this_process() -> None:
     _FORK_HOOK.append(parent)
 
 
-def _with_output(args, work) -> int:
+def _with_output(args, work, inputs=()) -> int:
     """Run ``work(out)`` on an :class:`_Output` for ``args.output``; all-or-nothing.
 
     Ctrl-C (SIGINT) and SIGTERM while it runs remove the staging folder and
@@ -429,7 +467,8 @@ def _with_output(args, work) -> int:
     pipeline or waiting for worker processes, where an exception would be
     turned into a filter error or wait for them.
     """
-    inputs = [getattr(args, name, None) for name in ("fixed", "moving", "stack", "references")]
+    names = ("fixed", "moving", "stack", "references", "images")
+    inputs = [*(getattr(args, name, None) for name in names), *inputs]
     out = _Output(args.output, overwrite=args.overwrite, inputs=inputs)
     _workers_die_with_this_process()
     owner = os.getpid()
@@ -667,7 +706,9 @@ def _run_reconstruct(args) -> int:
     options["compression"] = _compression(args, demo, reference)
     options["references"] = args.references
     options["alignment"], options["alignment_name"] = _alignment(args, stack)
-    return _with_output(args, lambda out: _reconstruct(args, stack, reference, options, demo, out))
+    images, notes = _stack_images(args, stack, demo)
+    return _with_output(args, lambda out: _reconstruct(args, stack, reference, options, demo, out,
+                                                       images, notes))
 
 
 def _max_rotation(args) -> float | None:
@@ -829,7 +870,8 @@ def _demo_reference(sections: list[dict], reference) -> dict:
     return sections[reference]
 
 
-def _reconstruct(args, stack: Path, reference, options, demo: bool, out: _Output) -> int:
+def _reconstruct(args, stack: Path, reference, options, demo: bool, out: _Output, images=None,
+                 notes=()) -> int:
     from .filters.reconstruction import run_reconstruction
 
     with warnings.catch_warnings(record=True) as caught:
@@ -839,6 +881,10 @@ def _reconstruct(args, stack: Path, reference, options, demo: bool, out: _Output
             jobs=args.jobs, pictures=not args.no_png, progress_bar=not args.quiet,
             demo_truth=demo, **options,
         )
+        for note in notes:
+            warnings.warn(note, UserWarning, stacklevel=1)
+        if images is not None:
+            summary += "\n" + _aligned_volume(args, images, out.staging)
     messages = [str(w.message) for w in caught]
     (out.staging / "log.txt").write_text("".join(f"warning: {m}\n" for m in messages) + summary + "\n")
     if not args.quiet:
@@ -846,6 +892,170 @@ def _reconstruct(args, stack: Path, reference, options, demo: bool, out: _Output
             print(f"warning: {line}")
         print(summary)
         print(f"written to {out.folder} (every warning in full: {out.folder / 'log.txt'})")
+    return 0
+
+
+# --------------------------------------------------------------------------
+# section images: volume.nrrd and volume.png
+
+
+def _section_names(stack: Path):
+    """The block names and z of a stack, as read_stack reads it (the images are matched to them)."""
+    from .filters.reconstruction import read_stack
+
+    sections = read_stack(stack)
+    names, z = [], []
+    for k in range(sections.n_blocks):
+        block = sections[k]
+        names.append(sections.get_block_name(k) or f"section {k}")
+        fields = block.field_data if block is not None else {}
+        if "SectionZ" in fields:
+            z.append(float(np.ravel(fields["SectionZ"])[0]))
+        else:
+            z.append(float(np.asarray(block.points)[:, 2].mean()) if block is not None and block.n_points
+                     else float(k))
+    return names, z
+
+
+def _stack_images(args, stack: Path, demo: bool):
+    """The section images of ``reconstruct`` (None: no volume) and notes; checked before any work."""
+    from .filters import volume
+    from .filters.reconstruction import is_series
+
+    series = not demo and is_series(stack)
+    if args.images is None and not series and not demo:
+        for flag, value in (("--labels", args.labels), ("--pixel-size", args.pixel_size)):
+            if value is not None:
+                msg = f"{flag} applies to section images: give them with --images DIR"
+                raise UsageError(msg)
+        return None, ()
+    names, z = _section_names(stack)
+    if args.images is None and series:
+        try:
+            found = volume.series_images(stack, pixel_size=args.pixel_size)
+        except ValueError as exc:  # the series' images are optional here: say why there is no volume
+            return None, (f"no volume.nrrd: {exc}",)
+    else:
+        found = _folder_images(args, names, demo)
+    _check_volume(args, found, [np.eye(3)] * len(names), z, "as acquired")
+    return found, ()
+
+
+def _folder_images(args, names, demo: bool):
+    from .filters import volume
+
+    if args.images is None:
+        return volume.demo_images(names)
+    if not args.images.is_dir():
+        msg = f"images folder {args.images} does not exist" if not args.images.exists() else (
+            f"--images {args.images} is a file; give the folder of the section images")
+        raise UsageError(msg)
+    if args.pixel_size is not None and not (np.isfinite(args.pixel_size) and args.pixel_size > 0):
+        msg = f"--pixel-size must be a number > 0, got {args.pixel_size!r}"
+        raise UsageError(msg)
+    try:
+        return volume.folder_images(args.images, names, pixel_size=args.pixel_size)
+    except ValueError as exc:
+        msg = str(exc).replace("(pixel_size=)", "(--pixel-size)")
+        raise UsageError(msg) from None
+
+
+def _check_volume(args, found, transforms, z, how: str) -> None:
+    """Images of one kind, a volume within --max-memory; a usage error before any work otherwise."""
+    from .filters import volume
+
+    try:
+        volume.check_images(found)
+        volume.volume_grid(found.images, transforms, z, pixel_size=args.pixel_size,
+                           max_bytes=_memory_budget(args))
+    except ValueError as exc:
+        msg = str(exc).replace("state the output pixel_size", "give --pixel-size")
+        if "memory budget" in msg:
+            msg = msg.replace("the volume would", f"the volume ({how}) would")
+        raise UsageError(msg) from None
+
+
+def _aligned_volume(args, found, folder: Path) -> str:
+    """Resample the images with the alignment just written to ``folder``; add it to summary.json."""
+    import pyvista as pv
+
+    from .filters import volume
+
+    aligned = pv.read(folder / "aligned.vtm")
+    transforms, z, _ = volume.aligned_transforms(aligned, volume.read_rows(folder / "sections.csv"))
+    contours = volume.aligned_contours(aligned)
+    units = next((str(aligned[k].field_data["Units"][0]) for k in range(aligned.n_blocks)
+                  if aligned[k] is not None and "Units" in aligned[k].field_data), None)
+    try:
+        made = volume.write_volume_files(found, transforms, z, folder, labels=args.labels,
+                                         pixel_size=args.pixel_size, contours=contours,
+                                         max_bytes=_memory_budget(args), picture=not args.no_png,
+                                         units=units)
+    except ValueError as exc:
+        if "memory budget" in str(exc):
+            raise UsageError(str(exc)) from None
+        raise
+    path = folder / "summary.json"
+    summary = json.loads(path.read_text())
+    summary["volume"] = made
+    path.write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    return _volume_line(made)
+
+
+def _volume_line(made: dict) -> str:
+    nz, ny, nx = made["shape"]
+    kind = "labels, nearest" if made["labels"] else f"{made['interpolation']}"
+    return (f"volume: {made['file']} {nx} x {ny} x {nz} voxels of {made['dtype']} x {made['channels']} "
+            f"({kind}; spacing {' x '.join(f'{s:g}' for s in made['spacing'])}) from {made['source']}"
+            + (f", picture {made['picture']}" if made.get("picture") else ""))
+
+
+# --------------------------------------------------------------------------
+# resample
+
+
+def _run_resample(args) -> int:
+    from .filters import volume
+    from .filters.reconstruction import is_series
+
+    source = args.transforms
+    if not source.exists():
+        msg = f"{source} does not exist"
+        raise UsageError(msg)
+    transforms, z, names, contours, series = volume.read_transforms(source)
+    if args.images is None and series is None:
+        msg = (f"{source} holds no images: give the folder of the section images with --images DIR "
+               "(a series' own images are used when it references them)")
+        raise UsageError(msg)
+    if args.images is None:
+        try:
+            found = volume.series_images(series, pixel_size=args.pixel_size)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+    else:
+        found = _folder_images(args, names, demo=False)
+    _check_volume(args, found, transforms, z, "aligned")
+    inputs = [source, args.images, *([series] if series is not None and is_series(series) else [])]
+    return _with_output(args, lambda out: _resample(args, found, transforms, z, contours, out),
+                        inputs=inputs)
+
+
+def _resample(args, found, transforms, z, contours, out: _Output) -> int:
+    from .filters import volume
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        made = volume.write_volume_files(found, transforms, z, out.staging, labels=args.labels,
+                                         pixel_size=args.pixel_size, contours=contours,
+                                         max_bytes=_memory_budget(args), picture=not args.no_png)
+    messages = [str(w.message) for w in caught]
+    made["transforms"] = str(args.transforms)
+    out.path("summary.json").write_text(json.dumps({"volume": made}, indent=2, default=float) + "\n")
+    if not args.quiet:
+        for line in grouped_warnings(messages):
+            print(f"warning: {line}")
+        print(_volume_line(made))
+        print(f"written to {out.folder}")
     return 0
 
 
