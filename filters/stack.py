@@ -54,6 +54,7 @@ from .convert import (
     points_to_numpy,
 )
 from .registration import RegistrationOptions
+from .resample import deformation_fields
 
 __all__ = ["StackRegistration", "StackRegistrationWarning", "reconstruct"]
 
@@ -141,7 +142,7 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
     >>> algorithm.Update()
     True
     >>> table = algorithm.GetOutputDataObject(1)
-    >>> [round(table.GetColumnByName("RotationDeg").GetValue(i), 2) for i in range(5)]
+    >>> [round(table.GetColumnByName("RotationDeg").GetValue(i), 2) + 0.0 for i in range(5)]  # no -0.0
     [5.0, -4.0, 0.0, 3.0, -2.0]
     """
 
@@ -452,6 +453,8 @@ def _moved(data, result, k: int, frame=None):
     flags.SetName("StackFlags")
     flags.InsertNextValue(",".join(result.flags[k]))
     fields.AddArray(flags)
+    for array in deformation_fields(result, k):  # the pair's spline, for ResampleSections' deformation
+        fields.AddArray(array)
     return out
 
 
@@ -606,7 +609,7 @@ def reconstruct(
     ...     return pv.PolyData(p, lines=np.r_[101, np.arange(100), 0])
     >>> stack = [section(2.0 * k, a) for k, a in enumerate([4, -6, 2, 0, 5, -3, 1])]
     >>> aligned, surface, table = reconstruct(stack, method="procrustes")
-    >>> np.round(table["RotationDeg"], 1)
+    >>> np.round(table["RotationDeg"], 1) + 0.0  # the reference section: 0, not -0
     array([ 4., -6.,  2.,  0.,  5., -3.,  1.])
     >>> surface.n_cells > 0, bool(surface.field_data["Volume"][0] > 0)
     (True, True)

@@ -66,6 +66,10 @@ def pytest_collection_modifyitems(config, items):
         test._hypothesis_internal_use_settings = settings(own, max_examples=budget, derandomize=False)
 
 
+# Scripts that pvbatch / ParaView's GUI run (their main() runs on import):
+# not test modules, and not importable as doctest modules.
+collect_ignore = ["hosts/pv_script.py", "hosts/pv_gui_script.py"]
+
 # Without a display VTK tries X first and warns "bad X server connection"
 # before falling back to EGL; ask for EGL at once (only before any window).
 if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")

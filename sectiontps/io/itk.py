@@ -526,10 +526,9 @@ def read_displacement_field(path, *, to_ras: bool = False):
     sizes = np.array(_mha_integers(path, header, "DimSize", dim), dtype=np.int64)
     channels = _mha_integers(path, header, "ElementNumberOfChannels", 1, default=1)[0]
     if channels != dim:
-        msg = (
-            f"{path}: line {header['ElementNumberOfChannels'][0]}: ElementNumberOfChannels = "
-            f"{channels}: a {dim}D displacement field has {dim}"
-        )
+        where = f"line {header['ElementNumberOfChannels'][0]}" if "ElementNumberOfChannels" in header \
+            else "no ElementNumberOfChannels line"
+        msg = f"{path}: {where}: ElementNumberOfChannels = {channels}: a {dim}D displacement field has {dim}"
         raise ValueError(msg)
     types = {"MET_DOUBLE": "f8", "MET_FLOAT": "f4"}
     etype = _mha_value(header, "ElementType", "")

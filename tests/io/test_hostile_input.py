@@ -278,6 +278,15 @@ def test_mha_header_keys_are_checked_naming_file_line_and_key(mha, key, line, pa
         read_displacement_field(mha)
 
 
+def test_mha_without_a_channel_count_is_a_scalar_image_and_refused(mha):
+    data = mha.read_bytes()
+    start = data.index(b"ElementNumberOfChannels")
+    mha.write_bytes(data[:start] + data[data.index(b"\n", start) + 1:])
+    pattern = r"d\.mha: no ElementNumberOfChannels line: .* = 1: a 2D displacement"
+    with pytest.raises(ValueError, match=pattern):
+        read_displacement_field(mha)
+
+
 def test_mha_data_with_nan_is_refused(mha):
     data = mha.read_bytes()
     mha.write_bytes(data[:-8] + np.array([np.nan]).tobytes())
