@@ -68,7 +68,12 @@ def signed_area(points) -> float:
     """
     p = as_contour(points)
     x, y = p[:, 0] - p[:, 0].mean(), p[:, 1] - p[:, 1].mean()
-    return float(0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+    return float(0.5 * np.sum(x * _following(y) - _following(x) * y))
+
+
+def _following(values: np.ndarray) -> np.ndarray:
+    """Each vertex's successor around the closed contour: ``np.roll(values, -1)``, without its overhead."""
+    return np.concatenate((values[1:], values[:1]))
 
 
 def orientation(points) -> int:
@@ -100,7 +105,7 @@ def area_centroid(points) -> np.ndarray:
     origin = p.mean(axis=0)
     q = p - origin
     x, y = q[:, 0], q[:, 1]
-    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    xn, yn = _following(x), _following(y)
     w = x * yn - xn * y
     area = 0.5 * w.sum()
     scale = float(np.abs(q).max()) ** 2
