@@ -37,8 +37,8 @@ else:
     # times each test's own budget (see pytest_collection_modifyitems);
     # chosen by SECTIONTPS_HYPOTHESIS_PROFILE=nightly or --hypothesis-profile=nightly.
     settings.register_profile("nightly", max_examples=1000, deadline=None, print_blob=True)
-    settings.load_profile(os.environ.get("SECTIONTPS_HYPOTHESIS_PROFILE", "ci" if os.environ.get("CI") else
-                                         "sectiontps"))
+    _PROFILE = os.environ.get("SECTIONTPS_HYPOTHESIS_PROFILE", "ci" if os.environ.get("CI") else "sectiontps")
+    settings.load_profile(_PROFILE)
 
 #: Under the "nightly" profile each property test runs this many times its own
 #: ``max_examples`` (at least the profile's 1000).
@@ -52,7 +52,9 @@ def pytest_collection_modifyitems(config, items):
     so without this the nightly profile would change only the tests that set
     no budget of their own.
     """
-    if settings is None or settings.get_current_profile_name() != "nightly":
+    # (--hypothesis-profile overrides the variable; old hypothesis has no
+    # settings.get_current_profile_name, so the name is read here.)
+    if settings is None or (config.getoption("hypothesis_profile", None) or _PROFILE) != "nightly":
         return
     nightly = settings.get_profile("nightly")
     scaled = set()
