@@ -160,13 +160,65 @@ def test_contours_are_traced_from_the_frog_labels(stack, truth, demo_script):
             assert np.median(values) <= 1.5, f"{name} in {record['name']}"
 
 
+#: Rebuilt coordinates may differ from the committed ones by round-off of
+#: another numpy/scipy (the files store float64): this, relative to the values' size.
+REBUILD_RTOL = 1e-9
+
+
+def assert_same_json(rebuilt, committed, where="demo_truth.json"):
+    """The same keys, lists and strings; numbers equal to ``REBUILD_RTOL``."""
+    if isinstance(committed, dict):
+        assert isinstance(rebuilt, dict), where
+        assert sorted(rebuilt) == sorted(committed), where
+        for key in committed:
+            assert_same_json(rebuilt[key], committed[key], f"{where}[{key!r}]")
+    elif isinstance(committed, list):
+        assert isinstance(rebuilt, list), where
+        assert len(rebuilt) == len(committed), where
+        for i, (a, b) in enumerate(zip(rebuilt, committed, strict=True)):
+            assert_same_json(a, b, f"{where}[{i}]")
+    elif isinstance(committed, float) or isinstance(rebuilt, float):
+        assert rebuilt == pytest.approx(committed, rel=REBUILD_RTOL, abs=1e-12), where
+    else:
+        assert rebuilt == committed, where
+
+
+def assert_same_arrays(rebuilt, committed, where):
+    """Same array names and shapes; strings and integers equal, floats to ``REBUILD_RTOL``."""
+    assert sorted(rebuilt.keys()) == sorted(committed.keys()), where
+    for name in committed:
+        a, b = np.asarray(rebuilt[name]), np.asarray(committed[name])
+        assert a.shape == b.shape, f"{where} {name}"
+        assert a.dtype.kind == b.dtype.kind, f"{where} {name}"
+        if b.dtype.kind == "f":
+            scale = max(float(np.abs(b).max(initial=0.0)), 1.0)
+            np.testing.assert_allclose(a, b, rtol=0, atol=REBUILD_RTOL * scale, err_msg=f"{where} {name}")
+        else:
+            np.testing.assert_array_equal(a, b, err_msg=f"{where} {name}")
+
+
 @pytest.mark.slow
-def test_the_script_rebuilds_the_committed_files_exactly(tmp_path, demo_script):
+def test_the_script_rebuilds_the_committed_files(tmp_path, demo_script):
+    """data/make_demo_stack.py rebuilds what is committed: the same sections, contours and arrays.
+
+    Compared by content, not bytes (a VTK upgrade may write the same data
+    differently): block names, point coordinates, the contour cells, every
+    point, cell and field array, and the ground truth, floats to ``REBUILD_RTOL``.
+    """
+    import json
+
     demo_script.build(tmp_path)
-    assert (tmp_path / "demo_truth.json").read_text() == (DATA / "demo_truth.json").read_text()
-    assert (tmp_path / "demo_stack.vtm").read_bytes() == (DATA / "demo_stack.vtm").read_bytes()
+    truth = json.loads((DATA / "demo_truth.json").read_text())
+    assert_same_json(json.loads((tmp_path / "demo_truth.json").read_text()), truth)
     written = sorted(p.name for p in (tmp_path / "demo_stack").iterdir())
     assert written == sorted(p.name for p in (DATA / "demo_stack").iterdir())
-    for name in written:
-        a = (tmp_path / "demo_stack" / name).read_bytes()
-        assert a == (DATA / "demo_stack" / name).read_bytes(), name
+    rebuilt, committed = pv.read(tmp_path / "demo_stack.vtm"), pv.read(DATA / "demo_stack.vtm")
+    assert rebuilt.keys() == committed.keys()
+    for name, a, b in zip(committed.keys(), rebuilt, committed, strict=True):
+        assert (a.n_points, a.n_cells) == (b.n_points, b.n_cells), name
+        scale = max(float(np.abs(b.points).max(initial=0.0)), 1.0)
+        np.testing.assert_allclose(a.points, b.points, rtol=0, atol=REBUILD_RTOL * scale, err_msg=name)
+        np.testing.assert_array_equal(a.lines, b.lines, err_msg=name)
+        np.testing.assert_array_equal(a.faces, b.faces, err_msg=name)
+        for kind in ("point_data", "cell_data", "field_data"):
+            assert_same_arrays(getattr(a, kind), getattr(b, kind), f"{name} {kind}")
