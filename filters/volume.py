@@ -381,8 +381,8 @@ def volume_grid(images, transforms, z, *, pixel_size=None, max_bytes=None) -> Vo
     need = grid.nbytes(dtype, channels)
     if max_bytes is not None and need > max_bytes:
         msg = (f"the volume would be {' x '.join(map(str, grid.shape))} voxels x {channels} channel(s) of "
-               f"{dtype} ({_size(need)}), more than the memory budget of {_size(max_bytes)}: use a larger "
-               "--pixel-size, or raise --max-memory")
+               f"{dtype} ({_size(need)}), more than the memory budget of {_size(max_bytes)}: bin or crop "
+               "the images, or raise --max-memory")
         raise ValueError(msg)
     return grid
 
