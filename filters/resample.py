@@ -22,9 +22,15 @@ from sectiontps.resample import (
     MEMORY_BUDGET,
     ResampleWarning,
     SectionImage,
+    SectionWarp,
+    StackDeformation,
     VolumeGrid,
     covering_grid,
+    decompression_matrix,
+    pair_spline,
     resample_sections,
+    spline_from_array,
+    spline_to_array,
 )
 
 from .base import (
@@ -37,7 +43,22 @@ from .base import (
 )
 from .convert import array_from_numpy, composite_leaves, format_ids
 
-__all__ = ["ResampleSections", "ResampleSectionsWarning", "image_data", "resample_images"]
+__all__ = [
+    "TRANSFORM_CHOICES",
+    "ResampleSections",
+    "ResampleSectionsWarning",
+    "deformation_fields",
+    "image_data",
+    "resample_images",
+]
+
+#: ``Transform`` of :class:`ResampleSections`: the rigid part of each section's alignment, the
+#: whole stored map (a series' affine alignment included), or that map and the pairwise splines
+#: composed towards the reference.
+TRANSFORM_CHOICES = ("rigid", "stored", "deformation")
+#: Field data of the aligned stack's leaves that ``Transform`` deformation reads
+#: (:func:`deformation_fields` writes them).
+PAIR_FIELDS = ("PairNeighbour", "PairStepMatrix", "DecompressionMatrix")
 
 
 class ResampleSectionsWarning(UserWarning):
@@ -75,6 +96,19 @@ class ResampleSections(SectionAlgorithm):
     ``SectionSpacing``), origin and extent covering every aligned image (or
     ``Box``); point scalars of the input's dtype and components, named as
     the input's; slice k holds the section nearest to its z.
+
+    ``Transform`` says what each image is pulled through: ``rigid``
+    (default) the rigid part of its alignment (the nearest rotation of
+    ``AlignedMatrix`` about the section's contour centroid, or its image
+    centre without contours; ``AlignedMatrix`` itself whenever it is rigid,
+    as with ``Alignment`` auto); ``stored`` the whole ``AlignedMatrix`` (a
+    series' affine stored alignment included: scale and shear kept);
+    ``deformation`` that map and the pairwise splines of the stack beyond
+    their rigid steps, composed towards the reference, so that a section's
+    bending is undone too (:class:`sectiontps.resample.StackDeformation`;
+    it needs the aligned stack, whose leaves carry their pair's spline in the
+    field data ``PairSpline``, ``PairNeighbour``, ``PairStepMatrix``,
+    ``DecompressionMatrix``; a microtome compression is undone with it).
 
     Properties: ``Interpolation`` (``linear``, ``nearest``, ``cubic``),
     ``Labels`` (on: nearest, labels never blended, whatever
@@ -125,6 +159,7 @@ class ResampleSections(SectionAlgorithm):
         self._section_spacing = 0.0
         self._box = (0.0,) * 6
         self._memory_budget = MEMORY_BUDGET
+        self._transform = "rigid"
         self._result = None
 
     # ---- properties ------------------------------------------------------------
@@ -134,6 +169,13 @@ class ResampleSections(SectionAlgorithm):
 
     def GetInterpolation(self):
         return self._interpolation
+
+    def SetTransform(self, value):
+        """``rigid`` (default), ``stored`` or ``deformation`` (see the class docstring)."""
+        self.set_property("_transform", check_choice("Transform", value, TRANSFORM_CHOICES))
+
+    def GetTransform(self):
+        return self._transform
 
     def SetLabels(self, value):
         """On: the images are label maps, resampled nearest (never blended)."""
@@ -240,8 +282,43 @@ class ResampleSections(SectionAlgorithm):
             image, array_name = self._image(position, label, data)
             images.append(image)
             name = name or array_name
-        matrices, z, contours = self._transforms(self.input_data(inInfo, 1), len(images))
-        return images, matrices, z, contours, name
+        matrices, z, contours, pairs = self._transforms(self.input_data(inInfo, 1), len(images))
+        return images, self._pulls(images, matrices, contours, pairs), z, contours, name
+
+    def _pulls(self, images, matrices, contours, pairs) -> list:
+        """Per section what its image is pulled through, as ``Transform`` says."""
+        if self._transform == "stored":
+            return matrices
+        if self._transform == "rigid":
+            return [_rigid_part(m, _centre(image, None if contours is None else contours[k], m))
+                    for k, (image, m) in enumerate(zip(images, matrices, strict=True))]
+        if pairs is None:
+            msg = ("Transform 'deformation' needs the pairwise splines, which only the aligned stack "
+                   "carries: connect StackRegistration's output 0, not its table")
+            raise FilterError(msg)
+        lacking = [k for k, pair in enumerate(pairs) if pair is None]
+        if lacking:
+            msg = (f"aligned sections {format_ids(lacking)} have no {', '.join(PAIR_FIELDS)} in their "
+                   "field data: connect the aligned stack of StackRegistration (output 0) for Transform "
+                   "'deformation'")
+            raise FilterError(msg)
+        count = len(pairs)
+        bad = [k for k, pair in enumerate(pairs) if not -1 <= pair["neighbour"] < count]
+        if bad:
+            msg = f"aligned sections {format_ids(bad)} name a PairNeighbour outside the {count} sections"
+            raise FilterError(msg)
+        try:
+            deformation = StackDeformation([p["neighbour"] for p in pairs], [p["step"] for p in pairs],
+                                           [p["spline"] for p in pairs])
+        except ValueError as exc:
+            raise FilterError(f"the aligned stack's pairs: {exc}") from exc
+        warps = []
+        for k, (m, pair) in enumerate(zip(matrices, pairs, strict=True)):
+            rigid = pair["rigid"]
+            stored = np.linalg.solve(rigid, m)  # acquired -> the frame it was registered in
+            after = np.linalg.inv(pair["decompression"] @ stored)
+            warps.append(SectionWarp(deformation, k, np.linalg.inv(rigid), after))
+        return warps
 
     def _grid(self, images, matrices, z) -> VolumeGrid:
         return covering_grid(images, matrices, z, pixel_size=self._pixel_size or None,
@@ -281,7 +358,7 @@ class ResampleSections(SectionAlgorithm):
             raise FilterError(msg)
         if source.IsA("vtkTable"):
             matrices, z = _table_transforms(source, count)
-            return matrices, z, None
+            return [_planar(m) for m in matrices], z, None, None
         if not source.IsA("vtkDataObjectTree"):
             msg = (f"the transforms are a {source.GetClassName()}: connect StackRegistration's aligned "
                    "stack (output 0) or its table (output 1)")
@@ -290,7 +367,7 @@ class ResampleSections(SectionAlgorithm):
         if len(leaves) != count:
             msg = f"the aligned stack has {len(leaves)} sections for {count} section images; give one each"
             raise FilterError(msg)
-        matrices, z, contours = [], [], []
+        matrices, z, contours, pairs = [], [], [], []
         for position, (label, data) in enumerate(leaves):
             what = f"aligned section {position} ({label})"
             fields = data.GetFieldData() if data is not None else None
@@ -304,7 +381,8 @@ class ResampleSections(SectionAlgorithm):
                        "stack of StackRegistration (output 0)")
                 raise FilterError(msg)
             matrix = vtk_to_numpy(array).astype(float).reshape(4, 4)
-            matrices.append(matrix)
+            matrices.append(_planar(matrix))
+            pairs.append(_pair_fields(fields, what, _planar(matrix)))
             points = vtk_to_numpy(data.GetPoints().GetData()) if data.GetNumberOfPoints() else None
             if points is not None:
                 z.append(float(points[:, 2].mean()))
@@ -317,7 +395,100 @@ class ResampleSections(SectionAlgorithm):
             else:
                 msg = f"{what} has neither points nor SectionZ: its z is unknown"
                 raise FilterError(msg)
-        return matrices, z, contours
+        return matrices, z, contours, pairs
+
+
+def _planar(matrix) -> np.ndarray:
+    """The 3x3 in-plane map of a 4x4 (``AlignedMatrix``) or a 3x3."""
+    m = np.asarray(matrix, dtype=float)
+    return m[np.ix_([0, 1, 3], [0, 1, 3])] if m.shape == (4, 4) else m
+
+
+def _rigid_part(matrix: np.ndarray, centre) -> np.ndarray:
+    """The nearest rotation of `matrix`'s linear part, moving `centre` where `matrix` moves it."""
+    u, _, vt = np.linalg.svd(matrix[:2, :2])
+    turn = u @ vt
+    if np.linalg.det(turn) < 0:  # a mirrored map: its rotation is that of the unmirrored part
+        turn = u @ np.diag([1.0, -1.0]) @ vt
+    if np.allclose(turn, matrix[:2, :2], rtol=0, atol=1e-12):
+        return matrix
+    out = np.eye(3)
+    out[:2, :2] = turn
+    c = np.asarray(centre, dtype=float)
+    out[:2, 2] = matrix[:2, :2] @ c + matrix[:2, 2] - turn @ c
+    return out
+
+
+def _centre(image, contour, matrix) -> np.ndarray:
+    """Where a section's rigid part is taken: its contours' mean, else its image's centre."""
+    if contour is not None and len(contour):
+        return np.asarray(contour, dtype=float).mean(axis=0)
+    if image is not None:
+        x0, x1, y0, y1 = image.extent()
+        return np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+    return np.linalg.solve(matrix, [0.0, 0.0, 1.0])[:2]
+
+
+def _field_matrix(fields, name: str, what: str):
+    array = fields.GetArray(name)
+    if array is None:
+        return None
+    if array.GetNumberOfValues() != 9:
+        msg = f"{what}: its {name} must have 9 values (3x3 row-major), got {array.GetNumberOfValues()}"
+        raise FilterError(msg)
+    matrix = vtk_to_numpy(array).astype(float).reshape(3, 3)
+    if not np.all(np.isfinite(matrix)) or abs(np.linalg.det(matrix[:2, :2])) < 1e-300:
+        msg = f"{what}: its {name} is not a finite invertible matrix"
+        raise FilterError(msg)
+    return matrix
+
+
+def _pair_fields(fields, what: str, applied: np.ndarray):
+    """The pair a leaf of the aligned stack carries (None without ``PairNeighbour``)."""
+    neighbour = fields.GetArray("PairNeighbour")
+    rigid = fields.GetArray("AlignedRigidMatrix")
+    if neighbour is None or neighbour.GetNumberOfValues() != 1:
+        return None
+    step = _field_matrix(fields, "PairStepMatrix", what)
+    decompression = _field_matrix(fields, "DecompressionMatrix", what)
+    if step is None or decompression is None:
+        return None
+    spline = fields.GetArray("PairSpline")
+    try:
+        if spline is not None:
+            spline = spline_from_array(vtk_to_numpy(spline), f"{what}: its PairSpline")
+    except ValueError as exc:
+        raise FilterError(str(exc)) from exc
+    rigid = _planar(vtk_to_numpy(rigid).astype(float).reshape(4, 4)) if rigid is not None else applied
+    return {"neighbour": int(neighbour.GetValue(0)), "step": step, "spline": spline,
+            "decompression": decompression, "rigid": rigid}
+
+
+def deformation_fields(result, position: int) -> list:
+    """Field data arrays of one aligned section, for ``ResampleSections``' ``Transform`` deformation.
+
+    ``PairNeighbour`` (the input position of the section it was registered
+    onto, -1: none), ``PairStepMatrix`` (its rigid step, neighbour ->
+    section, 3x3 row-major), ``DecompressionMatrix`` (acquired -> corrected
+    frame, the identity without a compression) and, when the pair has a
+    spline to trust, ``PairSpline`` (:func:`sectiontps.resample.spline_to_array`
+    of :func:`sectiontps.resample.pair_spline`). `position` is in
+    ``result.sections``.
+    """
+    step = result.steps[position]
+    nb = result.neighbours[position]
+    arrays = [
+        array_from_numpy(np.array([result.sections[nb].index if nb >= 0 else -1], dtype=np.int64),
+                         "PairNeighbour"),
+        array_from_numpy((np.eye(3) if step is None else step.transform.matrix).reshape(1, 9),
+                         "PairStepMatrix"),
+        array_from_numpy(decompression_matrix(result, position).reshape(1, 9), "DecompressionMatrix"),
+    ]
+    spline = pair_spline(step)
+    if spline is not None:
+        values = spline_to_array(spline)
+        arrays.append(array_from_numpy(values, "PairSpline"))
+    return arrays
 
 
 def _column(table, name: str, components: int = 1):
@@ -425,7 +596,8 @@ def _image_data(volume: np.ndarray, grid: VolumeGrid, name: str) -> vtkImageData
 
 def resample_images(images, transforms, *, interpolation: str = "linear", labels: bool = False,
                     background: float = 0.0, pixel_size: float = 0.0, section_spacing: float = 0.0,
-                    box=None, memory_budget: int = MEMORY_BUDGET, array: str | None = None):
+                    box=None, memory_budget: int = MEMORY_BUDGET, array: str | None = None,
+                    transform: str = "rigid"):
     """Resample pyvista section images with a stack's alignment into one ``pyvista.ImageData``.
 
     Parameters
@@ -435,7 +607,7 @@ def resample_images(images, transforms, *, interpolation: str = "linear", labels
     transforms : pyvista.MultiBlock or vtkTable
         The aligned stack of :func:`sectiontps.filters.reconstruct` (or
         ``StackRegistration`` output 0), or a table (see :class:`ResampleSections`).
-    interpolation, labels, background, pixel_size, section_spacing, box, memory_budget
+    interpolation, labels, background, pixel_size, section_spacing, box, memory_budget, transform
         The properties of :class:`ResampleSections` (0: automatic).
     array : str, optional
         The point array to resample (default: the active scalars).
@@ -470,6 +642,7 @@ def resample_images(images, transforms, *, interpolation: str = "linear", labels
     if box is not None:
         algorithm.SetBox(box)
     algorithm.SetMemoryBudget(memory_budget)
+    algorithm.SetTransform(transform)
     if array is not None:
         algorithm.SetInputArrayToProcess(0, 0, 0, vtkDataObject.FIELD_ASSOCIATION_POINTS, array)
     algorithm.SetInputDataObject(0, images)

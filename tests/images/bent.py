@@ -98,3 +98,25 @@ def bent_stack():
 def dice(a: np.ndarray, b: np.ndarray, label: int) -> float:
     both = np.sum(a == label) + np.sum(b == label)
     return 2.0 * np.sum((a == label) & (b == label)) / both if both else 1.0
+
+
+def bent_blocks():
+    """The bent stack as pyvista blocks: ``(contours, label images, truth)``, structures named."""
+    import pyvista as pv
+
+    sections, images, truth = bent_stack()
+    contours, blocks = pv.MultiBlock(), pv.MultiBlock()
+    for k, ((z, structures_of), pixels) in enumerate(zip(sections, images, strict=True)):
+        points, lines, names, first = [], [], [], 0
+        for name, outline in structures_of:
+            points.append(np.column_stack([outline, np.full(len(outline), z)]))
+            lines += [len(outline) + 1, *range(first, first + len(outline)), first]
+            names.append(name)
+            first += len(outline)
+        poly = pv.PolyData(np.vstack(points), lines=np.array(lines))
+        poly.cell_data["StructureName"] = np.array(names)
+        contours.append(poly, f"section {k}")
+        image = pv.ImageData(dimensions=(COLS, ROWS, 1))
+        image.point_data["Labels"] = pixels.ravel()
+        blocks.append(image, f"section {k}")
+    return contours, blocks, truth

@@ -274,3 +274,99 @@ def test_a_series_image_with_y_up_gives_the_filter_the_volume_the_core_gives():
     volume = resample_images([pv.wrap(image_data(series_image))] * 2, table)
     np.testing.assert_array_equal(volume["Scalars"].reshape(core.shape), core)
     assert volume.origin == (0.25, 0.25, 0.0)
+
+
+# ---- Transform: rigid, stored, deformation ------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def bent_aligned():
+    from .bent import bent_blocks
+
+    contours, images, truth = bent_blocks()
+    registration = StackRegistration()
+    registration.SetInputDataObject(0, contours)
+    registration.update_or_raise()
+    return registration.GetOutputDataObject(0), images, truth, registration.GetOutputDataObject(1)
+
+
+def _label_volume(stack, images, transform):
+    from .bent import COLS, ROWS
+
+    algorithm = ResampleSections()
+    algorithm.SetLabels(True)
+    algorithm.SetTransform(transform)
+    algorithm.SetBox(0, COLS - 1, 0, ROWS - 1, 0, 8)
+    algorithm.SetInputDataObject(0, images)
+    algorithm.SetInputDataObject(1, stack)
+    algorithm.update_or_raise()
+    volume = pv.wrap(algorithm.GetOutputDataObject(0))
+    assert volume.dimensions == (COLS, ROWS, 5)
+    return volume["Labels"].reshape(5, ROWS, COLS)
+
+
+def test_transform_deformation_after_stack_registration_unbends_the_bent_section(bent_aligned):
+    from .bent import BENT, LABELS, dice
+
+    stack, images, truth, _ = bent_aligned
+    leaf = stack.GetBlock(BENT).GetFieldData()
+    assert leaf.GetArray("PairSpline") is not None
+    assert leaf.GetArray("PairNeighbour").GetValue(0) == 2
+    assert stack.GetBlock(2).GetFieldData().GetArray("PairNeighbour").GetValue(0) == -1  # the reference
+    rigid_volume = _label_volume(stack, images, "rigid")
+    warped = _label_volume(stack, images, "deformation")
+    rigid_dice = [dice(rigid_volume[BENT], truth, label) for label in LABELS]
+    warped_dice = [dice(warped[BENT], truth, label) for label in LABELS]
+    assert min(rigid_dice) < 0.9
+    assert all(w > r for w, r in zip(warped_dice, rigid_dice, strict=True))
+    assert min(warped_dice) >= 0.97
+    assert min(dice(warped[k], truth, label) for k in (0, 1, 2, 4) for label in LABELS) >= 0.99
+    assert set(np.unique(warped)) <= {0, 1, 2, 3}
+
+
+def test_transform_deformation_gives_the_volume_the_core_gives(bent_aligned):
+    import warnings
+
+    from sectiontps.resample import SectionImage, resample_sections
+    from sectiontps.stack import register_stack
+
+    from .bent import COLS, ROWS, bent_stack
+
+    stack, images, _, _ = bent_aligned
+    sections, pixels, _ = bent_stack()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = register_stack(sections)
+    core = resample_sections([SectionImage(p) for p in pixels], result, box=(0, COLS - 1, 0, ROWS - 1),
+                             interpolation="nearest", transform="deformation").volume
+    assert np.mean(_label_volume(stack, images, "deformation") == core) > 0.999
+
+
+def test_transform_deformation_from_the_table_fails_the_vtk_way(bent_aligned, expect_vtk_error):
+    _, images, _, table = bent_aligned
+    algorithm = ResampleSections()
+    algorithm.SetTransform("deformation")
+    algorithm.SetInputDataObject(0, images)
+    algorithm.SetInputDataObject(1, table)
+    with expect_vtk_error("needs the pairwise splines, which only the aligned stack carries"):
+        assert not algorithm.Update()
+    assert algorithm.GetOutputDataObject(0).GetNumberOfPoints() == 0
+    with pytest.raises(ValueError, match="Transform must be one of"):
+        algorithm.SetTransform("elastic")
+
+
+def test_transform_rigid_keeps_only_the_turn_of_a_scaled_stored_alignment():
+    """A table's AlignedMatrix that scales by 2: stored keeps the scale, rigid only the turn."""
+    pixels = texture(41, 61)  # its centre (30, 20): the scaled map moves it by a whole (30, 20)
+    images = [image_data(pixels), image_data(pixels)]
+    table = vtkTable()
+    table.AddColumn(array_from_numpy(np.array([0.0, 1.0]), "Z"))
+    scaled = np.eye(4)
+    scaled[0, 0] = scaled[1, 1] = 2.0
+    table.AddColumn(array_from_numpy(np.stack([np.eye(4).ravel(), scaled.ravel()]), "AlignedMatrix"))
+    box = (0, 139, 0, 99, 0, 1)
+    stored = resample_images(images, table, transform="stored", box=box)["Stain"].reshape(2, 100, 140)
+    rigid_volume = resample_images(images, table, transform="rigid", box=box)["Stain"].reshape(2, 100, 140)
+    np.testing.assert_array_equal(stored[1, ::2, ::2][:41, :61], pixels)
+    np.testing.assert_array_equal(rigid_volume[1, 20:61, 30:91], pixels)
+    np.testing.assert_array_equal(rigid_volume[0, :41, :61], pixels)  # the identity is rigid already
