@@ -15,6 +15,7 @@ import numpy as np
 
 from .errors import RegistrationError
 from .landmarks import as_landmark_pairs
+from .lowrank import LowRankFit, fit_with_choice, plan_centres
 from .rigid import (
     LinearFit,
     RigidTransform,
@@ -177,6 +178,7 @@ def register(
     rigid: str | None = None,
     labels=None,
     progress: Callable[[float], object] | None = None,
+    centres="auto",
 ) -> Registration:
     """Register a moving section onto a fixed one from corresponding landmarks.
 
@@ -221,6 +223,13 @@ def register(
         ``LandmarkId`` values); default: the row indices.
     progress : callable, optional
         Called with a fraction in [0, 1] as the work proceeds.
+    centres : "auto", "all" or int, default: "auto"
+        The spline's kernel centres (:mod:`sectiontps.lowrank`): ``"all"``
+        the dense fit, one centre per landmark; an int ``m`` the low-rank
+        fit on ``m`` landmarks chosen by farthest-point sampling
+        (``O(n m)`` memory, ``O(n m^2)`` time); ``"auto"`` the dense fit up
+        to ``LOWRANK_ABOVE`` landmarks, ``DEFAULT_CENTRES`` centres above.
+        The memory either needs is checked before any work.
 
     Returns
     -------
@@ -270,6 +279,7 @@ def register(
     """
     options = _resolve(method, linear=linear, smoothing=smoothing, anchor=anchor, robust=robust, rigid=rigid)
     fixed, moving = as_landmark_pairs(fixed, moving)
+    options["centres"] = plan_centres(len(fixed), centres)  # the memory budget, before any work
     names = _check_labels(labels, len(fixed))
     c = _check_center(center, fixed)
     report = progress if progress is not None else (lambda fraction: None)
@@ -350,7 +360,7 @@ def _fit_dropping(fixed, moving, options, report):
     dropped: list[int] = []
     while True:
         fit, aniso, kind = _fit_with_choice(fixed[keep], moving[keep], options)
-        drops = leave_one_out_drop(fit)
+        drops = fit.drops if isinstance(fit, LowRankFit) else leave_one_out_drop(fit)
         flagged = _suspects(drops)
         report(0.5 if not options["robust"] else min(0.9, 0.5 + 0.1 * len(dropped)))
         if not (options["robust"] and flagged.size and len(keep) - 1 >= max(4, len(fixed) // 2)):
@@ -438,6 +448,8 @@ def _check_center(center, fixed) -> np.ndarray:
 
 def _fit_with_choice(fixed, moving, options) -> tuple[Fit, float, str]:
     """Fit the chosen linear part and measure anisotropy from the plain TPS."""
+    if options.get("centres"):
+        return fit_with_choice(fixed, moving, options)
     norm = _normalise(fixed, moving)
     affine = _fit(norm, fixed, "affine", options["smoothing"])
     aniso = anisotropy(affine.spline.linear)

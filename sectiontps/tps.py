@@ -451,7 +451,7 @@ def _solve_small(s: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
 # Public fit
 
 
-def fit_tps(fixed, moving, *, linear: str = "similarity", smoothing=0.0) -> ThinPlateSpline:
+def fit_tps(fixed, moving, *, linear: str = "similarity", smoothing=0.0, centres="auto") -> ThinPlateSpline:
     """Fit a thin-plate spline mapping ``fixed`` landmarks onto ``moving`` ones.
 
     Parameters
@@ -466,6 +466,12 @@ def fit_tps(fixed, moving, *, linear: str = "similarity", smoothing=0.0) -> Thin
         ``lambda >= 0`` in normalised coordinates (dimensionless): ``K`` is
         replaced by ``K + lambda I``, so 0 interpolates. ``"auto"`` picks
         lambda by generalised cross-validation.
+    centres : "auto", "all" or int, default: "auto"
+        Kernel centres: ``"all"`` one per landmark (the dense fit); an int
+        ``m`` the low-rank least-squares fit on ``m`` of them
+        (:mod:`sectiontps.lowrank`; ``smoothing=0`` is then unpenalised
+        least squares, not interpolation); ``"auto"`` the dense fit up to
+        ``lowrank.LOWRANK_ABOVE`` landmarks.
 
     Returns
     -------
@@ -514,10 +520,14 @@ def fit_tps(fixed, moving, *, linear: str = "similarity", smoothing=0.0) -> Thin
     (True, True)
     """
     from .landmarks import as_landmark_pairs
+    from .lowrank import fit_lowrank, plan_centres
 
     fixed, moving = as_landmark_pairs(fixed, moving)
     kind = check_linear(linear)
     lam = check_smoothing(smoothing)
+    centres = plan_centres(len(fixed), centres)  # the memory budget, before any work
+    if centres is not None:
+        return fit_lowrank(fixed, moving, kind, lam, centres).spline
     return _fit(normalise(fixed, moving), fixed, kind, lam).spline
 
 

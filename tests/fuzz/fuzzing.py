@@ -130,7 +130,7 @@ KNOWN: list[Known] = [
     # match_sections on degenerate contours
     Known("match: empty min()", "ValueError", "min\\(\\) arg is an empty sequence", "", ("match-1e192",)),
     Known("match: huge allocation", "MemoryError", "", "",
-          ("match-int64-ramp", "match-count-huge", "register-10000-landmarks")),
+          ("match-int64-ramp", "match-count-huge")),
     Known("match: count of a one-point contour", "ValueError", "count must be an integer >= 2, got -", "",
           ("match-bool-all-false",)),
     # filters: setters raise plain ValueError/TypeError (sectiontps.filters register_sections, reconstruct)

@@ -815,8 +815,6 @@ BROKEN: dict[str, tuple[str, str]] = {
                         "sectiontps.tps / landmarks (tolerances relative to the extent)"),
     "register-1e-300": ("units matter: a false 'collinear (or coincide)' at x 1e-300",
                         "sectiontps.tps / landmarks (tolerances relative to the extent)"),
-    "register-10000-landmarks": ("MemoryError allocating the 10000 x 10000 kernel, no budget check first",
-                                 "sectiontps.tps.fit_tps (issue 13 item 2)"),
     "fit-tps-1e259": ("units matter: 'the thin-plate spline system ... is singular' at x 1e259",
                       "sectiontps.tps (normalisation)"),
     "fit-tps-1e306": ("units matter: numpy's LinAlgError 'SVD did not converge' (and LAPACK prints "
