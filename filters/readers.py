@@ -5,6 +5,12 @@ and its logger, with colour codes) and hand out empty data, which a stack
 would take as a section with no contour. These functions read with those
 messages captured (:func:`sectiontps.filters.base.captured_vtk_messages`)
 and raise one ``ValueError`` that names the file and says what is wrong.
+
+VTK XML files (``.vtp``, ``.vtm``) are checked in Python first
+(:mod:`sectiontps.filters.vtkxml`): sizes, offsets, block headers, cell
+offsets and block file names that VTK would trust and crash on (a segfault
+or ``std::bad_alloc`` ends the process, no error can be caught) are refused
+as a ``ValueError`` naming the file and the element's line.
 """
 
 from __future__ import annotations
@@ -13,6 +19,7 @@ import re
 from pathlib import Path
 
 from .base import captured_vtk_messages
+from .vtkxml import check_multiblock_file, check_polydata_file
 
 __all__ = ["read_multiblock_file", "read_polydata_file"]
 
@@ -45,6 +52,8 @@ def read_polydata_file(path):
     if suffix == ".vtp":
         from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
 
+        if _declared_type(head) == "PolyData":  # sizes VTK would trust, checked first (it may crash)
+            check_polydata_file(p, _contents(p))
         data = _read_xml(p, head, vtkXMLPolyDataReader(), "PolyData")
     elif suffix == ".vtk":
         data = _read_legacy(p, head)
@@ -61,8 +70,27 @@ def read_polydata_file(path):
         if not isinstance(data, pv.PolyData):
             msg = f"cannot read {p}: it holds a {type(data).__name__}, not polydata contours"
             raise ValueError(msg)
-        return data
-    return pv.wrap(data)
+        return _finite(p, data)
+    return _finite(p, pv.wrap(data))
+
+
+def _finite(p: Path, data):
+    """``data``, refused when its points or a float array hold NaN or infinities (damaged binary data)."""
+    import numpy as np
+
+    arrays = [("points", "", data.points)]
+    for kind, table in (("point", data.point_data), ("cell", data.cell_data), ("field", data.field_data)):
+        arrays += [(kind, name, table[name]) for name in table]
+    for kind, name, values in arrays:
+        values = np.asarray(values)
+        if values.dtype.kind != "f" or np.all(np.isfinite(values)):
+            continue
+        rows = ~np.isfinite(values).reshape(max(len(values), 1), -1).all(axis=1)
+        what = "its points hold" if kind == "points" else f"its {kind} array {name!r} holds"
+        msg = (f"cannot read {p}: {what} non-finite values (NaN or infinite), first at tuple "
+               f"{int(np.flatnonzero(rows)[0])}")
+        raise ValueError(msg)
+    return data
 
 
 def read_multiblock_file(path):
@@ -76,7 +104,7 @@ def read_multiblock_file(path):
 
     p = Path(path)
     head = _head(p)
-    blocks = _block_files(p, head)
+    blocks = check_multiblock_file(p, _contents(p)) if _declared_type(head) == "vtkMultiBlockDataSet" else []
     missing = [f for f in blocks if not (p.parent / f).is_file()]
     if missing:
         msg = (f"cannot read {p}: its block file{'s' if len(missing) > 1 else ''} "
@@ -155,15 +183,9 @@ def _read_legacy(p: Path, head: bytes):
     return data
 
 
-def _block_files(p: Path, head: bytes) -> list[str]:
-    """The block files a ``.vtm`` refers to (relative to its folder), in order."""
-    import xml.etree.ElementTree as ET
-
-    if _declared_type(head) != "vtkMultiBlockDataSet":
-        return []  # _read_xml says what it is
+def _contents(p: Path) -> bytes:
     try:
-        root = ET.parse(p).getroot()
-    except ET.ParseError as exc:
-        msg = f"cannot read {p}: not a valid VTK XML MultiBlock file, it may be truncated ({exc})"
+        return p.read_bytes()
+    except OSError as exc:
+        msg = f"cannot read {p}: {exc.strerror or exc}"
         raise ValueError(msg) from exc
-    return [d.get("file") for d in root.iter("DataSet") if d.get("file")]

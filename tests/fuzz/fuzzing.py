@@ -90,10 +90,6 @@ class Known:
 
 #: Open breaks the fuzz suite finds, each with the corpus cases (strict xfails) that pin it.
 KNOWN: list[Known] = [
-    # VTK multiblock (sectiontps.filters.readers): VTK crashes on some damaged .vtm files
-    Known("VTK readers crash", "crash", "", ".vt", ("vtm-index-minus-1", "vtp-chunk-cut")),
-    Known("vtm: block name too long", "OSError", "File name too long", "demo_stack.vtm",
-          ("vtm-long-file-name",)),
     # core landmarks (sectiontps.landmarks.as_landmark_pairs)
     Known("core: complex dropped", "ok", "", "complex with imaginary parts", ("register-complex",)),
     Known("core: strings converted", "ok", "", "the numbers as strings", ("register-number-strings",)),

@@ -789,12 +789,6 @@ CASES = [
 
 #: Why each case breaks the invariant today (the xfail reason) and the function that should check it.
 BROKEN: dict[str, tuple[str, str]] = {
-    "vtm-index-minus-1": ("VTK's multiblock reader segfaults (the process dies)",
-                          "sectiontps.filters.readers.read_multiblock_file (check the .vtm first)"),
-    "vtp-chunk-cut": ("VTK's XML reader aborts the process (std::bad_alloc from a damaged block size)",
-                      "sectiontps.filters.readers.read_polydata_file (check sizes, or read in a child)"),
-    "vtm-long-file-name": ("OSError: [Errno 36] File name too long, not ValueError",
-                           "sectiontps.filters.readers.read_multiblock_file"),
     "register-complex": ("the imaginary parts are dropped silently",
                          "sectiontps.landmarks.as_landmark_pairs"),
     "register-number-strings": ("an array of strings is converted silently",
