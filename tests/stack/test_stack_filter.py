@@ -265,18 +265,42 @@ def test_max_rotation_reaches_the_matching_and_refuses_turns_beyond_it(expect_vt
         reconstruct(sections, max_rotation=0, loft=None)
 
 
+def polygon_area(xy: np.ndarray) -> float:
+    x, y = xy.T
+    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+
 def test_reconstruct_lofts_a_closed_surface():
+    """The aligned stack lofts into one closed surface per structure, through the contours,
+    holding the volume of the sections (their areas times the spacing, 1 %)."""
     sections, _ = stack_of(7)
     _, surface, _ = reconstruct(sections, method="procrustes")
     assert surface.n_cells > 0
-    assert set(surface.field_data["StructureName"]) == {"body", "organ"}
-    assert (surface.field_data["Volume"] > 0).all()
+    assert surface.n_open_edges == 0
     assert surface.is_manifold
+    fields = surface.field_data
+    assert list(fields["StructureName"]) == ["body", "organ"]
+    for outline, volume in zip((body, organ), fields["Volume"], strict=True):
+        sections_volume = 3.0 * sum(polygon_area(outline(3.0 * k)) for k in range(7))
+        assert volume == pytest.approx(sections_volume, rel=0.01)
+    # every input contour point lies on the surface (to a small fraction of the 3.0 spacing)
+    assert (fields["MaxContourDistance"] < 0.1).all()
+
+
+#: What the demo's sections are recovered to (docs/stack.md, "Measured": a
+#: composed median of 1.0 degrees with drift="trend"), with room for the
+#: matching to change: median and worst turn error of the middle sections, and
+#: the error beyond which a section must not pass unflagged.
+DEMO_MEDIAN_DEG, DEMO_MIDDLE_MAX_DEG, DEMO_UNFLAGGED_MAX_DEG = 2.0, 4.0, 5.0
 
 
 @pytest.mark.slow
 def test_the_demo_stack_reconstructs_and_flags_its_hard_sections():
-    """The bundled frog demo: every section aligned, the middle ones recovered, a surface."""
+    """The bundled frog demo: every section aligned, the middle ones recovered within a few
+    degrees, a closed surface; no section fails, and every section whose turn is far off
+    carries a flag: the end sections, where organs appear and vanish (``unmatched``
+    structures, 7-9 degrees off at the first three), or an undetermined turn (the last,
+    a small blob)."""
     reader = vtkXMLMultiBlockDataReader()
     reader.SetFileName(str(DATA / "demo_stack.vtm"))
     reader.Update()
@@ -286,17 +310,30 @@ def test_the_demo_stack_reconstructs_and_flags_its_hard_sections():
         warnings.simplefilter("ignore", StackRegistrationWarning)  # sections it flags, if any
         aligned, surface, table = reconstruct(stack, drift="trend")
     assert aligned.n_blocks == len(truth["sections"])
+    for block in aligned:  # every section placed: a proper rigid matrix applied
+        matrix = np.asarray(block.field_data["AlignedRigidMatrix"]).reshape(4, 4)
+        assert np.isfinite(matrix).all()
+        np.testing.assert_allclose(matrix[:2, :2] @ matrix[:2, :2].T, np.eye(2), atol=1e-9)
     assert set(surface.field_data["StructureName"]) == set(truth["structures"])
-    # pairs in the middle of the stack are matched; the failures are flagged, not hidden
+    assert surface.n_open_edges == 0
+    # pairs in the middle of the stack are recovered
     middle = slice(16, 39)
-    assert not table["Failed"][middle].any()
-    errors = []
-    ref = int(np.flatnonzero(np.char.find(table["Flags"].astype(str), "reference") >= 0)[0])
+    flags = table["Flags"].astype(str)
+    ref = int(np.flatnonzero(np.char.find(flags, "reference") >= 0)[0])
     true_ref = truth["sections"][ref]["rotation_deg"]
-    for k in range(16, 39):
-        ideal = truth["sections"][k]["rotation_deg"] - true_ref  # the misalignment against the reference
-        errors.append(abs((table["RotationDeg"][k] - ideal + 180) % 360 - 180))
-    assert np.median(errors) < 3.0
+    # the misalignment against the reference
+    ideal = np.array([s["rotation_deg"] - true_ref for s in truth["sections"]])
+    errors = np.abs((table["RotationDeg"] - ideal + 180) % 360 - 180)
+    assert np.median(errors[middle]) < DEMO_MEDIAN_DEG
+    assert errors[middle].max() < DEMO_MIDDLE_MAX_DEG
+    assert not table["Failed"].any()
+    # anywhere in the stack, a turn far off is flagged, not passed as a clean registration
+    hidden = [
+        (int(k), round(float(errors[k]), 1))
+        for k in np.flatnonzero(errors > DEMO_UNFLAGGED_MAX_DEG)
+        if flags[k] in ("", "reference")
+    ]
+    assert not hidden, hidden
 
 
 def test_a_stack_without_sections_is_refused(expect_vtk_error):
