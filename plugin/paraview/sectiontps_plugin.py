@@ -202,6 +202,7 @@ from vtkmodules.vtkCommonExecutionModel import vtkAlgorithm  # noqa: E402
 
 from sectiontps.filters import loft as _loft  # noqa: E402
 from sectiontps.filters import registration as _registration  # noqa: E402
+from sectiontps.filters import resample as _resample  # noqa: E402
 from sectiontps.filters import stack as _stack  # noqa: E402
 from sectiontps.filters.base import FilterError  # noqa: E402
 
@@ -823,3 +824,90 @@ class StackRegistration(_InParaView, _stack.StackRegistration):
     @_doc("Fill the Deformation output with the deformation glyphs of every registered pair.")
     def SetGlyphField(self, value):
         self._delegate("GlyphField", super().SetGlyphField, value)
+
+
+# ---- ResampleSections --------------------------------------------------------------------
+
+_RESAMPLE = _resample.ResampleSections()
+#: MemoryBudget is shown in MiB (ParaView's int properties are 32-bit).
+MIB = 2**20
+
+
+@smproxy.filter(name="ResampleSections", label="Resample Sections")
+@smhint.xml(f'<ShowInMenu category="{CATEGORY}"/>')
+@_proxy_doc(
+    "Resample the section images with the stack's alignment into one aligned image volume.",
+    "Input SectionImages: one 2D image (vtkImageData, grey or RGB) per section, in the acquired "
+    "frame of its contours (an empty block: a section without an image, filled with the "
+    "background). Input Transforms: the Aligned Stack of Stack Registration (or its Sections "
+    "table). Out: one 3D image, spacing the pixel size in-plane and the section spacing in z, "
+    "every section pulled through its alignment: rigid, the whole stored map, or with the "
+    "pairwise splines composed towards the reference (deformation).")
+@_output_ports(("Volume", "The aligned image volume: point scalars of the images' type and "
+                          "components; slice k holds the section nearest to its z."))
+@smproperty.input(name="Transforms", port_index=1)
+@smdomain.datatype(dataTypes=["vtkMultiBlockDataSet", "vtkPartitionedDataSetCollection", "vtkTable"],
+                   composite_data_supported=True)
+@_doc("The alignment: Stack Registration's Aligned Stack (output 0: each block's AlignedMatrix, "
+      "and for Transform 'deformation' its pair's spline) or its Sections table (output 1), one "
+      "block or row per section image.")
+@smproperty.input(name="SectionImages", port_index=0)
+@smdomain.datatype(dataTypes=["vtkMultiBlockDataSet", "vtkPartitionedDataSetCollection"],
+                   composite_data_supported=True)
+@_doc("The section images: one 2D vtkImageData block per section, in the same order as the "
+      "stack's sections, origin and spacing placing the pixels in the section's frame.")
+class ResampleSections(_InParaView, _resample.ResampleSections):
+    """:class:`sectiontps.filters.resample.ResampleSections` described for ParaView."""
+
+    @_enum("Transform", _resample.TRANSFORM_CHOICES, _RESAMPLE.GetTransform(),
+           "What each image is pulled through: 'rigid' (the rigid part of its alignment), "
+           "'stored' (the whole map, a series' affine alignment included), 'deformation' (that "
+           "map and the pairwise splines composed towards the reference, so that a section's "
+           "bending is undone too; needs the Aligned Stack).")
+    def SetTransform(self, value):
+        self._delegate("Transform", super().SetTransform,
+                       _pick(_resample.TRANSFORM_CHOICES, value, none_first=False))
+
+    @_enum("Interpolation", _resample.INTERPOLATIONS, _RESAMPLE.GetInterpolation(),
+           "'linear' for intensities, 'nearest' for labels, 'cubic' (Keys) for sharper "
+           "intensities (clipped to the type's range).")
+    def SetInterpolation(self, value):
+        self._delegate("Interpolation", super().SetInterpolation,
+                       _pick(_resample.INTERPOLATIONS, value, none_first=False))
+
+    @smproperty.intvector(name="Labels", default_values=int(_RESAMPLE.GetLabels()))
+    @smdomain.xml('<BooleanDomain name="bool"/>')
+    @_doc("The images are label maps: resampled nearest, labels never blended, whatever "
+          "Interpolation says.")
+    def SetLabels(self, value):
+        self._delegate("Labels", super().SetLabels, value)
+
+    @smproperty.doublevector(name="Background", default_values=_RESAMPLE.GetBackground())
+    @_doc("Value outside the images and in slices without a section.")
+    def SetBackground(self, value):
+        self._delegate("Background", super().SetBackground, value)
+
+    @smproperty.doublevector(name="PixelSize", default_values=_RESAMPLE.GetPixelSize())
+    @smdomain.doublerange(min=0.0)
+    @_doc("Output pixel size in x and y; 0: the images' own (which must then all be the same).")
+    def SetPixelSize(self, value):
+        self._delegate("PixelSize", super().SetPixelSize, value)
+
+    @smproperty.doublevector(name="SectionSpacing", default_values=_RESAMPLE.GetSectionSpacing())
+    @smdomain.doublerange(min=0.0)
+    @_doc("Output spacing in z; 0: the median step between the sections' z.")
+    def SetSectionSpacing(self, value):
+        self._delegate("SectionSpacing", super().SetSectionSpacing, value)
+
+    @smproperty.doublevector(name="Box", default_values=list(_RESAMPLE.GetBox()))
+    @_doc("The region of the aligned frame to cover: xmin, xmax, ymin, ymax, zmin, zmax (voxel "
+          "centres from the minimum corner on); all 0: every aligned section image.")
+    def SetBox(self, xmin, xmax, ymin, ymax, zmin, zmax):
+        self._delegate("Box", super().SetBox, xmin, xmax, ymin, ymax, zmin, zmax)
+
+    @smproperty.intvector(name="MemoryBudget", default_values=_RESAMPLE.GetMemoryBudget() // MIB)
+    @smdomain.intrange(min=1)
+    @_doc("Largest output the filter may hold, in MiB; a larger one is an error that says what it "
+          "would need (crop it with Box, or use a coarser PixelSize).")
+    def SetMemoryBudget(self, value):
+        self._delegate("MemoryBudget", super().SetMemoryBudget, int(value) * MIB)
