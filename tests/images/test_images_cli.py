@@ -246,3 +246,67 @@ def test_resample_a_series_uses_its_own_images_and_stored_alignment(tmp_path):
     for k in (1, 2):
         assert np.median(np.abs(volume[k] - volume[0])[inside]) < 6, k
     _picture_is_not_blank(out / "volume.png")
+
+
+def lobed_outline(count: int = 160) -> np.ndarray:
+    """A closed outline with no symmetry (so a registration can tell its turn), about CENTRE."""
+    t = np.linspace(0.0, 2 * np.pi, count, endpoint=False)
+    r = 30.0 * (1 + 0.22 * np.cos(2 * t) + 0.12 * np.cos(3 * t + 0.7))
+    return np.column_stack([CENTRE[0] + r * np.cos(t), CENTRE[1] + r * np.sin(t)])
+
+
+def lobed_stack(folder: Path) -> tuple[Path, Path]:
+    """A folder of three .vtp sections of the outline and a folder of their images, both mounted alike."""
+    pv = pytest.importorskip("pyvista")
+    from matplotlib.path import Path as Outline
+
+    stack, images = folder / "stack", folder / "images"
+    stack.mkdir()
+    images.mkdir()
+    outline = lobed_outline()
+    yy, xx = np.mgrid[0:ROWS, 0:COLS]
+    inside = Outline(outline).contains_points(np.column_stack([xx.ravel(), yy.ravel()])).reshape(ROWS, COLS)
+    aligned = np.where(inside, texture(ROWS, COLS), 0).astype(np.uint8)
+    for k, (turn, shift) in enumerate(MOUNTINGS):
+        mounting = rigid(turn, shift, CENTRE)
+        Image.fromarray(resample_section(aligned, np.linalg.inv(mounting), (ROWS, COLS))).save(
+            images / f"section_{k}.png")
+        points = outline @ mounting[:2, :2].T + mounting[:2, 2]
+        count = len(points)
+        section = pv.PolyData(np.column_stack([points, np.full(count, 3.0 * k)]),
+                              lines=np.r_[count + 1, np.arange(count), 0])
+        section.save(stack / f"section_{k}.vtp")
+    return stack, images
+
+
+def test_reconstruct_with_images_writes_the_aligned_volume_beside_the_surfaces(tmp_path):
+    sitk = pytest.importorskip("SimpleITK", reason="SimpleITK reads the NRRD back")
+    stack, images = lobed_stack(tmp_path)
+    out = tmp_path / "out"
+    done = run("reconstruct", stack, "--images", images, "-o", out, "--jobs", "1")
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "volume: volume.nrrd" in done.stdout
+    for name in ("surface.vtp", "aligned.vtm", "volume.nrrd", "volume.png"):
+        assert (out / name).exists(), name
+    summary = json.loads((out / "summary.json").read_text())["volume"]
+    assert summary["source"] == str(images)
+    volume = sitk.GetArrayFromImage(sitk.ReadImage(str(out / "volume.nrrd"))).astype(float)
+    # the sections were registered onto each other: their aligned images agree where all have tissue
+    tissue = (volume > 0).all(axis=0)
+    assert tissue.sum() > 2000
+    for k in (0, 2):
+        assert np.median(np.abs(volume[k] - volume[1])[tissue]) < 8, k
+    _picture_is_not_blank(out / "volume.png")
+
+
+def test_reconstruct_refuses_bad_images_before_any_work(tmp_path):
+    stack, images = lobed_stack(tmp_path)
+    (images / "section_2.png").unlink()
+    done = run("reconstruct", stack, "--images", images, "-o", tmp_path / "out", "--jobs", "1")
+    assert done.returncode == 2
+    assert "section 2 (section_2) has no image in" in done.stderr
+    assert "registering" not in done.stderr  # refused before the registration started
+    assert not (tmp_path / "out").exists()
+    done = run("reconstruct", stack, "--labels", "-o", tmp_path / "out", "--jobs", "1")
+    assert done.returncode == 2
+    assert "--labels applies to section images: give them with --images DIR" in done.stderr
