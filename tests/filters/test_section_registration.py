@@ -440,21 +440,30 @@ def test_glyph_sampling_contour_and_grid(fixed, moving):
 
 
 def test_arrow_geometry_scales_with_the_factor(fixed, moving):
+    """Each arrow starts on its sample point, in the section plane, and is ``ScaleFactor``
+    times its ``Deformation`` vector long, pointing along it."""
+    bare = connect(fixed, moving)
+    assert bare.Update()
+    field = pv.wrap(outputs(bare)[1])
+    samples, vectors = np.asarray(field.points), np.asarray(field.point_data["Deformation"])
+    lengths = np.linalg.norm(vectors, axis=1)
+    assert lengths.max() > 1.0
+    direction = vectors / lengths[:, None]
     registration = connect(fixed, moving, GlyphGeometry=True)
-    assert registration.Update()
-    arrows = outputs(registration)[1]
-    assert arrows.GetNumberOfPolys() > 0
-    lengths = []
     for factor in (1.0, 3.0):
         registration.SetScaleFactor(factor)
         assert registration.Update()
         arrows = pv.wrap(outputs(registration)[1])
-        lengths.append(arrows.bounds[1] - arrows.bounds[0])
-    bare = connect(fixed, moving)
-    assert bare.Update()
-    magnitude = array_to_numpy(outputs(bare)[1].GetPointData().GetArray("DeformationMagnitude"))
-    assert magnitude.max() > 1.0
-    assert lengths[1] > lengths[0]
+        assert arrows.n_cells > 0
+        # vtkGlyph3D writes one copy of the arrow per sample point, in their order, with
+        # points of its own precision (float32): positions hold to its rounding
+        points = np.asarray(arrows.points)
+        held = 8 * np.finfo(points.dtype).eps * (np.abs(samples).max() + factor * lengths.max())
+        per_arrow = points.reshape(len(samples), -1, 3).astype(float) - samples[:, None]
+        along = np.einsum("akj,aj->ak", per_arrow, direction)
+        np.testing.assert_allclose(along.min(axis=1), 0.0, atol=held)
+        np.testing.assert_allclose(along.max(axis=1), factor * lengths, rtol=0, atol=held)
+        np.testing.assert_allclose(per_arrow[..., 2], 0.0, atol=held)
 
 
 def test_progress_reaches_one(fixed, moving):
