@@ -27,7 +27,7 @@ TFORMS = DATASETS / "pyreconstruct" / "tforms.txt"
 BAD_NUMBERS = (
     "", "nan", "NaN", "inf", "-inf", "1e999", "-1e999", "1e308", "1e-320", "0", "-1", "-0",
     "abc", "1,5", "0x10", "9" * 400, "1e300 1e300 1e300 1e300 1e300 1e300", "\u0663",
-    "1" * 5000,
+    "1" * 5000, "2147483648", "4294967296", "99999999999",
 )
 #: Raw JSON texts put where a value was.
 BAD_JSON_VALUES = (

@@ -208,6 +208,32 @@ def test_a_damaged_vtp_section(budget):
 
 
 @pytest.mark.parametrize("budget", BUDGETS)
+def test_a_damaged_appended_binary_vtp_section(budget):
+    """A section VTK wrote with appended zlib blocks: its XML sizes or its binary block headers damaged.
+
+    VTK trusts both (a bad size crashed the process); the reader checks them
+    first (``sectiontps.filters.vtkxml``).
+    """
+    from sectiontps.filters.readers import read_polydata_file
+
+    original = (DATA / "demo_stack" / "demo_stack_24.vtp").read_bytes()
+    head, appended = original[: original.index(b"<AppendedData")], original[original.index(b"<AppendedData"):]
+
+    @st.composite
+    def case(draw):
+        if draw(st.booleans()):
+            return draw(damaged_bytes(original))
+        text, description = draw(damaged_xml(head.decode("ascii")))
+        return text.encode("utf-8") + appended, f"XML head: {description}"
+
+    def check(example):
+        data, description = example
+        _read_damaged("demo_stack_24.vtp", data, read_polydata_file, description)
+
+    fuzz(case(), check, budget)
+
+
+@pytest.mark.parametrize("budget", BUDGETS)
 def test_a_damaged_vtm_stack_or_one_of_its_blocks(budget):
     from sectiontps.filters.reconstruction import read_stack
 

@@ -314,6 +314,26 @@ def _block(name: str, change: Callable[[bytes], bytes]):
     return setup
 
 
+def _attribute(name: str, value: str):
+    """Set the first ``name="..."`` attribute of a VTK XML file's bytes to ``value``."""
+
+    def change(data: bytes) -> bytes:
+        at = data.index(b" " + name.encode() + b'="') + len(name) + 3
+        return data[:at] + value.encode() + data[data.index(b'"', at):]
+
+    return change
+
+
+def _nan_point(tmp: Path):
+    from sectiontps.filters.readers import read_polydata_file
+
+    section = pv.read(DATA / "sample_fixed.vtp")
+    section.points[5, 1] = np.nan
+    path = tmp / "sample_fixed.vtp"
+    section.save(path)
+    return lambda: read_polydata_file(path)
+
+
 def _vtm(change: Callable[[bytes], bytes]):
     def setup(tmp: Path):
         from sectiontps.filters.reconstruction import read_stack
@@ -521,6 +541,10 @@ CASES = [
          _ser_with_section_text(lambda t: BILLION_LAUGHS), ("Cube_Ideal.3",), expect="fail", datasets=True),
     Case("ser-external-entity", "Cube_Ideal.3: an external entity (file:///etc/hostname)", R,
          _ser_with_section_text(lambda t: EXTERNAL_ENTITY), ("Cube_Ideal.3",), expect="fail", datasets=True),
+    Case("ser-internal-subset", "Cube_Ideal.3: a DTD internal subset declaring no entity", R,
+         _ser_with_section_text(lambda t: t.replace('<!DOCTYPE Section SYSTEM "section.dtd">',
+                                                    "<!DOCTYPE Section [<!ELEMENT Section ANY>]>", 1)),
+         ("Cube_Ideal.3",), expect="fail", datasets=True),
     # PyReconstruct .jser
     Case("jser-non-utf8", "bytes ff fe in shapes1.jser", P,
          _jser_bytes(lambda b: b[:100] + b"\xff\xfe" + b[100:]), ("shapes1.jser",), datasets=True),
@@ -636,6 +660,26 @@ CASES = [
          _vtm(_replace(b'index="32"', b'index="-1"')), ("demo_stack.vtm",)),
     Case("vtm-block-missing", "demo_stack.vtm naming a block file that is not there", "read_stack",
          _vtm(_replace(b"demo_stack/demo_stack_0.vtp", b"demo_stack/nope.vtp")), ("nope.vtp",)),
+    Case("vtp-tuples-minus-1", 'demo_stack_24.vtp: a field array of NumberOfTuples="-1"',
+         "read_polydata_file",
+         _block("demo_stack_24.vtp", _attribute("NumberOfTuples", "-1")), ("demo_stack_24.vtp",),
+         expect="fail"),
+    Case("vtp-tuples-huge", 'sample_fixed.vtp: NumberOfTuples="99999999999"', "read_polydata_file",
+         _vtp(_attribute("NumberOfTuples", "99999999999")), ("sample_fixed.vtp",), expect="fail"),
+    Case("vtp-components-minus-1", 'sample_fixed.vtp: NumberOfComponents="-1"', "read_polydata_file",
+         _vtp(_attribute("NumberOfComponents", "-1")), ("sample_fixed.vtp",), expect="fail"),
+    Case("vtp-components-2-31", 'demo_stack_24.vtp: NumberOfComponents="2147483648"', "read_polydata_file",
+         _block("demo_stack_24.vtp", _attribute("NumberOfComponents", "2147483648")), ("demo_stack_24.vtp",),
+         expect="fail"),
+    Case("vtp-points-huge", 'demo_stack_24.vtp: NumberOfPoints="99999999999"', "read_polydata_file",
+         _block("demo_stack_24.vtp", _attribute("NumberOfPoints", "99999999999")), ("demo_stack_24.vtp",),
+         expect="fail"),
+    Case("vtp-offset-1e308", 'demo_stack_24.vtp: an appended array at offset="1e308"', "read_polydata_file",
+         _block("demo_stack_24.vtp", _attribute("offset", "1e308")), ("demo_stack_24.vtp",), expect="fail"),
+    Case("vtp-nan-point", "sample_fixed.vtp with a NaN point", "read_polydata_file", _nan_point,
+         ("sample_fixed.vtp",), expect="fail"),
+    Case("vtm-index-huge", 'demo_stack.vtm with a <DataSet index="99999999">', "read_stack",
+         _vtm(_replace(b'index="32"', b'index="99999999"')), ("demo_stack.vtm",), expect="fail"),
     # core: landmarks
     Case("register-nan", "a NaN in the moving landmarks", "register",
          _register(moving=np.where(np.arange(24).reshape(12, 2) == 5, np.nan, MOVING)), ("moving",),
