@@ -67,8 +67,9 @@ def signed_area(points) -> float:
     2.0
     """
     p = as_contour(points)
-    x, y = p[:, 0] - p[:, 0].mean(), p[:, 1] - p[:, 1].mean()
-    return float(0.5 * np.sum(x * _following(y) - _following(x) * y))
+    # sum / count is what ndarray.mean computes, without its overhead (the reader calls this per trace)
+    x, y = p[:, 0] - p[:, 0].sum() / len(p), p[:, 1] - p[:, 1].sum() / len(p)
+    return float(0.5 * (x * _following(y) - _following(x) * y).sum())
 
 
 def _following(values: np.ndarray) -> np.ndarray:
