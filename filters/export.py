@@ -269,7 +269,7 @@ def _parts(surface, colours) -> list[_Part]:
         mine = triangles[ids == sid]
         if len(mine) == 0:
             continue  # a structure that produced no surface has no part
-        used, local = np.unique(mine, return_inverse=True)
+        used, local = _used_points(mine, len(points))
         parts.append(
             _Part(
                 name=name,
@@ -283,6 +283,14 @@ def _parts(surface, colours) -> list[_Part]:
     return parts
 
 
+def _used_points(triangles: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(triangles, return_inverse=True)`` for point ids below ``count``, in linear time."""
+    used = np.zeros(count, dtype=bool)
+    used[triangles] = True
+    local = np.cumsum(used) - 1
+    return np.flatnonzero(used), local[triangles]
+
+
 def _polydata(part: _Part):
     import pyvista as pv
 
@@ -293,7 +301,8 @@ def _polydata(part: _Part):
 
 
 def _write_stl(path: Path, part: _Part) -> Path:
-    _polydata(part).save(path, binary=True)
+    # STL stores a normal per triangle, from its corners: point normals pyvista would recompute go unused.
+    _polydata(part).save(path, binary=True, recompute_normals=False)
     return path
 
 

@@ -243,7 +243,7 @@ def run_reconstruction(
         if executor is not None:
             executor.shutdown()
     aligned.save(out / "aligned.vtm")
-    surface.save(out / "surface.vtp")
+    _write_surface(surface, out / "surface.vtp")
     if surface.n_cells:  # per structure, never one mesh of nested shells
         export_structures(surface, out / "surfaces", stem="surface")
     rows = _table_rows(table)
@@ -271,6 +271,26 @@ def run_reconstruction(
         render_surface(surface, out / "surface.png", units=units)
         plot_parameters(rows, out / "parameters.png", units=units, aligned=aligned)
     return format_summary(summary)
+
+
+#: zlib level of ``surface.vtp``: the fastest; the default (5) took twice the time for 3 % less on a
+#: 44 MB surface.
+SURFACE_COMPRESSION_LEVEL = 1
+
+
+def _write_surface(surface, path: Path) -> None:
+    """``surface.save(path)`` (VTK XML, binary, zlib) at :data:`SURFACE_COMPRESSION_LEVEL`."""
+    from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
+
+    writer = vtkXMLPolyDataWriter()
+    writer.SetFileName(str(path))
+    writer.SetInputData(surface)
+    writer.SetDataModeToBinary()
+    writer.SetCompressorTypeToZLib()
+    writer.SetCompressionLevel(SURFACE_COMPRESSION_LEVEL)
+    if not writer.Write():
+        msg = f"cannot write {path}"
+        raise ValueError(msg)
 
 
 #: The name of the alignment that ``sectiontps reconstruct`` adds to a copy of a PyReconstruct series.
