@@ -24,7 +24,13 @@ from pathlib import Path
 import numpy as np
 from vtkmodules.util import numpy_support
 from vtkmodules.vtkCommonCore import VTK_STRING, vtkIdList, vtkIntArray, vtkPoints
-from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkMultiBlockDataSet, vtkPolyData, vtkTable
+from vtkmodules.vtkCommonDataModel import (
+    vtkCellArray,
+    vtkImageData,
+    vtkMultiBlockDataSet,
+    vtkPolyData,
+    vtkTable,
+)
 from vtkmodules.vtkCommonMath import vtkMatrix4x4
 from vtkmodules.vtkCommonTransforms import vtkTransform
 from vtkmodules.vtkFiltersCore import vtkAppendPolyData
@@ -41,6 +47,7 @@ __all__ = [
     "LANDMARKS",
     "PairResult",
     "StackResult",
+    "VolumeResult",
     "error_text",
     "landmark_section",
     "matrix_to_vtk",
@@ -49,9 +56,11 @@ __all__ = [
     "reconstruct",
     "register_pair",
     "registration_options",
+    "resample_stack",
     "split_sections",
     "table_to_dict",
     "transform_polydata",
+    "volume_sections",
     "with_landmarks",
 ]
 
@@ -104,6 +113,7 @@ _sectiontps = _import_sectiontps()
 
 from sectiontps.filters import loft as _loft  # noqa: E402
 from sectiontps.filters import registration as _registration  # noqa: E402
+from sectiontps.filters import resample as _resample  # noqa: E402
 from sectiontps.filters import stack as _stack  # noqa: E402
 from sectiontps.filters.base import FilterError  # noqa: E402
 from sectiontps.io import pair_landmarks  # noqa: E402
@@ -128,6 +138,11 @@ DEFAULT_DRIFT = _STACK.GetDrift()
 DEFAULT_STACK_METHOD = _STACK.GetMethod()
 DEFAULT_MAX_ROTATION = _STACK.GetMaxRotation()
 DEFAULT_LOFT_METHOD = _LOFT.GetMethod()
+IMAGE_TRANSFORMS = tuple(_resample.TRANSFORM_CHOICES)
+INTERPOLATIONS = tuple(_resample.INTERPOLATIONS)
+DEFAULT_IMAGE_TRANSFORM = _resample.ResampleSections().GetTransform()
+#: How far (in slice spacings) a volume slice's S may lie from its section's z.
+SLICE_TOLERANCE = 0.25
 
 
 # ---- building inputs ---------------------------------------------------------------------
@@ -599,6 +614,10 @@ class StackResult:
         One row per structure (volume, area, contour distance...).
     messages : list of str
         The filters' warnings (flagged sections, sorting).
+    aligned_blocks : vtkMultiBlockDataSet
+        The aligned stack as ``StackRegistration`` outputs it, one block per
+        section with its transform and pair in the field data: what
+        :func:`resample_stack` reads.
     """
 
     aligned: vtkPolyData
@@ -606,6 +625,7 @@ class StackResult:
     sections: vtkTable
     structures: vtkTable
     messages: list
+    aligned_blocks: vtkMultiBlockDataSet | None = None
 
 
 def reconstruct(stack, *, references=None, stack_options=None, loft_options=None) -> StackResult:
@@ -651,8 +671,9 @@ def reconstruct(stack, *, references=None, stack_options=None, loft_options=None
     sections.ShallowCopy(registration.GetOutputDataObject(1))
     structures.ShallowCopy(loft.GetOutputDataObject(1))
     surface.ShallowCopy(loft.GetOutputDataObject(0))
-    return StackResult(merge_sections(registration.GetOutputDataObject(0)), surface, sections,
-                       structures, messages)
+    blocks = vtkMultiBlockDataSet()
+    blocks.ShallowCopy(registration.GetOutputDataObject(0))
+    return StackResult(merge_sections(blocks), surface, sections, structures, messages, blocks)
 
 
 def error_text(exc: BaseException) -> str:
@@ -660,3 +681,200 @@ def error_text(exc: BaseException) -> str:
     if isinstance(exc, FilterError | ValueError):
         return str(exc)
     return f"{type(exc).__name__}: {exc}"
+
+
+# ---- section images -> an aligned volume ---------------------------------------------------
+
+
+def _axial_axes(ijk_to_ras) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(signs, spacing, origin)`` of an axis-aligned IJK -> RAS matrix (i: R or L, j: A or P, k: S)."""
+    m = np.asarray(ijk_to_ras, dtype=float)
+    if m.shape != (4, 4) or not np.all(np.isfinite(m)):
+        msg = f"ijk_to_ras must be a finite 4x4 matrix, got shape {m.shape}"
+        raise ValueError(msg)
+    linear = m[:3, :3]
+    diagonal = np.diag(linear)
+    if not np.allclose(linear - np.diag(diagonal), 0.0, atol=1e-9 * max(1.0, np.abs(linear).max())) \
+            or np.any(diagonal == 0) or diagonal[2] <= 0:
+        msg = ("the section volume must be axial and axis-aligned: IJK -> RAS with i along R (or L), "
+               "j along A (or P) and k along S, slices S = const in increasing order; got the "
+               f"directions {np.round(linear, 6).tolist()} (resample the volume first)")
+        raise ValueError(msg)
+    return np.sign(diagonal), np.abs(diagonal), m[:3, 3].copy()
+
+
+def volume_sections(array, ijk_to_ras, section_z, *, name: str = "Scalars"):
+    """The slices of a Slicer volume holding the unaligned stack, as the section images of the filters.
+
+    Parameters
+    ----------
+    array : (slices, rows, columns) or (slices, rows, columns, components) array_like
+        The volume's voxels as ``slicer.util.arrayFromVolume`` gives them (``[k, j, i]``).
+    ijk_to_ras : (4, 4) array_like
+        The volume's ``GetIJKToRASMatrix``: axis-aligned, slices axial
+        (S = const); i and j may run towards L and P (a volume read from an
+        LPS file): those slices are flipped so every pixel keeps its RAS place.
+    section_z : sequence of float
+        The S of each section of the stack, in the aligned stack's block order.
+    name : str
+        The point array name of the images.
+
+    Returns
+    -------
+    images : vtkMultiBlockDataSet
+        One 2D ``vtkImageData`` per section (RAS x, y; origin and positive spacing).
+    unused : list of int
+        Slices that no section lies on (not resampled).
+
+    Raises
+    ------
+    ValueError
+        An oblique volume; a section with no slice within ``SLICE_TOLERANCE``
+        slice spacings of its z (naming the sections and the slices' range).
+
+    Examples
+    --------
+    A volume read from LPS (i towards L): its slices come back with x increasing.
+
+    >>> voxels = np.arange(2 * 2 * 3, dtype=np.uint8).reshape(2, 2, 3)
+    >>> lps = np.diag([-0.5, -0.5, 2.0, 1.0])
+    >>> images, unused = volume_sections(voxels, lps, [0.0, 2.0])
+    >>> first = images.GetBlock(0)
+    >>> first.GetOrigin(), first.GetSpacing(), unused
+    ((-1.0, -0.5, 0.0), (0.5, 0.5, 1.0), [])
+    >>> numpy_support.vtk_to_numpy(first.GetPointData().GetScalars()).tolist()
+    [5, 4, 3, 2, 1, 0]
+    """
+    voxels = np.asarray(array)
+    if voxels.ndim not in (3, 4):
+        msg = f"the section volume must be (slices, rows, columns[, components]), got shape {voxels.shape}"
+        raise ValueError(msg)
+    signs, spacing, origin = _axial_axes(ijk_to_ras)
+    slices, rows, cols = voxels.shape[:3]
+    s_of_slice = origin[2] + spacing[2] * np.arange(slices)
+    z = np.asarray(section_z, dtype=float).ravel()
+    nearest = np.clip(np.round((z - origin[2]) / spacing[2]).astype(int), 0, slices - 1)
+    off = np.abs(s_of_slice[nearest] - z) > SLICE_TOLERANCE * spacing[2]
+    if np.any(off):
+        missing = ", ".join(f"{k} (S {z[k]:g})" for k in np.flatnonzero(off)[:10])
+        msg = (f"sections {missing} have no slice of the section volume at their S: its {slices} "
+               f"slices run from S {s_of_slice[0]:g} to {s_of_slice[-1]:g} every {spacing[2]:g}")
+        raise ValueError(msg)
+    images = vtkMultiBlockDataSet()
+    for k, slice_index in enumerate(nearest):
+        pixels = voxels[slice_index]
+        x0, y0 = origin[0], origin[1]
+        if signs[0] < 0:  # i runs towards L: the last column is the smallest R
+            pixels, x0 = pixels[:, ::-1], origin[0] - (cols - 1) * spacing[0]
+        if signs[1] < 0:
+            pixels, y0 = pixels[::-1], origin[1] - (rows - 1) * spacing[1]
+        image = vtkImageData()
+        image.SetDimensions(cols, rows, 1)
+        image.SetSpacing(spacing[0], spacing[1], 1.0)
+        image.SetOrigin(x0, y0, 0.0)
+        values = np.ascontiguousarray(pixels).reshape(rows * cols, -1)
+        scalars = numpy_support.numpy_to_vtk(values[:, 0] if values.shape[1] == 1 else values, deep=True)
+        scalars.SetName(name)
+        image.GetPointData().SetScalars(scalars)
+        images.SetBlock(k, image)
+        images.GetMetaData(k).Set(vtkMultiBlockDataSet.NAME(), f"section_{k:03d}")
+    unused = sorted(set(range(slices)) - set(nearest.tolist()))
+    return images, unused
+
+
+@dataclass(frozen=True)
+class VolumeResult:
+    """What :func:`resample_stack` returns: the aligned volume as a Slicer volume node holds it.
+
+    Attributes
+    ----------
+    image : vtkImageData
+        The voxels with origin (0, 0, 0) and spacing (1, 1, 1), as a volume
+        node's image data (the geometry lives in the node).
+    ijk_to_ras : vtkMatrix4x4
+        For ``SetIJKToRASMatrix``: the output spacing on the diagonal (i along
+        R, j along A, k along S) and the RAS position of voxel (0, 0, 0).
+    labels : bool
+        True: a label map (resampled nearest): a ``vtkMRMLLabelMapVolumeNode``
+        or a segmentation; False: a ``vtkMRMLScalarVolumeNode``.
+    messages : list of str
+        The filter's warnings (sections without an image, unused slices).
+    """
+
+    image: object
+    ijk_to_ras: vtkMatrix4x4
+    labels: bool
+    messages: list
+
+    @property
+    def array(self) -> np.ndarray:
+        """The voxels as ``[k, j, i]`` (``slicer.util.updateVolumeFromArray`` order)."""
+        nx, ny, nz = self.image.GetDimensions()
+        values = numpy_support.vtk_to_numpy(self.image.GetPointData().GetScalars())
+        return values.reshape((nz, ny, nx, *values.shape[1:]))
+
+
+def resample_stack(aligned_blocks, array, ijk_to_ras, *, labels: bool = False,
+                   transform: str = DEFAULT_IMAGE_TRANSFORM, interpolation: str = "linear",
+                   background: float = 0.0, box=None) -> VolumeResult:
+    """Resample a volume of unaligned section images with a registered stack: ``ResampleSections``.
+
+    Parameters
+    ----------
+    aligned_blocks : vtkMultiBlockDataSet
+        The aligned stack (:attr:`StackResult.aligned_blocks`), RAS.
+    array, ijk_to_ras
+        The section volume's voxels ``[k, j, i]`` and IJK -> RAS matrix
+        (:func:`volume_sections`); each section takes the slice at its S.
+    labels : bool
+        A label map: resampled nearest, never blended.
+    transform : {"rigid", "stored", "deformation"}
+        What each slice is pulled through (``ResampleSections.Transform``).
+    interpolation : {"linear", "nearest", "cubic"}
+        For intensities (ignored with `labels`).
+    background : float
+        Value outside the images.
+    box : (6,) sequence, optional
+        R, A, S bounds to cover (xmin, xmax, ymin, ymax, zmin, zmax); default
+        every aligned slice.
+
+    Returns
+    -------
+    VolumeResult
+
+    Raises
+    ------
+    ValueError
+        A bad option (naming it), an oblique volume, a section without a slice,
+        or the filter's error message.
+    """
+    sections = _leaves(aligned_blocks)
+    z = []
+    for position, block in enumerate(sections):
+        if block is None or not block.GetNumberOfPoints():
+            msg = f"aligned section {position} has no points: its S is unknown"
+            raise ValueError(msg)
+        z.append(float(numpy_support.vtk_to_numpy(block.GetPoints().GetData())[:, 2].mean()))
+    images, unused = volume_sections(array, ijk_to_ras, z)
+    algorithm = _resample.ResampleSections()
+    _apply(algorithm, {"Labels": bool(labels), "Transform": transform, "Interpolation": interpolation,
+                       "Background": background})
+    if box is not None:
+        _apply(algorithm, {"Box": tuple(box)})
+    algorithm.SetInputDataObject(0, images)
+    algorithm.SetInputDataObject(1, aligned_blocks)
+    messages = _quiet(algorithm)
+    algorithm.update_or_raise()
+    if unused:
+        messages.append(f"slices {', '.join(map(str, unused[:10]))} of the section volume lie on no "
+                        "section of the stack: not resampled")
+    volume = algorithm.GetOutputDataObject(0)
+    matrix = vtkMatrix4x4()
+    for axis in range(3):
+        matrix.SetElement(axis, axis, volume.GetSpacing()[axis])
+        matrix.SetElement(axis, 3, volume.GetOrigin()[axis])
+    image = vtkImageData()
+    image.ShallowCopy(volume)
+    image.SetOrigin(0.0, 0.0, 0.0)
+    image.SetSpacing(1.0, 1.0, 1.0)
+    return VolumeResult(image, matrix, bool(labels), messages)
