@@ -40,6 +40,15 @@ Run (from the repository root)::
    ``origin + i * spacing`` (ITK's and VTK's); sectiontps treats a point
    within half a pixel outside the outer pixel centres as inside (edge
    pixels repeated), as ITK's ``IsInsideBuffer`` does.
+5. **Dice on the demo** (``--only dice``, about three minutes: two stack
+   registrations). The bundled demo's label images (data/demo_images/labels,
+   each mounted and deformed as its contours) resampled, nearest, onto the
+   frog's own lattice with the true transforms (exact, and the rigid mounting
+   alone) and with the transforms :class:`StackRegistration` finds, onto the
+   block faces (``references=``) and reference-free (each section onto its
+   neighbour; then the one rigid placement of the whole stack fitted to the
+   truth, which nothing in the sections determines). Per-organ Dice against
+   the frog's labels on the section slices.
 """
 
 from __future__ import annotations
@@ -300,20 +309,136 @@ def memory(counts) -> None:
           "(/proc/self/status) is the child's own peak.")
 
 
+# ---- 5. Dice on the demo, with the transforms StackRegistration finds ------------------------
+
+#: The demo's organs and their frog_tissues labels; "tissue" is every labelled voxel.
+DEMO_ORGANS = {"tissue": None, "liver": 10, "heart": 6, "stomach": 15, "kidney": 8, "lung": 11}
+
+
+class TrueMap:
+    """A demo section's true map, exact: slide -> tissue frame is D^-1(T^-1(p)) (data/make_demo_images.py)."""
+
+    def __init__(self, section: dict):
+        self.section = section
+        self.matrix = np.asarray(section["rigid_matrix"], dtype=float)
+
+    def to_section(self, points):
+        from make_demo_images import undeform
+
+        back = np.linalg.solve(self.matrix, np.vstack([np.asarray(points, float).T, np.ones(len(points))]))
+        return undeform(back[:2].T, self.section)
+
+    def to_image(self, points):
+        from make_demo_stack import deform
+
+        return deform(np.asarray(points, float), self.section) @ self.matrix[:2, :2].T + self.matrix[:2, 2]
+
+
+def _kabsch(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """3x3 rigid map of `source` (n, 2) onto `target` (n, 2), least squares."""
+    a, b = source.mean(axis=0), target.mean(axis=0)
+    u, _, vt = np.linalg.svd((source - a).T @ (target - b))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    rotation = vt.T @ np.diag([1.0, d]) @ u.T
+    m = np.eye(3)
+    m[:2, :2], m[:2, 2] = rotation, b - rotation @ a
+    return m
+
+
+def _registered(sections, truth, faces):
+    """The demo registered as ``sectiontps reconstruct`` does (nominal compression): transforms, seconds."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from sectiontps.filters import reconstruct
+    from sectiontps.filters.reconstruction import _table_rows
+    from sectiontps.filters.volume import aligned_transforms
+
+    records = truth["sections"]
+    factor = float(np.mean([s["compression"] for s in records]))
+    filled = sorted((s for s in records if s["structures"]), key=lambda s: s["z"])
+    reference = filled[(len(filled) - 1) // 2]
+    direction = reference["cutting_direction_deg"] + (0.0 if faces is not None else reference["rotation_deg"])
+    t = time.perf_counter()
+    with ProcessPoolExecutor(2) as executor:
+        aligned, _, table = reconstruct(sections, loft=None, executor=executor,
+                                        compression=(factor, direction), references=faces)
+    seconds = time.perf_counter() - t
+    matrices, _, _ = aligned_transforms(aligned, _table_rows(table))
+    if faces is None:  # reference-free: the stack's one free placement, fitted to the truth
+        found = np.vstack([np.asarray(aligned[k].points)[:, :2] for k in range(aligned.n_blocks)])
+        true = np.vstack([np.asarray(sections[k].point_data["TruePoints"])[:, :2]
+                          for k in range(sections.n_blocks)])
+        placement = _kabsch(found, true)
+        matrices = [placement @ m for m in matrices]
+    return matrices, seconds
+
+
+def demo_dice() -> None:
+    import json
+
+    import pyvista as pv
+    from pyvista import examples
+
+    from sectiontps.data import DEMO_STACK, DEMO_TRUTH
+    from sectiontps.io.images import read_image_folder
+
+    sys.path.insert(0, str(Path(DEMO_STACK).parent))
+    truth = json.loads(Path(DEMO_TRUTH).read_text())
+    records = truth["sections"]
+    sections = pv.read(DEMO_STACK)
+    faces = sections.copy()
+    for k in range(faces.n_blocks):
+        faces[k].points = np.asarray(sections[k].point_data["TruePoints"], dtype=float)
+    frog = examples.load_frog_tissues()
+    nx, ny, nz = frog.dimensions
+    labels = np.asarray(frog.active_scalars).reshape(nz, ny, nx)[[s["slice"] for s in records]]
+    images = read_image_folder(Path(DEMO_STACK).parent / "demo_images" / "labels")
+    z = [s["z"] for s in records]
+    cases = {
+        "true transforms (mounting and cutting deformation undone, exact)": (
+            [TrueMap(s) for s in records], 0.0),
+        "true mounting only (rigid; the cutting deformation left)": (
+            [np.linalg.inv(np.asarray(s["rigid_matrix"])) for s in records], 0.0),
+        "StackRegistration onto block faces (--references, nominal compression)": _registered(
+            sections, truth, faces),
+        "StackRegistration reference-free (each onto its neighbour), after the best rigid placement": (
+            _registered(sections, truth, None)),
+    }
+    print(f"\n## 5. Dice on the demo: its label images ({len(images)} sections) resampled (nearest) onto the "
+          f"frog's own lattice ({nx} x {ny}, the {len(records)} section slices) and compared with it\n")
+    print("| transforms | registration | " + " | ".join(DEMO_ORGANS) + " |")
+    print("|---|---:|" + "---:|" * len(DEMO_ORGANS))
+    for name, (transforms, seconds) in cases.items():
+        volume = resample_sections(images, transforms, z, pixel_size=1.0, box=(0, nx - 1, 0, ny - 1),
+                                   interpolation="nearest").volume
+        dice = []
+        for label in DEMO_ORGANS.values():
+            a = labels > 0 if label is None else labels == label
+            b = volume > 0 if label is None else volume == label
+            dice.append(2 * np.count_nonzero(a & b) / (np.count_nonzero(a) + np.count_nonzero(b)))
+        took = f"{seconds:.0f} s" if seconds else "-"
+        print(f"| {name} | {took} | " + " | ".join(f"{d:.3f}" for d in dice) + " |")
+    print("\ntarget: >= 0.95 onto block faces (issue 16); the true transforms give what interpolation alone "
+          "loses. A rigid alignment cannot undo the cutting deformation (5-15 % compression, a bulge of "
+          "2-5 px), which is what the nominal compression correction and the block faces are for.")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="smaller stacks, fewer repeats")
     parser.add_argument("--full", action="store_true", help="also measure memory on 1000 sections")
-    parser.add_argument("--only", choices=("memory", "accuracy", "speed"), help="run one part")
+    parser.add_argument("--only", choices=("memory", "accuracy", "speed", "dice"), help="run one part")
     args = parser.parse_args()
     print(f"# bench/images.py ({'quick' if args.quick else 'full' if args.full else 'default'} run)")
-    parts = [args.only] if args.only else ["memory", "accuracy", "speed"]
+    parts = [args.only] if args.only else ["memory", "accuracy", "speed", "dice"]
     if "memory" in parts:  # first: the children's ru_maxrss starts at this process's peak
         memory([20, 60] if args.quick else [50, 200, 1000] if args.full else [50, 200])
     if "accuracy" in parts:
         accuracy(step=4 if args.quick else 1)
     if "speed" in parts:
         speed(count=4 if args.quick else 16, repeats=3 if args.quick else 5)
+    if "dice" in parts:
+        demo_dice()
 
 
 if __name__ == "__main__":
