@@ -38,6 +38,7 @@ from sectiontps.icp import (
 from sectiontps.landmarks import DUPLICATE_TOLERANCE
 from sectiontps.refinement import (
     _MIN_SAMPLES,
+    _PLAIN_ITERATIONS,
     _along,
     _finished,
     _Pair,
@@ -249,6 +250,16 @@ _CONTRADICTED = 0.25
 _CONTRADICTED_BY = 0.02
 #: Maps the refinement may fit between the sections.
 MODELS = ("similarity", "affine")
+#: The similarity's answer refined as an affine map is kept where it leaves at
+#: most this share of the residual. Traces of one object sheared or scaled
+#: unequally by the mounting fit an affine map all but exactly (PyReconstruct's
+#: shapes series, sheared by 0.18: 15-22 % of the similarity's residual, and
+#: the turn 3 degrees nearer the stored one); where outlines change between
+#: sections the extra freedom fits the change and only adds noise (the demo's
+#: neighbours: 31-103 %, median 93 %, of the residual kept).
+AFFINE_GAIN = 0.25
+#: ... refined from the best answer and this many of the next best.
+_AFFINE_STARTS = 2
 #: The sample-count budget, checked where ``count`` enters: the anchored
 #: resampling holds ``count x count`` index arrays, so 4096 samples are
 #: about 0.4 GiB at the peak.
@@ -822,7 +833,11 @@ def match_sections(
         similarity). ``"affine"`` follows a compression along the cutting
         direction, but on outlines that change from section to section its
         extra freedom makes the rotation noisier (measured on the demo stack:
-        median pairwise error 1.1 against 0.9 degrees).
+        median pairwise error 1.1 against 0.9 degrees). With ``"similarity"``
+        the answer is refined once more as an affine map, and that is kept
+        where it leaves at most ``AFFINE_GAIN`` of the residual: a section
+        sheared or scaled unequally by its mounting (its traces fit an affine
+        map all but exactly), not an outline that changed.
     max_rotation : float, optional
         The largest turn, in degrees, of the moving section against the
         fixed one: what the user knows of the mounting (sections laid on the
@@ -1082,6 +1097,8 @@ def _match_once(
         if refine and not best["converged"]:
             best = _finished(pairs, best, mirrored, model, max_iter)
             best["cost"] = float(trimmed_cost(samples, *_placement(best))[0])
+    if refine and model == "similarity":
+        best = _affine_if_sheared(pairs, best, _allowed(outcomes, limit), mirrored, max_iter)
     residual, rotation, linear, shift = (
         best[k] for k in ("residual", "rotation", "linear", "shift")
     )
@@ -1170,6 +1187,28 @@ def _match_once(
         translation_determined=bool(determinacy[1] >= TRANSLATION_DETERMINED),
         determinacy=float(min(determinacy)),
     )
+
+
+def _affine_if_sheared(pairs, best: dict, outcomes: list, reflected: bool, max_iter: int) -> dict:
+    """``best`` or another good answer refined on as an affine map, where that leaves at most
+    ``AFFINE_GAIN`` of the best one's residual.
+
+    The answers refined on are the best one and the ``_AFFINE_STARTS`` best-scoring
+    others: under a shear the similarity's best may have settled where the
+    affine map cannot follow (pairs slid along the outline).
+    """
+    others = sorted((o for o in outcomes if o is not best), key=lambda o: o["robust"])
+    chosen = None
+    for outcome in [best, *others[:_AFFINE_STARTS]]:
+        u, linear, shift, _ = outcome["state"]
+        # the reweighted phase from the start: the pairs are already about in place
+        start = {**outcome, "state": (u, linear, shift, _PLAIN_ITERATIONS)}
+        affine = _finished(pairs, start, reflected, "affine", _PLAIN_ITERATIONS + max_iter)
+        if chosen is None or affine["residual"] < chosen["residual"]:
+            chosen = affine
+    if chosen["residual"] > AFFINE_GAIN * best["residual"]:
+        return best
+    return chosen
 
 
 def _reversed(corr: Correspondence) -> Correspondence:
