@@ -23,6 +23,8 @@ from slicer import (
     vtkMRMLMarkupsClosedCurveNode,
     vtkMRMLMarkupsFiducialNode,
     vtkMRMLModelNode,
+    vtkMRMLScalarVolumeNode,
+    vtkMRMLSegmentationNode,
     vtkMRMLTableNode,
 )
 from slicer.parameterNodeWrapper import Choice, Minimum, WithinRange, parameterNodeWrapper
@@ -59,6 +61,10 @@ from a LandmarkId point array or two point lists paired by label; out come the a
 the deformation arrows, the parameter table and the rigid transform (apply it to the moving
 section's image). <b>Stack</b>: every section of a model holding a whole stack of axial
 contours, aligned to the middle section and lofted into a closed surface per structure.
+<b>Section images</b>: a volume holding the section images unaligned (one axial slice per
+section) resampled with the stack's alignment into an aligned scalar volume, or for labels a
+label map and a segmentation; optionally with the pairwise splines (deformation), so that a
+section's bending is undone too.
 """
         self.parent.acknowledgementText = """
 Built on the sectiontps Python package (numpy, scipy and VTK filters). Module layout from
@@ -81,7 +87,10 @@ class SectionTPSParameterNode:
     ``SectionRegistration`` and the four outputs. Stack: ``stackModel``
     (all axial contours of a stack in one model), optional
     ``referencesModel`` (the sections' block-face outlines, one model), the
-    drift and lofting options and the outputs.
+    drift and lofting options and the outputs. Section images:
+    ``sectionVolume`` (one axial slice per section, unaligned), whether it
+    holds intensities or labels, the transform, interpolation and background
+    of ``ResampleSections``, and the aligned volume (and segmentation).
     """
 
     fixedSection: SectionNode
@@ -113,6 +122,14 @@ class SectionTPSParameterNode:
     sectionTable: vtkMRMLTableNode
     structureTable: vtkMRMLTableNode
 
+    sectionVolume: vtkMRMLScalarVolumeNode
+    imageKind: Annotated[str, Choice(list(lib.IMAGE_KINDS))] = lib.DEFAULT_IMAGE_KIND
+    imageTransform: Annotated[str, Choice(list(lib.IMAGE_TRANSFORMS))] = lib.DEFAULT_IMAGE_TRANSFORM
+    interpolation: Annotated[str, Choice(list(lib.INTERPOLATIONS))] = lib.DEFAULT_INTERPOLATION
+    imageBackground: float = 0.0
+    alignedVolume: vtkMRMLScalarVolumeNode
+    alignedSegmentation: vtkMRMLSegmentationNode
+
 
 #
 # SectionTPSWidget
@@ -142,6 +159,7 @@ class SectionTPSWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
 
         self.ui.applyPairButton.connect("clicked(bool)", self.onApplyPair)
         self.ui.applyStackButton.connect("clicked(bool)", self.onApplyStack)
+        self.ui.applyImagesButton.connect("clicked(bool)", self.onApplyImages)
         self.ui.loadSamplePairButton.connect("clicked(bool)", self.onLoadSamplePair)
         self.ui.loadDemoStackButton.connect("clicked(bool)", self.onLoadDemoStack)
         self.initializeParameterNode()
@@ -186,6 +204,7 @@ class SectionTPSWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
         p = self._parameterNode
         self.ui.applyPairButton.enabled = bool(p and p.fixedSection and p.movingSection)
         self.ui.applyStackButton.enabled = bool(p and p.stackModel)
+        self.ui.applyImagesButton.enabled = bool(p and p.stackModel and p.sectionVolume)
 
     def onApplyPair(self) -> None:
         with slicer.util.tryWithErrorDisplay("Section registration failed.", waitCursor=True):
@@ -196,6 +215,11 @@ class SectionTPSWidget(ScriptedLoadableModuleWidget, VTKObservationMixin):
         with slicer.util.tryWithErrorDisplay("Stack reconstruction failed.", waitCursor=True):
             result = self.logic.reconstructStack(self._parameterNode)
             self.ui.stackSummaryLabel.text = self.logic.stackSummary(result)
+
+    def onApplyImages(self) -> None:
+        with slicer.util.tryWithErrorDisplay("Resampling the section images failed.", waitCursor=True):
+            result = self.logic.resampleImages(self._parameterNode)
+            self.ui.imagesSummaryLabel.text = self.logic.imagesSummary(result)
 
     def onLoadSamplePair(self) -> None:
         with slicer.util.tryWithErrorDisplay("Could not load the sample pair.", waitCursor=True):
@@ -216,6 +240,7 @@ class SectionTPSLogic(ScriptedLoadableModuleLogic):
 
     def __init__(self) -> None:
         ScriptedLoadableModuleLogic.__init__(self)
+        self._stack = None  # (stack model, its reconstruction): what resampleImages aligns with
 
     def getParameterNode(self):
         return SectionTPSParameterNode(super().getParameterNode())
@@ -325,6 +350,7 @@ class SectionTPSLogic(ScriptedLoadableModuleLogic):
                                        result.structures)
         for message in result.messages:
             logging.warning(message.strip())
+        self._stack = (p.stackModel, result)
         return result
 
     @staticmethod
@@ -335,6 +361,60 @@ class SectionTPSLogic(ScriptedLoadableModuleLogic):
         parts = [f"{names.GetValue(i)} {volumes.GetValue(i):.4g} mm3" for i in range(rows)]
         return (f"{result.sections.GetNumberOfRows()} sections aligned; "
                 f"surfaces: {', '.join(parts)}")
+
+    # ---- section images ----------------------------------------------------------------
+
+    @staticmethod
+    def worldIJKToRAS(volumeNode):
+        """A volume's IJK -> RAS matrix in world coordinates, through its parent transforms."""
+        ijk, parent = vtk.vtkMatrix4x4(), vtk.vtkMatrix4x4()
+        volumeNode.GetIJKToRASMatrix(ijk)
+        slicer.vtkMRMLTransformNode.GetMatrixTransformBetweenNodes(
+            volumeNode.GetParentTransformNode(), None, parent)
+        world = vtk.vtkMatrix4x4()
+        vtk.vtkMatrix4x4.Multiply4x4(parent, ijk, world)
+        return [[world.GetElement(i, j) for j in range(4)] for i in range(4)]
+
+    def resampleImages(self, p):
+        """Resample the section volume of `p` with its stack's alignment into the output nodes."""
+        if not (p.stackModel and p.sectionVolume):
+            msg = "choose the stack model and the section volume"
+            raise ValueError(msg)
+        if self._stack is None or self._stack[0] is not p.stackModel:
+            self.reconstructStack(p)
+        labels = p.imageKind == "labels"
+        result = lib.resample_stack(
+            self._stack[1].aligned_blocks, slicer.util.arrayFromVolume(p.sectionVolume),
+            self.worldIJKToRAS(p.sectionVolume), labels=labels, transform=p.imageTransform,
+            interpolation=p.interpolation, background=p.imageBackground)
+        kind = "vtkMRMLLabelMapVolumeNode" if labels else "vtkMRMLScalarVolumeNode"
+        name = f"{p.sectionVolume.GetName()} aligned"
+        node = p.alignedVolume
+        if not node or node.GetClassName() != kind:
+            node = slicer.mrmlScene.AddNewNodeByClass(kind, name)
+        node.SetAndObserveImageData(result.image)
+        node.SetIJKToRASMatrix(result.ijk_to_ras)
+        node.CreateDefaultDisplayNodes()
+        p.alignedVolume = node
+        if labels:
+            segmentation = p.alignedSegmentation
+            if not segmentation:
+                segmentation = slicer.mrmlScene.AddNewNodeByClass("vtkMRMLSegmentationNode",
+                                                                  f"{name} segmentation")
+            segmentation.GetSegmentation().RemoveAllSegments()
+            slicer.modules.segmentations.logic().ImportLabelmapToSegmentationNode(node, segmentation)
+            p.alignedSegmentation = segmentation
+        for message in result.messages:
+            logging.warning(message.strip())
+        return result
+
+    @staticmethod
+    def imagesSummary(result) -> str:
+        nx, ny, nz = result.image.GetDimensions()
+        spacing = [result.ijk_to_ras.GetElement(i, i) for i in range(3)]
+        kind = "label map" if result.labels else "scalar volume"
+        return (f"{kind} of {nx} x {ny} x {nz} voxels, {spacing[0]:g} x {spacing[1]:g} x "
+                f"{spacing[2]:g} mm")
 
     # ---- output nodes and bundled data --------------------------------------------------
 
@@ -401,6 +481,8 @@ class SectionTPSTest(ScriptedLoadableModuleTest):
         self.test_pair_from_point_lists()
         self.setUp()
         self.test_stack()
+        self.setUp()
+        self.test_section_images()
 
     def test_pair_from_models(self):
         self.delayDisplay("Sample pair: models with LandmarkId")
@@ -443,4 +525,31 @@ class SectionTPSTest(ScriptedLoadableModuleTest):
         result = logic.reconstructStack(p)
         assert result.sections.GetNumberOfRows() == 49
         assert p.surface.GetPolyData().GetNumberOfCells() > 1000
+        self.delayDisplay("passed")
+
+    def test_section_images(self):
+        self.delayDisplay("Demo stack: a label volume of its sections, resampled with the alignment")
+        import numpy as np
+
+        logic = SectionTPSLogic()
+        p = logic.getParameterNode()
+        logic.loadDemoStack(p)
+        blocks = lib.split_sections(p.stackModel.GetPolyData())
+        z = [blocks.GetBlock(k).GetPoint(0)[2] for k in range(blocks.GetNumberOfBlocks())]
+        # one slice per section, every section's bounding square marked with label 1
+        volume = slicer.mrmlScene.AddNewNodeByClass("vtkMRMLScalarVolumeNode", "sections")
+        array = np.zeros((len(z), 64, 64), np.uint8)
+        array[:, 16:48, 16:48] = 1
+        slicer.util.updateVolumeFromArray(volume, array)
+        bounds = p.stackModel.GetPolyData().GetBounds()
+        volume.SetOrigin(bounds[0], bounds[2], z[0])
+        volume.SetSpacing((bounds[1] - bounds[0]) / 63, (bounds[3] - bounds[2]) / 63,
+                          (z[-1] - z[0]) / (len(z) - 1))
+        p.sectionVolume = volume
+        p.imageKind = "labels"
+        result = logic.resampleImages(p)
+        assert p.alignedVolume.IsA("vtkMRMLLabelMapVolumeNode")
+        assert result.array.shape[0] == len(z)
+        assert set(np.unique(slicer.util.arrayFromVolume(p.alignedVolume))) <= {0, 1}
+        assert p.alignedSegmentation.GetSegmentation().GetNumberOfSegments() == 1
         self.delayDisplay("passed")

@@ -138,9 +138,14 @@ DEFAULT_DRIFT = _STACK.GetDrift()
 DEFAULT_STACK_METHOD = _STACK.GetMethod()
 DEFAULT_MAX_ROTATION = _STACK.GetMaxRotation()
 DEFAULT_LOFT_METHOD = _LOFT.GetMethod()
+#: What the module's section volume holds: intensities (a scalar volume out, interpolated) or
+#: labels (a label map and a segmentation out, never blended).
+IMAGE_KINDS = ("intensities", "labels")
+DEFAULT_IMAGE_KIND = IMAGE_KINDS[0]
 IMAGE_TRANSFORMS = tuple(_resample.TRANSFORM_CHOICES)
 INTERPOLATIONS = tuple(_resample.INTERPOLATIONS)
 DEFAULT_IMAGE_TRANSFORM = _resample.ResampleSections().GetTransform()
+DEFAULT_INTERPOLATION = _resample.ResampleSections().GetInterpolation()
 #: How far (in slice spacings) a volume slice's S may lie from its section's z.
 SLICE_TOLERANCE = 0.25
 
