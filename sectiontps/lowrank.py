@@ -70,24 +70,28 @@ __all__ = [
 
 #: With ``centres="auto"`` the low-rank path is taken above this many
 #: landmarks; at or below it the dense fit runs as before. The dense fit of
-#: 5,000 landmarks takes about 30 s of CPU and 1 GiB (bench/large.py).
+#: 5,000 landmarks takes about 30 s of CPU and 0.8 GiB (scaled from
+#: bench/large.py's 10,000: 234 s, 3.2 GiB), the low-rank one 2 s and 0.3 GiB.
 LOWRANK_ABOVE = 5000
-#: Centres of the low-rank path under ``centres="auto"`` (bench/large.py:
-#: the rigid part within 0.01 degrees of the dense one at 3,000 and 10,000
-#: landmarks, register at 50,000 in about 20 s).
+#: Centres of the low-rank path under ``centres="auto"`` (bench/large.py,
+#: docs/large.md: the spline's rigid part within 0.004 degrees and 0.003 %
+#: of the object size of the dense one at 3,000 and 10,000 landmarks;
+#: register at 50,000 in 9 s of CPU, 279 MiB peak).
 DEFAULT_CENTRES = 1000
 #: Fewest centres an explicit ``centres=m`` may ask for (more than the 6
 #: side conditions of the affine part, with room to bend).
 MIN_CENTRES = 16
 #: Landmark rows per block of ``K_nm`` (16 MiB a block at m = 1000).
 BLOCK_ROWS = 2048
-#: Peak bytes of a dense ``register`` per landmark squared (measured with
-#: bench/large.py: 39 at n = 3000, kernel, factors, inverse and the
-#: tridiagonal form of the GCV search).
+#: Peak bytes of a dense ``register`` per landmark squared, rounded up
+#: (bench/large.py: 3,255 MiB peak at n = 10,000, 456 MiB at 3,000, about
+#: 32 bytes a pair beyond the interpreter's 200 MiB: the kernel, its
+#: factors, the inverse of the leave-one-out drops, the GCV search's
+#: tridiagonal form).
 DENSE_BYTES_PER_PAIR = 40
-#: CPU seconds of a dense ``register`` at 10,000 landmarks (issue 13: 216 s);
-#: the time grows as n^3.
-DENSE_SECONDS_AT_10000 = 216.0
+#: CPU seconds of a dense ``register`` at 10,000 landmarks (bench/large.py:
+#: 234 s; issue 13: 216 s); the time grows as n^3.
+DENSE_SECONDS_AT_10000 = 234.0
 #: ``m x m`` arrays the low-rank path holds at once (G, K_mm, V, eigh's work).
 _SQUARES = 6
 #: ``m x BLOCK_ROWS`` arrays it holds at once (kernel block, its scratch, V products).
@@ -259,7 +263,7 @@ def farthest_point_centres(points, m: int) -> np.ndarray:
 
     Examples
     --------
-    >>> farthest_point_centres([[0, 0], [1, 0], [10, 0], [5, 0.1]], 2)
+    >>> farthest_point_centres([[0, 0], [1, 0], [12, 0], [5, 0.1]], 2)
     array([3, 2])
     """
     p = np.asarray(points, dtype=float)
