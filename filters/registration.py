@@ -145,8 +145,8 @@ class RegistrationOptions:
 class SectionRegistration(RegistrationOptions, SectionAlgorithm):
     """Register a moving section onto a fixed one from landmarked contours.
 
-    Inputs
-    ------
+    .. rubric:: Inputs
+
     port 0 : vtkPolyData
         The fixed (reference) section: closed or open polylines, polygons or
         bare points in a plane z = const, with an integer point array of
@@ -164,8 +164,8 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
         an error naming the arrays it has. Points pair by their order only
         with ``PairByOrder`` on.
 
-    Outputs
-    -------
+    .. rubric:: Outputs
+
     port 0 : vtkPolyData
         The moving section with ``T^-1`` applied (into the fixed frame; z
         kept), every input array passed through, and field data
@@ -191,8 +191,11 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
         ``CenterSource``, ``Pairing`` (the landmark array's name,
         ``"contours"`` or ``"point order"``), ``Warnings``.
 
-    Properties (``SetX`` / ``GetX``; validated, ``Modified()`` only on change)
-    ----------------------------------------------------------------------------
+    Its attributes are VTK properties (``SetX`` / ``GetX``; validated,
+    ``Modified()`` only on change).
+
+    Attributes
+    ----------
     Method : {"default", "paper"}
         Option preset of :func:`sectiontps.register`.
     Linear : {"similarity", "affine", "auto"} or None
