@@ -39,6 +39,8 @@ setup(
                  "pynrrd>=1.0", "tifffile>=2023.1"],
         # section images: TIFF, PNG/JPEG fallback reader, NIfTI/MetaImage volumes
         "images": ["tifffile>=2023.1", "imageio>=2.30", "SimpleITK>=2.2"],
+        # the API reference: python -m sphinx -W -b html docs/api build/apidocs
+        "docs": ["sphinx>=7", "numpydoc>=1.6"],
     },
     entry_points={"console_scripts": ["sectiontps=sectiontps.cli:main"]},
 )

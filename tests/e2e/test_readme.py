@@ -34,8 +34,9 @@ def test_the_two_set_up_commands_are_there_and_ci_runs_both_as_written():
     assert f"```bash\n{INSTALL}\n```" in README
     assert f"```bash\n{TEST}\n```" in README
     ci = (ROOT / ".ci" / "run").read_text().strip().splitlines()
-    assert ci[-1] == TEST
     assert any(f"( {INSTALL} )" in line for line in ci), "CI runs the README's first command as written"
+    first = next(i for i, line in enumerate(ci) if f"( {INSTALL} )" in line)
+    assert TEST in ci[first:], "CI runs the README's second command as written, after the first"
 
 
 def test_the_core_example_runs_and_recovers_the_rotation(tmp_path, monkeypatch):
