@@ -6,9 +6,7 @@ suite. Not collected for doctests:
 - the scripts that build the bundled data (``data/make_*.py``, run by hand
   from their folder, they import each other by file name);
 - where VTK is not installed (a core-only install, or a host Python without
-  it), the modules that need it: ``sectiontps.filters`` and the command line's
-  lofting and picture paths are the VTK layer, and cannot be imported there.
-  The suite's own tests of those modules skip in the same case.
+  it), ``sectiontps.filters``: the VTK layer cannot be imported there.
 """
 
 from __future__ import annotations
