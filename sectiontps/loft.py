@@ -747,11 +747,11 @@ def _crossings(contours, origin, spacing, shape) -> np.ndarray:
 #: within which :func:`section_signed_distance` gives the exact distance to the contour.
 BAND_PIXELS = 3.5
 #: Pixels around a piece of contour within which :func:`_polyline_distance` measures it: more
-#: than a band pixel's distance (below ``BAND_PIXELS - 0.5`` to an edge pixel, which is within
-#: a pixel of the contour).
-_REACH_PIXELS = 4.5
+#: than a band pixel's distance (at most sqrt(8) to an edge pixel, which is within a pixel of
+#: the contour: 3.83).
+_REACH_PIXELS = 4.0
 #: Distances up to this many pixels are exact from the windows alone (a margin inside the reach).
-_TRUSTED_PIXELS = 4.0
+_TRUSTED_PIXELS = 3.9
 #: Largest extent (pixels) of the pieces measured together, each in a window of its class's size.
 _PIECE_PIXELS = (1, 2, 4, 8)
 #: Pixel-piece pairs measured per batch (bounds the temporary arrays).
