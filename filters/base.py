@@ -72,6 +72,7 @@ __all__ = [
     "check_number",
     "check_point",
     "format_ids",
+    "set_options",
 ]
 
 _ASSOCIATIONS = {
@@ -562,6 +563,33 @@ def check_point(name: str, value, size: int = 2) -> tuple[float, ...]:
         msg = f"{name} must have {size} coordinates, got {value!r}"
         raise ValueError(msg)
     return tuple(check_number(f"{name}[{i}]", v) for i, v in enumerate(values))
+
+
+def set_options(algorithm, options: Sequence[tuple[str, str, object]]) -> None:
+    """Set the properties behind a Python helper's keyword options; a bad value is a :class:`FilterError`.
+
+    ``options``: ``(option, property, value)`` triples, e.g.
+    ``("grid_spacing", "GridSpacing", 0.5)`` calls ``SetGridSpacing(0.5)``.
+    The setters' validators raise ``ValueError`` (or ``TypeError``) naming
+    the property; here the message also names the helper's option, so that
+    every bad option of a helper is a ``FilterError`` naming what the
+    caller wrote.
+
+    Examples
+    --------
+    >>> from sectiontps.filters.registration import SectionRegistration
+    >>> try:
+    ...     set_options(SectionRegistration(), [("grid_spacing", "GridSpacing", float("nan"))])
+    ... except FilterError as exc:
+    ...     print(exc)
+    grid_spacing=nan: GridSpacing must be finite, got nan
+    """
+    for option, prop, value in options:
+        try:
+            getattr(algorithm, f"Set{prop}")(value)
+        except (TypeError, ValueError) as exc:
+            msg = f"{option}={value!r}: {exc}"
+            raise FilterError(msg) from None
 
 
 

@@ -30,6 +30,7 @@ from vtkmodules.vtkFiltersSources import vtkGlyphSource2D
 import sectiontps
 from sectiontps.contours import area_centroid, signed_area
 from sectiontps.correspondence import match_sections
+from sectiontps.stack import UNITS_RATIO_MAX
 
 from .base import (
     FilterError,
@@ -41,6 +42,7 @@ from .base import (
     check_point,
     check_turn_limit,
     format_ids,
+    set_options,
 )
 from .convert import (
     array_from_numpy,
@@ -352,6 +354,7 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
         moving = self.input_data(inInfo, 1)
         fixed_points = _section_points(fixed, "fixed section", 0)
         moving_points = _section_points(moving, "moving section", 1)
+        _check_same_units(fixed_points, moving_points)
         self.UpdateProgress(0.05)
         pairs = self._pair(fixed, moving, fixed_points, moving_points)
         center, center_source = self._center_of(fixed, fixed_points)
@@ -606,6 +609,26 @@ def _section_points(section, what: str, port: int) -> np.ndarray:
     return points
 
 
+def _check_same_units(fixed_points: np.ndarray, moving_points: np.ndarray) -> None:
+    """Refuse two sections whose sizes are out of all proportion (other units), as a stack does.
+
+    The sizes are the larger sides of the bounding boxes; the limit is
+    :data:`sectiontps.stack.UNITS_RATIO_MAX`, the stack's. (Beyond about
+    1e154 the map's bending energy would not even fit in a float.)
+    """
+    sizes = []
+    for points in (fixed_points, moving_points):
+        with np.errstate(over="ignore"):
+            sizes.append(float(np.ptp(points[:, :2] / 2, axis=0).max()))  # halved: no overflow at 1e308
+    small, large = sorted(sizes)
+    if small > 0 and large / small > UNITS_RATIO_MAX:
+        which = "moving" if sizes[1] > sizes[0] else "fixed"
+        other = "fixed" if which == "moving" else "moving"
+        msg = (f"the {which} section is {large / small:.3g} times the size of the {other} section "
+               f"(more than {UNITS_RATIO_MAX:g}): are both sections in the same units?")
+        raise FilterError(msg)
+
+
 def _landmark_rows(ids: np.ndarray, what: str, name: str) -> dict[int, int]:
     """Map landmark id -> point row; refuse an id carried by several points."""
     rows = np.flatnonzero(ids >= 0)
@@ -807,15 +830,20 @@ def register_sections(fixed, moving, *, method: str = "default", linear=None, sm
 
     algorithm = SectionRegistration()
     points = vtkDataObject.FIELD_ASSOCIATION_POINTS
+    for option, name in (("landmarks", landmarks), ("moving_landmarks", moving_landmarks)):
+        if name is not None and not isinstance(name, str):
+            msg = f"{option} must be the name of a point array (a str), got {type(name).__name__} {name!r}"
+            raise FilterError(msg)
     algorithm.SetInputArrayToProcess(0, 0, 0, points, landmarks)
     algorithm.SetInputArrayToProcess(1, 1, 0, points, moving_landmarks or landmarks)
-    for setter, value in (("Method", method), ("Linear", linear), ("Smoothing", smoothing),
-                          ("Anchor", anchor), ("Robust", robust), ("Rigid", rigid),
-                          ("Center", center),
-                          ("GlyphSampling", glyph_sampling), ("GridSpacing", grid_spacing),
-                          ("GlyphGeometry", glyph_geometry), ("ScaleFactor", scale_factor),
-                          ("PairByOrder", pair_by_order), ("MaxRotation", max_rotation or 0.0)):
-        getattr(algorithm, f"Set{setter}")(value)
+    set_options(algorithm, (
+        ("method", "Method", method), ("linear", "Linear", linear), ("smoothing", "Smoothing", smoothing),
+        ("anchor", "Anchor", anchor), ("robust", "Robust", robust), ("rigid", "Rigid", rigid),
+        ("center", "Center", center), ("glyph_sampling", "GlyphSampling", glyph_sampling),
+        ("grid_spacing", "GridSpacing", grid_spacing), ("glyph_geometry", "GlyphGeometry", glyph_geometry),
+        ("scale_factor", "ScaleFactor", scale_factor), ("pair_by_order", "PairByOrder", pair_by_order),
+        ("max_rotation", "MaxRotation", 0.0 if max_rotation is None else max_rotation),
+    ))
     for port, data in enumerate((fixed, moving)):
         if not isinstance(data, vtkPolyData):
             kind = type(data).__name__

@@ -45,6 +45,7 @@ from .base import (
     check_number,
     check_turn_limit,
     plane_z,
+    set_options,
 )
 from .convert import (
     array_from_numpy,
@@ -624,20 +625,29 @@ def reconstruct(
     algorithm.SetInputArrayToProcess(
         1, 0, 0, vtkDataObject.FIELD_ASSOCIATION_POINTS, landmark_array
     )
-    algorithm.SetReference(-1 if reference == "middle" else reference)
-    algorithm.SetDrift(drift)
-    algorithm.SetMethod(method)
-    algorithm.SetRigid(rigid)
-    algorithm.SetLinear(linear)
-    algorithm.SetSmoothing(smoothing)
-    algorithm.SetAnchor(anchor)
-    algorithm.SetRobust(robust)
-    algorithm.SetSamples(samples)
-    algorithm.SetMaxRotation(check_max_rotation(max_rotation) or 0.0)
-    algorithm.SetSpacing(spacing)
-    algorithm.SetExecutor(executor)
-    algorithm.SetCompression(*(check_compression(compression) or (1.0, 0.0)))
-    algorithm.SetAlignment(alignment)
+    try:  # every bad option a FilterError naming it (the setters' checks name the property)
+        turn = check_max_rotation(max_rotation) or 0.0
+        compression = check_compression(compression) or (1.0, 0.0)
+    except ValueError as exc:
+        raise FilterError(str(exc)) from None
+    if loft is not None:
+        from .loft import METHODS as LOFT_METHODS  # lazily, as below
+
+        if not isinstance(loft, str) or loft.lower() not in LOFT_METHODS:
+            msg = f"loft must be None or one of {', '.join(map(repr, LOFT_METHODS))}, got {loft!r}"
+            raise FilterError(msg)
+    set_options(algorithm, (
+        ("reference", "Reference", -1 if isinstance(reference, str) and reference == "middle" else reference),
+        ("drift", "Drift", drift), ("method", "Method", method), ("rigid", "Rigid", rigid),
+        ("linear", "Linear", linear), ("smoothing", "Smoothing", smoothing), ("anchor", "Anchor", anchor),
+        ("robust", "Robust", robust), ("samples", "Samples", samples), ("max_rotation", "MaxRotation", turn),
+        ("spacing", "Spacing", spacing), ("executor", "Executor", executor),
+    ))
+    try:
+        algorithm.SetCompression(*compression)
+    except ValueError as exc:
+        raise FilterError(f"compression={compression!r}: {exc}") from None
+    set_options(algorithm, (("alignment", "Alignment", alignment),))
     algorithm.SetInputDataObject(0, stack)
     if references is not None:
         algorithm.SetInputDataObject(1, _as_multiblock(references, "reference"))

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .validation import as_real_array, power_of_two_scale
+
 __all__ = [
     "arc_length",
     "area_centroid",
@@ -26,7 +28,7 @@ def as_contour(points, *, name: str = "points", minimum: int = 3) -> np.ndarray:
     dropped. Raises ``ValueError`` naming ``name`` for a wrong shape, too few
     vertices or non-finite coordinates.
     """
-    arr = np.asarray(points, dtype=float)
+    arr = as_real_array(points, name)  # strings, complex and objects refused, naming it
     if arr.ndim != 2 or arr.shape[1] not in (2, 3):
         msg = f"{name} must be an (m, 2) or (m, 3) array, got shape {arr.shape}"
         raise ValueError(msg)
@@ -105,6 +107,8 @@ def area_centroid(points) -> np.ndarray:
     p = as_contour(points)
     origin = p.mean(axis=0)
     q = p - origin
+    unit = power_of_two_scale(q)  # exact: no product below overflows or underflows, in any units
+    q = q / unit
     x, y = q[:, 0], q[:, 1]
     xn, yn = _following(x), _following(y)
     w = x * yn - xn * y
@@ -115,7 +119,7 @@ def area_centroid(points) -> np.ndarray:
         raise ValueError(msg)
     cx = np.sum((x + xn) * w) / (6 * area)
     cy = np.sum((y + yn) * w) / (6 * area)
-    return origin + np.array([cx, cy])
+    return origin + np.array([cx, cy]) * unit
 
 
 def arc_length(points, *, closed: bool = True) -> float:

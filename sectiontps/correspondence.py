@@ -46,6 +46,8 @@ from sectiontps.refinement import (
     _refined,
     _rescore,
 )
+from sectiontps.units import correspondence_in_units, working_unit
+from sectiontps.validation import ArgumentTypeError, check_flag
 
 __all__ = [
     "FAILURES",
@@ -452,7 +454,7 @@ def _structures(section, side: str) -> list[tuple[str | None, np.ndarray]]:
                 f"{side} must be an (m, 2) contour, a mapping of names to contours or a "
                 f"sequence of contours or (name, contour) pairs, got {type(section).__name__}"
             )
-            raise TypeError(msg)
+            raise ArgumentTypeError(msg)
     if not items:
         msg = f"{side} has no contour"
         raise ValueError(msg)
@@ -955,7 +957,18 @@ def match_sections(
             "max_rotation": max_rotation,
         }
     )
+    if landmarks is not None and not isinstance(landmarks, Mapping):
+        msg = (f"landmarks must be a mapping of structure names to (p, 2) vertex index arrays, "
+               f"got {type(landmarks).__name__}")
+        raise ArgumentTypeError(msg)
     landmarks = dict(landmarks or {})
+    fs, ms = _structures(fixed, "fixed"), _structures(moving, "moving")
+    _check_sizes(fs, ms, options.get("count", count))
+    unit = working_unit([p for _, p in (*fs, *ms)])
+    if unit != 1.0:  # units far from ordinary (1e-300, 1e300): matched at size 1, then put back
+        corr = match_sections([(n, p / unit) for n, p in fs], [(n, p / unit) for n, p in ms],
+                              landmarks=landmarks, **options)
+        return correspondence_in_units(corr, unit)
     corr = _match_once(fixed, moving, landmarks, **options)
     if not corr.failed or corr.mirrored:
         return corr
@@ -1375,7 +1388,7 @@ def check_max_rotation(value) -> float | None:
         return None
     if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
         msg = f"max_rotation must be a number of degrees in (0, 180] or None, got {value!r}"
-        raise TypeError(msg)
+        raise ArgumentTypeError(msg)
     if not np.isfinite(value) or not 0 < value <= 180:
         msg = f"max_rotation must be in (0, 180] degrees (or None: any turn), got {value!r}"
         raise ValueError(msg)
@@ -1385,8 +1398,9 @@ def check_max_rotation(value) -> float | None:
 def check_match_options(options: Mapping | None) -> dict:
     """Keyword arguments of :func:`match_sections` given as a mapping, checked where they enter.
 
-    Unknown names are a ``TypeError`` naming them; bad values a
-    ``ValueError`` (or ``TypeError``) naming the option and the value.
+    Unknown names are an :class:`~sectiontps.validation.ArgumentTypeError`
+    (a ``TypeError`` and a ``ValueError``) naming them; bad values a
+    ``ValueError`` naming the option and the value.
     ``landmarks`` is not among them: a stack's come with its sections.
 
     >>> check_match_options({"count": 64, "max_rotation": 45})
@@ -1394,27 +1408,27 @@ def check_match_options(options: Mapping | None) -> dict:
     >>> check_match_options({"max_rotaton": 45})  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    TypeError: unknown match option(s) ['max_rotaton']; known: count, max_ambiguity, ...
+    sectiontps.validation.ArgumentTypeError: unknown match option(s) ['max_rotaton']; known: count, ...
     """
     known = ("count", "max_ambiguity", "max_iter", "max_residual", "max_rotation", "model", "refine")
+    if options is not None and not isinstance(options, Mapping):
+        msg = f"match_options must be a mapping of option names to values, got {type(options).__name__}"
+        raise ArgumentTypeError(msg)
     options = dict(options or {})
-    unknown = sorted(set(options) - set(known))
+    unknown = sorted(set(options) - set(known), key=repr)
     if unknown:
         msg = f"unknown match option(s) {unknown}; known: {', '.join(known)}"
-        raise TypeError(msg)
+        raise ArgumentTypeError(msg)
     out = {}
     for name, value in options.items():
         if name == "max_rotation":
             value = check_max_rotation(value)
         elif name == "model":
-            if value not in MODELS:
+            if not isinstance(value, str) or value not in MODELS:
                 msg = f"model must be one of {', '.join(map(repr, MODELS))}, got {value!r}"
                 raise ValueError(msg)
         elif name == "refine":
-            if not isinstance(value, bool | np.bool_):
-                msg = f"refine must be True or False, got {value!r}"
-                raise TypeError(msg)
-            value = bool(value)
+            value = check_flag(value, "refine")
         else:
             value = _checked_number(name, value)
         out[name] = value
@@ -1434,6 +1448,11 @@ def _checked_number(name: str, value) -> int | float:
         ok = int(value) == value and value >= lowest
     if not ok:
         msg = f"{name} must be {kind}, got {value!r}"
+        raise ValueError(msg)
+    if name == "count" and value > MAX_COUNT:
+        msg = (f"count {int(value):,} is beyond the sample budget of {MAX_COUNT:,} samples (its "
+               f"resampling grows as count^2: about {8 * 3 * float(value) ** 2 / 2**30:.3g} GiB); "
+               f"use a count of at most {MAX_COUNT:,}")
         raise ValueError(msg)
     return float(value) if lowest is None else int(value)
 

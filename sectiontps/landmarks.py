@@ -7,6 +7,7 @@ from scipy.spatial import cKDTree
 
 from .contours import as_contour
 from .errors import RegistrationError
+from .validation import as_real_array, power_of_two_scale
 
 __all__ = ["as_landmark_pairs"]
 
@@ -31,10 +32,19 @@ def as_landmark_pairs(fixed, moving, *, minimum: int = 3) -> tuple[np.ndarray, n
     ------
     ValueError
         Wrong shapes, different lengths, fewer than ``minimum`` pairs, NaN or
-        infinite values, a third coordinate that is not constant.
+        infinite values, a third coordinate that is not constant; values that
+        are not real numbers (strings, complex values with an imaginary part,
+        objects, ragged lists).
     RegistrationError
-        Duplicate fixed landmarks (their indices are named), collinear fixed
-        or moving landmarks, a mirrored correspondence.
+        Duplicate fixed or moving landmarks (their indices are named),
+        collinear fixed or moving landmarks, a mirrored correspondence.
+
+    Notes
+    -----
+    Every test is relative to the landmarks' extent, and the spread and
+    mirror tests run on the centred sets divided by a power of two near
+    their magnitude (exact), so coordinates in any units float64 holds
+    (1e-300 ... 1e300) get the same verdict.
     """
     f = _as_points(fixed, "fixed landmarks")
     m = _as_points(moving, "moving landmarks")
@@ -45,14 +55,23 @@ def as_landmark_pairs(fixed, moving, *, minimum: int = 3) -> tuple[np.ndarray, n
         msg = f"at least {minimum} landmark pairs are needed, got {len(f)}"
         raise ValueError(msg)
     _check_duplicates(f, "fixed")
+    _check_duplicates(m, "moving")
     # Both sets centred side by side: one product gives the spread of each
-    # and the cross-covariance the mirror test needs.
-    both = np.concatenate([f, m], axis=1)
+    # and the cross-covariance the mirror test needs. Each set divided by a
+    # power of two near its size (exact), the product neither overflows nor
+    # underflows whatever the units.
+    # (Once before centring, so that the mean cannot overflow, once after.)
+    scale_f, scale_m = power_of_two_scale(f), power_of_two_scale(m)
+    both = np.concatenate([f / scale_f, m / scale_m], axis=1)
     both -= np.add.reduce(both, axis=0) / len(both)
+    again_f, again_m = power_of_two_scale(both[:, :2]), power_of_two_scale(both[:, 2:])
+    both[:, :2] /= again_f
+    both[:, 2:] /= again_m
+    scale_f, scale_m = scale_f * again_f, scale_m * again_m
     gram = both.T @ both
     _check_spread(both[:, :2], gram[:2, :2], "fixed")
     _check_spread(both[:, 2:], gram[2:, 2:], "moving")
-    _check_mirror(both[:, :2], both[:, 2:], gram[:2, 2:])
+    _check_mirror(both[:, :2], both[:, 2:], gram[:2, 2:], scale_m / scale_f)
     return f, m
 
 
@@ -60,22 +79,29 @@ def _as_points(points, name: str) -> np.ndarray:
     # The common case, a finite float (n, 2) array, in four cheap calls;
     # everything else (a z column, bad shapes or values and their messages)
     # goes through as_contour.
-    arr = np.asarray(points, dtype=float)
+    arr = as_real_array(points, name)
     if arr.ndim == 2 and arr.shape[1] == 2 and np.isfinite(arr).all():
         return np.ascontiguousarray(arr)
     return as_contour(points, name=name, minimum=1)
 
 
 def _check_duplicates(points: np.ndarray, which: str) -> None:
-    extent = float(np.max(np.maximum.reduce(points, axis=0) - np.minimum.reduce(points, axis=0)))
-    radius = DUPLICATE_TOLERANCE * max(extent, 1e-300)
+    with np.errstate(over="ignore"):
+        extent = float(np.max(np.maximum.reduce(points, axis=0) - np.minimum.reduce(points, axis=0)))
+    if not np.isfinite(extent):  # beyond the float range only as a difference: work halved (exact)
+        points = points / 2
+        extent = float(np.max(np.maximum.reduce(points, axis=0) - np.minimum.reduce(points, axis=0)))
+    if not extent:  # every point the same (the spread test names it), or one point
+        extent = max(float(np.max(np.abs(points))), np.finfo(float).tiny)
+    radius = DUPLICATE_TOLERANCE * extent
     # Two points within ``radius`` are within it in x, and then so are two
     # neighbours in x order: when no x gap is that small (the usual case)
     # there are no duplicates and the tree is not needed.
     gaps = np.diff(np.sort(points[:, 0]))
     if not (gaps <= _GAP_MARGIN * radius).any():
         return
-    pairs = cKDTree(points).query_pairs(radius)
+    unit = power_of_two_scale(points)  # exact; squared distances cannot overflow or underflow
+    pairs = cKDTree(points / unit).query_pairs(radius / unit)
     if pairs:
         groups = sorted(pairs)[:10]
         shown = "; ".join(f"{i} and {j}" for i, j in groups)
@@ -115,7 +141,7 @@ def _check_spread(centred: np.ndarray, gram: np.ndarray, which: str) -> None:
         raise RegistrationError(msg)
 
 
-def _check_mirror(pf: np.ndarray, pm: np.ndarray, cross: np.ndarray) -> None:
+def _check_mirror(pf: np.ndarray, pm: np.ndarray, cross: np.ndarray, ratio: float = 1.0) -> None:
     # The least-squares affine map between the (centred) sets is
     # (pf^T pf)^-1 pf^T pm; pf^T pf is positive definite (not collinear), so
     # its determinant has the sign of det(pf^T pm) = det(cross). Negative means
@@ -126,6 +152,8 @@ def _check_mirror(pf: np.ndarray, pm: np.ndarray, cross: np.ndarray) -> None:
     linear, *_ = np.linalg.lstsq(pf, pm, rcond=None)
     det = np.linalg.det(linear)
     if det < 0:
+        with np.errstate(over="ignore", under="ignore"):
+            det = det * ratio * ratio
         msg = (
             "the moving landmarks are a mirror image of the fixed ones (the best affine map "
             f"between them has determinant {det:.3g} < 0): the section may be flipped over; "

@@ -28,8 +28,18 @@ from .rigid import (
     tukey_fit,
     tukey_rigid,
 )
-from .tps import Fit, ThinPlateSpline, _fit, check_linear, check_smoothing, leave_one_out_drop
+from .tps import (
+    Fit,
+    ThinPlateSpline,
+    _fit,
+    check_linear,
+    check_smoothing,
+    landmark_units,
+    leave_one_out_drop,
+    spline_in_units,
+)
 from .tps import normalise as _normalise
+from .validation import as_real_array, check_callable, check_flag, scaled_rms
 
 __all__ = [
     "ANISOTROPY_WARNING",
@@ -281,8 +291,23 @@ def register(
     fixed, moving = as_landmark_pairs(fixed, moving)
     options["centres"] = plan_centres(len(fixed), centres)  # the memory budget, before any work
     names = _check_labels(labels, len(fixed))
-    c = _check_center(center, fixed)
-    report = progress if progress is not None else (lambda fraction: None)
+    report = check_callable(progress, "progress") or (lambda fraction: None)
+    units = landmark_units(fixed, moving)
+    c = _check_center(center, fixed, units[0])
+    return _register_in_units(fixed, moving, units, c, options, names, report)
+
+
+def _register_in_units(caller_fixed, caller_moving, units, c, options, names, report) -> Registration:
+    """:func:`register` on checked landmarks, computed on them divided by ``units`` (powers of two).
+
+    Each set is divided by a power of two near its size (:func:`landmark_units`)
+    and ``c`` comes divided by the fixed set's. The divisions are exact,
+    so the answer, put back in the caller's units at the end, has the same
+    bits as one computed in those units wherever they neither overflow nor
+    underflow, and is sound where they would.
+    """
+    unit_f, unit_m = units
+    fixed, moving = caller_fixed / unit_f, caller_moving / unit_m
     report(0.0)
     keep, dropped, fit, aniso, kind, drops, flagged = _fit_dropping(fixed, moving, options, report)
     spline = fit.spline
@@ -331,8 +356,20 @@ def register(
         )
     options = {**options, "linear_used": kind, "smoothing_used": spline.smoothing}
     report(1.0)
-    similarity = SimilarityTransform(scale, _similarity_angle(lin), off)
-    aligned = rigid_part.inverse()(moving)
+    # Back in the caller's units: lengths of the fixed frame times unit_f, of
+    # the moving frame times unit_m; the map's scale and its spline's
+    # weights (moving over fixed) times their ratio, energies times its square.
+    ratio = unit_m / unit_f
+    rigid_part = rigid_about_center(rotation, image * unit_m, c * unit_f)
+    with np.errstate(over="ignore"):  # (the same bits as in the caller's units, where its square fits)
+        in_units = float(np.sqrt(abs(np.linalg.det(lin * ratio))))
+    scale = in_units if np.isfinite(in_units) else scale * ratio
+    similarity = SimilarityTransform(scale, _similarity_angle(lin), off * unit_m)
+    spline = spline_in_units(spline, unit_f, unit_m, caller_fixed)
+    with np.errstate(over="ignore"):  # twice, so that 0 stays 0 where the square overflows
+        influence = influence * ratio * ratio
+    aligned = rigid_part.inverse()(caller_moving)
+    fixed, moving = caller_fixed, caller_moving
     return Registration(
         rigid=rigid_part,
         rotation_deg=rigid_part.angle_deg,
@@ -396,7 +433,7 @@ def _similarity_angle(linear) -> float:
 
 
 def _resolve(method, **explicit) -> dict:
-    if method not in METHODS:
+    if not isinstance(method, str) or method not in METHODS:
         msg = f"method must be one of {', '.join(map(repr, METHODS))}, got {method!r}"
         raise ValueError(msg)
     options = {"method": method, **METHODS[method]}
@@ -410,10 +447,7 @@ def _resolve(method, **explicit) -> dict:
     if options["rigid"] not in RIGID_SOURCES:
         msg = f"rigid must be one of {', '.join(map(repr, RIGID_SOURCES))}, got {options['rigid']!r}"
         raise ValueError(msg)
-    if not isinstance(options["robust"], (bool, np.bool_)):
-        msg = f"robust must be True or False, got {options['robust']!r}"
-        raise TypeError(msg)
-    options["robust"] = bool(options["robust"])
+    options["robust"] = check_flag(options["robust"], "robust")
     return options
 
 
@@ -434,16 +468,15 @@ def _check_labels(labels, n: int) -> list[str] | _RowNames:
     return names
 
 
-def _check_center(center, fixed) -> np.ndarray:
+def _check_center(center, fixed, unit: float = 1.0) -> np.ndarray:
+    """C divided by ``unit`` (a power of two, :func:`_register_in_units`): the given one or the fixed mean."""
     if center is None:
-        return fixed.mean(axis=0)
-    c = np.asarray(center, dtype=float).reshape(-1)
-    if c.shape == (3,):
-        c = c[:2]
+        return (fixed / unit).mean(axis=0)
+    c = as_real_array(center, "center").reshape(-1)
     if c.shape != (2,) or not np.isfinite(c).all():
-        msg = f"center must be two finite numbers, got {center!r}"
+        msg = f"center must be two finite numbers (x, y), got {center!r}"
         raise ValueError(msg)
-    return c
+    return c / unit
 
 
 def _fit_with_choice(fixed, moving, options) -> tuple[Fit, float, str]:
@@ -511,7 +544,7 @@ def _suspects(drops: np.ndarray) -> np.ndarray:
 
 
 def _rms(d) -> float:
-    return float(np.sqrt((np.asarray(d) ** 2).sum(axis=1).mean()))
+    return scaled_rms(d)
 
 
 def register_procrustes(
@@ -535,8 +568,20 @@ def register_procrustes(
     >>> register_procrustes(fixed, moving).rotation_deg
     90.0
     """
+    scaling = check_flag(scaling, "scaling")
+    robust = check_flag(robust, "robust")
     fixed, moving = as_landmark_pairs(fixed, moving)
-    c = _check_center(center, fixed)
+    units = landmark_units(fixed, moving)
+    if not scaling:  # a rigid fit has no scale to absorb units of their own: one for both
+        units = (max(units),) * 2
+    c = _check_center(center, fixed, units[0])
+    return _procrustes_in_units(fixed, moving, units, c, scaling, robust)
+
+
+def _procrustes_in_units(caller_fixed, caller_moving, units, c, scaling: bool, robust: bool) -> Registration:
+    """:func:`register_procrustes` on the landmarks divided by ``units`` (as :func:`_register_in_units`)."""
+    unit_f, unit_m = units
+    fixed, moving = caller_fixed / unit_f, caller_moving / unit_m
     notes: tuple[str, ...] = ()
     weights = None
     if robust:
@@ -546,9 +591,14 @@ def register_procrustes(
             notes = (f"robust fit gave zero weight to landmarks {', '.join(map(str, low))}",)
     else:
         scale, angle, offset = fit_similarity(fixed, moving, scaling=scaling)
-    similarity = SimilarityTransform(scale, angle, offset)
-    rigid = rigid_about_center(angle, similarity(c[None])[0], c)
+    image = SimilarityTransform(scale, angle, offset)(c[None])[0]
+    # back in the caller's units, as in _register_in_units
+    scale *= unit_m / unit_f
+    similarity = SimilarityTransform(scale, angle, offset * unit_m)
+    c = c * unit_f
+    rigid = rigid_about_center(angle, image * unit_m, c)
     options = {"method": "procrustes", "scaling": scaling, "robust": robust}
+    fixed, moving = caller_fixed, caller_moving
     aligned = rigid.inverse()(moving)
     return Registration(
         rigid=rigid,

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .contours import area_centroid, as_contour, listed, self_intersections, signed_area
+from .contours import arc_length, area_centroid, as_contour, listed, self_intersections, signed_area
 from .correspondence import (
     DEFAULT_MAX_AMBIGUITY,
     DEFAULT_MAX_RESIDUAL,
@@ -37,6 +37,8 @@ from .errors import RegistrationError
 from .flags import Flag
 from .registration import Registration, register, register_procrustes
 from .rigid import RigidTransform
+from .units import stack_in_unit, stack_result_in_units
+from .validation import ArgumentTypeError, as_real_array, power_of_two_scale
 
 __all__ = [
     "ALIGNMENTS",
@@ -398,8 +400,9 @@ def _section_centre(section: StackSection) -> np.ndarray:
     if not section.structures:
         return np.zeros(2)
     weights, centres = [], []
+    unit = power_of_two_scale(*(pts for _, pts in section.structures))  # exact; areas cannot overflow
     for _, pts in section.structures:
-        area = abs(signed_area(pts))
+        area = abs(signed_area(pts / unit))
         weights.append(area)
         centres.append(area_centroid(pts) if area > 0 else pts.mean(axis=0))
     weights = np.asarray(weights)
@@ -525,7 +528,7 @@ def _structure_entries(structures, where: str):
             f"{where}: structures must be a mapping, a sequence or an (m, 2) array, "
             f"got {type(structures).__name__}"
         )
-        raise TypeError(msg)
+        raise ArgumentTypeError(msg)
     out = []
     for entry in structures:
         if (
@@ -561,7 +564,7 @@ def _from_input(item, index: int, stored: bool = False) -> tuple[float, list, st
         f"section {index} must be a (z, structures) pair, a StackSection or a series Section, "
         f"got {type(item).__name__}"
     )
-    raise TypeError(msg)
+    raise ArgumentTypeError(msg)
 
 
 def as_stack(sections, *, stored: bool = False) -> tuple[list[StackSection], list[str]]:
@@ -596,16 +599,16 @@ def _checked_stack(sections, stored: bool = False):
         flags: set[Flag] = set()
         try:
             z = float(z)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             msg = f"{name}: z must be a number, got {z!r}"
-            raise TypeError(msg) from None
+            raise ArgumentTypeError(msg) from None
         if not np.isfinite(z):
             msg = f"{name}: z must be finite, got {z!r}"
             raise ValueError(msg)
         structures, ids_list = [], []
         for k, (sname, pts, ids) in enumerate(entries):
             label = f"{name}, contour {sname if sname is not None else k!r}"
-            arr = np.asarray(pts, dtype=float)
+            arr = as_real_array(pts, label)
             if arr.ndim == 2 and len(arr) < 3:
                 notes.append(f"{label} has {len(arr)} points (fewer than 3): dropped")
                 flags.add(Flag.DROPPED_CONTOUR)
@@ -645,7 +648,29 @@ def _checked_stack(sections, stored: bool = False):
         raise ValueError(msg)
     if (np.diff(zs) < 0).any():
         notes.insert(0, "sections were not in z order: sorted by z")
+    _check_units(parsed)
     return [parsed[i] for i in order], notes, [earned[i] for i in order]
+
+
+#: A section whose outline is this many times longer or shorter than the
+#: stack's median section's is taken to be in other units (an organ's tip is
+#: a few hundred times smaller at most): refused where it enters.
+UNITS_RATIO_MAX = 1e5
+
+
+def _check_units(parsed: list[StackSection]) -> None:
+    """Refuse a section whose outline length is out of all proportion to the others' (other units)."""
+    lengths = np.array([sum(arc_length(p) for _, p in s.structures) for s in parsed])
+    has = lengths > 0
+    if has.sum() < 2:
+        return
+    median = float(np.median(lengths[has]))
+    for section, length in zip(parsed, lengths, strict=True):
+        if length > 0 and max(length / median, median / length) > UNITS_RATIO_MAX:
+            msg = (f"{section.name}: its contours are {length / median:.3g} times as long as the "
+                   f"median section's (more than {UNITS_RATIO_MAX:g} times longer or shorter): "
+                   "are all sections in the same units?")
+            raise ValueError(msg)
 
 
 def _landmark_map(fixed: StackSection, moving: StackSection) -> dict:
@@ -726,8 +751,8 @@ def register_pair(
             reg = register_procrustes(pts_f, pts_m, center=centre, **(register_options or {}))
         else:
             reg = register(pts_f, pts_m, method=method, center=centre, **(register_options or {}))
-    except RegistrationError as exc:
-        return PairResult(corr, None, str(exc), flags)
+    except RegistrationError as exc:  # (the match's own problem, if any, first)
+        return PairResult(corr, None, "; ".join(filter(None, [problem, str(exc)])), flags)
     if not SCALE_RANGE[0] <= reg.scale <= SCALE_RANGE[1]:
         problem = "; ".join(
             filter(None, [problem, f"the fit scales by {reg.scale:.3g}, outside {list(SCALE_RANGE)}"])
@@ -1082,8 +1107,13 @@ def register_stack(
             raise ValueError(msg)
     if executor is not None and not isinstance(executor, Executor):
         msg = f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}"
-        raise TypeError(msg)
-    if drift_sigma is not None and (not np.isfinite(drift_sigma) or drift_sigma <= 0):
+        raise ArgumentTypeError(msg)
+    if drift_sigma is not None and (
+        isinstance(drift_sigma, bool | np.bool_)
+        or not isinstance(drift_sigma, int | float | np.integer | np.floating)
+        or not np.isfinite(drift_sigma)
+        or drift_sigma <= 0
+    ):
         msg = f"drift_sigma must be a positive number, got {drift_sigma!r}"
         raise ValueError(msg)
     match_options = dict(check_match_options(match_options) or {})
@@ -1093,6 +1123,14 @@ def register_stack(
             f"large-scale shape, so there is no drift to control"
         )
         raise ValueError(msg)
+    scaled, unit = (None, 1.0) if alignment != "auto" or references is not None else stack_in_unit(sections)
+    if scaled is not None:  # units far from ordinary (1e-300, 1e300): registered at size 1, then put back
+        result = register_stack(
+            scaled, reference=reference, drift=drift, drift_sigma=drift_sigma, method=method,
+            executor=executor, progress=progress, match_options=match_options, compression=compression,
+            input_aligned=input_aligned,
+            **register_options)
+        return stack_result_in_units(result, unit)
     ordered, notes, earned = _checked_stack(sections, stored=alignment != "auto")
     targets = None
     if references is not None:

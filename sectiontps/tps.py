@@ -26,14 +26,17 @@ grid in ``O(n)`` each.
 from __future__ import annotations
 
 import contextlib
+import math
+import numbers
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.linalg import eigvalsh_tridiagonal, lapack
 
 from .errors import RegistrationError
 from .kernel import kernel_apply, landmark_kernel
+from .validation import ArgumentTypeError, power_of_two_scale
 
 __all__ = ["ThinPlateSpline", "fit_tps"]
 
@@ -525,14 +528,68 @@ def fit_tps(fixed, moving, *, linear: str = "similarity", smoothing=0.0, centres
     fixed, moving = as_landmark_pairs(fixed, moving)
     kind = check_linear(linear)
     lam = check_smoothing(smoothing)
+    # Divided by a power of two near their size (exact): no product below
+    # overflows or underflows whatever the units, and the answer multiplied
+    # back is the one in the caller's units (bit for bit where those are safe).
+    unit_f, unit_m = landmark_units(fixed, moving)
+    unit_fixed, unit_moving = fixed / unit_f, moving / unit_m
     centres = plan_centres(len(fixed), centres)  # the memory budget, before any work
     if centres is not None:
-        return fit_lowrank(fixed, moving, kind, lam, centres).spline
-    return _fit(normalise(fixed, moving), fixed, kind, lam).spline
+        spline = fit_lowrank(unit_fixed, unit_moving, kind, lam, centres).spline
+    else:
+        spline = _fit(normalise(unit_fixed, unit_moving), unit_fixed, kind, lam).spline
+    return spline_in_units(spline, unit_f, unit_m, fixed)
+
+
+#: Two landmark sets whose sizes differ by more than this factor have no map
+#: between them that float64 can hold (its scale would overflow).
+_UNITS_APART_MAX = 2.0**1000
+
+
+def landmark_units(fixed: np.ndarray, moving: np.ndarray) -> tuple[float, float]:
+    """The powers of two the fit divides the fixed and the moving landmarks by.
+
+    Each near its set's largest magnitude
+    (:func:`sectiontps.validation.power_of_two_scale`): the divided values
+    are below 2 in magnitude, so no product of the fit overflows or
+    underflows in any units float64 holds, and the division is exact, so
+    the answer multiplied back (:func:`spline_in_units`) has the same bits
+    as one computed in the caller's units wherever those are safe. The
+    fixed set fixes the kernel's geometry; the moving set only enters the
+    right-hand side, linearly, so the two may have units of their own.
+    """
+    unit_f, unit_m = power_of_two_scale(fixed), power_of_two_scale(moving)
+    if not 1 / _UNITS_APART_MAX < unit_m / unit_f < _UNITS_APART_MAX:
+        msg = (f"the fixed and moving landmarks differ in size by a factor of about 2^"
+               f"{abs(math.frexp(unit_m)[1] - math.frexp(unit_f)[1])}: no map between them fits in float64")
+        raise ValueError(msg)
+    return unit_f, unit_m
+
+
+def spline_in_units(spline: ThinPlateSpline, unit_f: float, unit_m: float, fixed: np.ndarray):
+    """A spline fitted to fixed landmarks over ``unit_f``, moving ones over ``unit_m``, in the caller's units.
+
+    ``unit_f``, ``unit_m``: powers of two (:func:`landmark_units`). The
+    fixed frame's lengths (origin, radius) are multiplied by ``unit_f``, the
+    moving frame's (offset) by ``unit_m``, the linear part and the kernel
+    weights (moving over fixed) by their ratio and the energy by its
+    square, all exactly; lambda has no units. ``fixed``: the caller's
+    landmarks, which the spline keeps.
+    """
+    if unit_f == unit_m == 1.0:
+        return spline
+    ratio = unit_m / unit_f
+    # The low-rank spline keeps its centres, not every landmark (lowrank.py).
+    landmarks = fixed if len(fixed) == len(spline.landmarks) else spline.landmarks * unit_f
+    with np.errstate(over="ignore"):  # an energy beyond the float range is inf (twice: 0 stays 0)
+        energy = spline.bending_energy * ratio * ratio
+    return replace(spline, landmarks=landmarks, weights=spline.weights * ratio, linear=spline.linear * ratio,
+                   offset=spline.offset * unit_m, origin=spline.origin * unit_f,
+                   radius=spline.radius * unit_f, bending_energy=energy)
 
 
 def check_linear(linear) -> str:
-    if linear not in LINEAR_PARTS:
+    if not isinstance(linear, str) or linear not in LINEAR_PARTS:
         msg = f"linear must be one of {', '.join(map(repr, LINEAR_PARTS))}, got {linear!r}"
         raise ValueError(msg)
     return linear
@@ -544,14 +601,15 @@ def check_smoothing(smoothing):
             msg = f"smoothing must be a number >= 0 or 'auto', got {smoothing!r}"
             raise ValueError(msg)
         return smoothing
-    if isinstance(smoothing, bool):
+    if isinstance(smoothing, bool | np.bool_) or not isinstance(smoothing, numbers.Real):
         msg = f"smoothing must be a number >= 0 or 'auto', got {smoothing!r}"
-        raise TypeError(msg)
+        raise ArgumentTypeError(msg)
     try:
         value = float(smoothing)
-    except (TypeError, ValueError):
-        msg = f"smoothing must be a number >= 0 or 'auto', got {smoothing!r}"
-        raise TypeError(msg) from None
+    except OverflowError:  # an integer beyond the float range
+        digits = len(str(smoothing))
+        msg = f"smoothing must be a finite number >= 0 or 'auto', got an integer of {digits} digits"
+        raise ValueError(msg) from None
     if not np.isfinite(value) or value < 0:
         msg = f"smoothing must be a finite number >= 0 or 'auto', got {smoothing!r}"
         raise ValueError(msg)

@@ -90,55 +90,6 @@ class Known:
 
 #: Open breaks the fuzz suite finds, each with the corpus cases (strict xfails) that pin it.
 KNOWN: list[Known] = [
-    # core landmarks (sectiontps.landmarks.as_landmark_pairs)
-    Known("core: complex dropped", "ok", "", "complex with imaginary parts", ("register-complex",)),
-    Known("core: strings converted", "ok", "", "the numbers as strings", ("register-number-strings",)),
-    Known("core: duplicate moving accepted", "ok", "", "moving: row", ("register-duplicate-moving",)),
-    Known("core: numpy string message", "ValueError", "could not convert string to float", "",
-          ("register-string-a", "stack-contour-string", "register-center-ab", "procrustes-center-ab")),
-    Known("core: numpy sequence message", "ValueError", "setting an array element with a sequence", "",
-          ("register-object-list", "register-ragged")),
-    Known("core: object arrays", "TypeError", "", "an object array", ("register-object-dict",)),
-    # core units (sectiontps.tps normalisation, tolerances)
-    Known("units: GCV", "RegistrationError", "no regular smoothing value", "", ("register-1e200",)),
-    Known("units: false collinear", "RegistrationError", "collinear", "scaled by 1e-",
-          ("register-1e-150", "register-1e-300")),
-    Known("units: singular", "RegistrationError", "singular", "scaled by 1e", ("fit-tps-1e259",)),
-    Known("units: LinAlgError", "LinAlgError", "", "scaled by 1e", ("fit-tps-1e306",)),
-    Known("units: procrustes overflow", "ValueError", "translation must be two finite numbers",
-          "scaled by 1e", ("procrustes-1e259",)),
-    # core options
-    Known("options: TypeError", "TypeError", "must be|not callable|must be an \\(m, 2\\) contour", "",
-          ("register-smoothing-true", "register-smoothing-list", "register-robust-yes", "register-robust-1",
-           "register-progress-5", "match-flat", "match-refine-no", "stack-z-none")),
-    Known("options: TypeError (other)", "TypeError", "unhashable|unknown match option|isfinite", "",
-          ("register-method-list", "stack-match-options-bogus", "stack-drift-sigma-string")),
-    Known("options: dict() message", "ValueError", "dictionary update sequence", "",
-          ("match-landmarks-string", "stack-match-options-string")),
-    Known("stack: overflow", "ValueError", "center must be two finite numbers", "scaled by 1e",
-          ("stack-contour-1e127",)),
-    Known("stack: division by zero", "ZeroDivisionError", "", "scaled by 1e-", ("stack-contour-1e-164",)),
-    Known("stack: numpy size", "ValueError", "Maximum allowed size exceeded", "scaled by 1e",
-          ("stack-contour-1e-100",)),
-    Known("procrustes: truthy options", "ok", "", "register_procrustes(",
-          ("procrustes-scaling-no", "procrustes-scaling-none", "procrustes-robust-no",
-           "procrustes-center-3")),
-    # match_sections on degenerate contours
-    Known("match: empty min()", "ValueError", "min\\(\\) arg is an empty sequence", "", ("match-1e192",)),
-    Known("match: huge allocation", "MemoryError", "", "",
-          ("match-int64-ramp", "match-count-huge")),
-    Known("match: count of a one-point contour", "ValueError", "count must be an integer >= 2, got -", "",
-          ("match-bool-all-false",)),
-    # filters: setters raise plain ValueError/TypeError (sectiontps.filters register_sections, reconstruct)
-    Known("filters: not FilterError", "ValueError", "", "register_sections(",
-          ("sections-method-x", "sections-center-ab", "sections-robust-yes", "sections-grid-spacing-nan")),
-    Known("filters: not FilterError", "ValueError", "", "reconstruct(",
-          ("reconstruct-drift-x", "reconstruct-samples-0", "reconstruct-loft-x", "reconstruct-spacing-nan")),
-    Known("filters: not FilterError", "TypeError", "", "reconstruct(", ("reconstruct-max-rotation-string",)),
-    Known("filters: units (GCV)", "FilterError", "no regular smoothing value", "huge",
-          ("sections-huge-points",)),
-    Known("filters: empty landmark array name", "FilterError", "has no point array ''", "landmarks=",
-          ("sections-landmarks-5",)),
 ]
 
 
