@@ -63,6 +63,16 @@ def signed_area(points) -> float:
 
     Positive when the vertices run counter-clockwise.
 
+    Parameters
+    ----------
+    points : array_like, shape (n, 2)
+        The vertices of a closed contour (the closing segment is implied).
+
+    Returns
+    -------
+    float
+        The enclosed area, positive counter-clockwise, in squared units.
+
     Examples
     --------
     >>> signed_area([[0, 0], [2, 0], [2, 1], [0, 1]])
@@ -80,7 +90,23 @@ def _following(values: np.ndarray) -> np.ndarray:
 
 
 def orientation(points) -> int:
-    """``+1`` for a counter-clockwise contour, ``-1`` for clockwise."""
+    """``+1`` for a counter-clockwise contour, ``-1`` for clockwise.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 2)
+        The vertices of a closed contour.
+
+    Returns
+    -------
+    int
+        The sign of :func:`signed_area`.
+
+    Examples
+    --------
+    >>> orientation([[0, 0], [0, 1], [1, 1], [1, 0]])
+    -1
+    """
     return 1 if signed_area(points) >= 0 else -1
 
 
@@ -90,6 +116,16 @@ def area_centroid(points) -> np.ndarray:
     This is the paper's "centre of mass of the contour" (section 4.1): the
     centroid of the enclosed area, not the mean of the vertices, so it does
     not move when the contour is sampled more densely on one side.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 2)
+        The vertices of a closed contour, either orientation.
+
+    Returns
+    -------
+    ndarray, shape (2,)
+        The centroid of the enclosed area.
 
     Notes
     -----
@@ -123,7 +159,25 @@ def area_centroid(points) -> np.ndarray:
 
 
 def arc_length(points, *, closed: bool = True) -> float:
-    """Length of the polyline, including the closing segment when ``closed``."""
+    """Length of the polyline, including the closing segment when ``closed``.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 2)
+        The vertices, in order.
+    closed : bool, default: True
+        Add the segment from the last vertex back to the first.
+
+    Returns
+    -------
+    float
+        The summed segment lengths, in the points' units.
+
+    Examples
+    --------
+    >>> arc_length([[0, 0], [3, 0], [3, 4]], closed=False)
+    7.0
+    """
     p = as_contour(points, minimum=2)
     seg = np.diff(np.vstack([p, p[:1]]) if closed else p, axis=0)
     return float(np.hypot(seg[:, 0], seg[:, 1]).sum())
