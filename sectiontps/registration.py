@@ -500,7 +500,17 @@ def anisotropy(linear) -> float:
     """``|N|_F / |Sim|_F`` where ``L = Sim + N`` splits off the nearest scaled rotation.
 
     ``Sim = [[p, -q], [q, p]]``, ``p = (L11 + L22) / 2``, ``q = (L21 - L12) / 2``.
-    An x-only scale of 0.5 gives 1/3.
+    An x-only scale of 0.5 gives 1/3 (docs/method.md#the-anisotropy-test).
+
+    Parameters
+    ----------
+    linear : array_like, shape (2, 2)
+        A linear map, e.g. the plain thin-plate spline's linear part.
+
+    Returns
+    -------
+    float
+        0 for a scaled rotation; ``inf`` when ``L`` has no similarity part.
 
     Examples
     --------
@@ -557,8 +567,23 @@ def register_procrustes(
     down-weights landmarks with large residuals. The rigid part is taken with
     the same centring as :func:`register` (rotate about C, move C to S(C)).
 
-    Returns a :class:`Registration` whose spline fields (``tps``,
-    ``bending_energy``, ``anisotropy``, ``influence``) are None.
+    Parameters
+    ----------
+    fixed, moving : array_like, shape (n, 2)
+        Corresponding landmarks, row ``i`` of one with row ``i`` of the other.
+    scaling : bool, default: False
+        Fit a similarity (isotropic scale) instead of a rigid transform.
+    center : array_like, shape (2,), optional
+        C, about which the rigid part is taken; default: the fixed landmarks' mean.
+    robust : bool, default: False
+        Tukey-biweight IRLS instead of plain least squares
+        (docs/method.md#the-robust-rigid-part).
+
+    Returns
+    -------
+    Registration
+        Its spline fields (``tps``, ``bending_energy``, ``anisotropy``,
+        ``influence``) are None.
 
     Examples
     --------
