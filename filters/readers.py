@@ -166,6 +166,7 @@ def _read_legacy(p: Path, head: bytes):
     if not head.startswith(b"# vtk DataFile"):
         msg = f"cannot read {p}: not a legacy VTK file (no '# vtk DataFile' header)"
         raise ValueError(msg)
+    _check_legacy_counts(p, _contents(p))
     reader = vtkDataSetReader()
     reader.SetFileName(str(p))
     with captured_vtk_messages() as caught:
@@ -181,6 +182,40 @@ def _read_legacy(p: Path, head: bytes):
         msg = f"cannot read {p}: it holds a {data.GetClassName()}, not polydata contours"
         raise ValueError(msg)
     return data
+
+
+#: Legacy keyword lines and their counts (VTK allocates by them before reading: a huge one crashes it).
+_LEGACY_COUNTS = re.compile(
+    rb"^(?:POINTS|VERTICES|LINES|POLYGONS|TRIANGLE_STRIPS|POINT_DATA|CELL_DATA|FIELD[ \t]+\S+"
+    rb"|COLOR_SCALARS[ \t]+\S+|LOOKUP_TABLE[ \t]+\S+|TEXTURE_COORDINATES[ \t]+\S+)"
+    rb"[ \t]+(-?\d+)(?:[ \t]+(-?\d+))?", re.M)
+#: A legacy FIELD array's header line: name, components, tuples, type.
+_LEGACY_FIELD_ARRAY = re.compile(
+    rb"^\S+[ \t]+(-?\d+)[ \t]+(-?\d+)[ \t]+(?:bit|unsigned_char|char|unsigned_short|short|unsigned_int|int"
+    rb"|unsigned_long|long|float|double|vtkIdType|vtktypeint64|vtktypeuint64|string|utf8_string)[ \t]*\r?$",
+    re.M | re.I)
+
+
+def _check_legacy_counts(p: Path, data: bytes) -> None:
+    """Refuse a legacy file whose keyword lines declare more values than its bytes can hold.
+
+    Every value takes at least one byte (binary) or two characters (ascii),
+    so no real count exceeds the file's size; VTK allocates by the count
+    before reading (``FIELD FieldData 99999999999`` crashes it).
+    """
+    size = len(data)
+    for pattern, product in ((_LEGACY_COUNTS, False), (_LEGACY_FIELD_ARRAY, True)):
+        for found in pattern.finditer(data):
+            counts = [int(g) for g in found.groups() if g is not None]
+            total = counts[0] * counts[1] if product else max(counts)
+            if min(counts) < 0 or total > size:
+                line = data.count(b"\n", 0, found.start()) + 1
+                end = data.find(b"\n", found.start())
+                text = data[found.start(): end if end >= 0 else None].decode("ascii", "replace").strip()
+                msg = (f"cannot read {p}: line {line}: {text[:60]!r} declares {total} values, more than the "
+                       f"file's {size} bytes can hold" if min(counts) >= 0 else
+                       f"cannot read {p}: line {line}: {text[:60]!r} declares a negative count")
+                raise ValueError(msg)
 
 
 def _contents(p: Path) -> bytes:

@@ -334,6 +334,18 @@ def _nan_point(tmp: Path):
     return lambda: read_polydata_file(path)
 
 
+def _legacy(change: Callable[[bytes], bytes]):
+    def setup(tmp: Path):
+        from sectiontps.filters.readers import read_polydata_file
+
+        path = tmp / "demo_stack_24.vtk"
+        pv.read(DATA / "demo_stack" / "demo_stack_24.vtp").save(path, binary=True)
+        path.write_bytes(change(path.read_bytes()))
+        return lambda: read_polydata_file(path)
+
+    return setup
+
+
 def _vtm(change: Callable[[bytes], bytes]):
     def setup(tmp: Path):
         from sectiontps.filters.reconstruction import read_stack
@@ -678,6 +690,9 @@ CASES = [
          _block("demo_stack_24.vtp", _attribute("offset", "1e308")), ("demo_stack_24.vtp",), expect="fail"),
     Case("vtp-nan-point", "sample_fixed.vtp with a NaN point", "read_polydata_file", _nan_point,
          ("sample_fixed.vtp",), expect="fail"),
+    Case("vtk-field-count-huge", "a legacy binary demo_stack_24.vtk: FIELD FieldData 99999999999",
+         "read_polydata_file", _legacy(_replace(b"FIELD FieldData 7", b"FIELD FieldData 99999999999")),
+         ("demo_stack_24.vtk",), expect="fail"),
     Case("vtm-index-huge", 'demo_stack.vtm with a <DataSet index="99999999">', "read_stack",
          _vtm(_replace(b'index="32"', b'index="99999999"')), ("demo_stack.vtm",), expect="fail"),
     # core: landmarks

@@ -246,3 +246,39 @@ def test_a_vtm_with_an_internal_dtd_is_refused(stack):
     with pytest.raises(ValueError, match=r"demo_stack\.vtm: refused XML at line 1, column \d+: a DTD with an "
                                          r"internal subset"):
         read_multiblock_file(stack)
+
+
+# ---- legacy .vtk ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("binary", [False, True], ids=["ascii", "binary"])
+def test_legacy_files_pyvista_writes_are_read(tmp_path, binary):
+    source = pv.read(BLOCK)
+    source.save(tmp_path / "s.vtk", binary=binary)
+    got = read_polydata_file(tmp_path / "s.vtk")
+    np.testing.assert_allclose(got.points, source.points, rtol=1e-5)  # ascii keeps 6 digits
+    assert got.n_cells == source.n_cells
+
+
+@pytest.mark.parametrize("binary", [False, True], ids=["ascii", "binary"])
+@pytest.mark.parametrize(
+    ("line", "new", "pattern"),
+    [
+        (b"FIELD FieldData 7", b"FIELD FieldData 99999999999",
+         r"line 5: 'FIELD FieldData 99999999999' declares 99999999999 values, more than the file's"),
+        (b"TrueRigidMatrix 1 16 double", b"TrueRigidMatrix 1 2147483648 double",
+         r"declares 2147483648 values"),
+        (b"POINTS 657 float", b"POINTS 4294967296 float", r"'POINTS 4294967296 float' declares 4294967296"),
+        (b"FIELD FieldData 7", b"FIELD FieldData -1", r"'FIELD FieldData -1' declares a negative count"),
+    ],
+    ids=["field-count", "field-array-tuples", "points", "negative"],
+)
+def test_legacy_counts_beyond_the_file_are_refused_naming_the_line(tmp_path, binary, line, new, pattern):
+    pv.read(BLOCK).save(tmp_path / "s.vtk", binary=binary)
+    data = (tmp_path / "s.vtk").read_bytes()
+    assert line in data
+    (tmp_path / "s.vtk").write_bytes(data.replace(line, new, 1))
+    kind, message = _outcome(read_polydata_file, tmp_path / "s.vtk")
+    assert kind == "ValueError", (kind, message)
+    assert message.startswith(f"cannot read {tmp_path / 's.vtk'}: ")
+    assert re.search(pattern, message), message
