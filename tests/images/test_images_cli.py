@@ -310,3 +310,19 @@ def test_reconstruct_refuses_bad_images_before_any_work(tmp_path):
     done = run("reconstruct", stack, "--labels", "-o", tmp_path / "out", "--jobs", "1")
     assert done.returncode == 2
     assert "--labels applies to section images: give them with --images DIR" in done.stderr
+
+
+def test_reconstruct_a_series_resamples_its_own_images_and_says_why_when_they_are_missing(tmp_path):
+    series = pyreconstruct_series(tmp_path)
+    out = tmp_path / "out"
+    done = run("reconstruct", series, "-o", out, "--jobs", "1")
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert (out / "volume.nrrd").exists()
+    assert "the images of" in json.loads((out / "summary.json").read_text())["volume"]["source"]
+    (series.parent / "section_1.png").unlink()
+    done = run("reconstruct", series, "-o", tmp_path / "out2", "--jobs", "1")
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "no volume.nrrd:" in done.stdout
+    log = (tmp_path / "out2" / "log.txt").read_text()  # the warning in full
+    assert "section_1.png, which does not exist; give the images with --images DIR" in log
+    assert not (tmp_path / "out2" / "volume.nrrd").exists()
