@@ -154,20 +154,63 @@ class Registration:
     landmark_weights: np.ndarray | None = None
 
     def align(self, points) -> np.ndarray:
-        """Bring moving-frame points into the fixed frame (rigid only; z kept)."""
+        """Bring moving-frame points into the fixed frame (rigid only; z kept).
+
+        Parameters
+        ----------
+        points : array_like, shape (m, 2) or (m, 3)
+            Points of the moving section.
+
+        Returns
+        -------
+        ndarray, the shape of ``points``
+            ``T^-1`` applied (docs/method.md#names-and-directions).
+        """
         return self.rigid.inverse()(points)
 
     def warp(self, points) -> np.ndarray:
-        """The full map, fixed -> moving (the spline; the similarity for Procrustes)."""
+        """The full map, fixed -> moving (the spline; the similarity for Procrustes).
+
+        Parameters
+        ----------
+        points : array_like, shape (m, 2) or (m, 3)
+            Points of the fixed section.
+
+        Returns
+        -------
+        ndarray
+            ``f(points)``.
+        """
         return self.tps(points) if self.tps is not None else self.similarity(points)
 
     def deformation(self, points) -> np.ndarray:
-        """``T^-1(f(x)) - x`` at fixed-frame points: scale plus spline, beyond the rigid part."""
+        """``T^-1(f(x)) - x`` at fixed-frame points: scale plus spline, beyond the rigid part.
+
+        Parameters
+        ----------
+        points : array_like, shape (m, 2) or (m, 3)
+            Points ``x`` of the fixed section.
+
+        Returns
+        -------
+        ndarray, shape (m, 2)
+        """
         p = np.atleast_2d(np.asarray(points, dtype=float))
         return self.align(self.warp(p))[:, :2] - p[:, :2]
 
     def spline_deformation(self, points) -> np.ndarray:
-        """``R^-1 (f(x) - S(x))``: the spline part alone, without the scale."""
+        """``R^-1 (f(x) - S(x))``: the spline part alone, without the scale.
+
+        Parameters
+        ----------
+        points : array_like, shape (m, 2) or (m, 3)
+            Points ``x`` of the fixed section.
+
+        Returns
+        -------
+        ndarray, shape (m, 2)
+            Zero for a Procrustes registration (no spline).
+        """
         p = np.atleast_2d(np.asarray(points, dtype=float))
         if self.tps is None:
             return np.zeros((len(p), 2))

@@ -95,8 +95,21 @@ class RigidTransform:
     def from_matrix(cls, matrix, *, center=(0.0, 0.0)) -> RigidTransform:
         """The rigid transform of a 3x3 homogeneous matrix, about ``center``.
 
-        Raises ``ValueError`` when the matrix is not a proper rotation plus
-        translation (to 1e-9).
+        Parameters
+        ----------
+        matrix : array_like, shape (3, 3)
+            ``[[R, t], [0, 0, 1]]`` acting on column vectors.
+        center : array_like, shape (2,), default: (0, 0)
+            The centre the result is expressed about (the map is the same).
+
+        Returns
+        -------
+        RigidTransform
+
+        Raises
+        ------
+        ValueError
+            When the matrix is not a proper rotation plus translation (to 1e-9).
         """
         m = np.asarray(matrix, dtype=float)
         if m.shape != (3, 3):
@@ -137,7 +150,13 @@ class RigidTransform:
         return _apply_2d(points, self.rotation, self.offset)
 
     def inverse(self) -> RigidTransform:
-        """The inverse, about the image of the centre."""
+        """The inverse, about the image of the centre.
+
+        Returns
+        -------
+        RigidTransform
+            ``T^-1``: ``T.inverse()(T(x)) == x``.
+        """
         moved = self.center + self.translation
         return RigidTransform(-self.angle_deg, self.center - moved, moved)
 

@@ -142,7 +142,17 @@ class ThinPlateSpline:
         return out[0] if single else out
 
     def linear_map(self, points) -> np.ndarray:
-        """The linear part alone, ``L x + offset``."""
+        """The linear part alone, ``L x + offset``.
+
+        Parameters
+        ----------
+        points : array_like, shape (m, 2) or (m, 3)
+            Points of the fixed frame (a third column is ignored).
+
+        Returns
+        -------
+        ndarray, shape (m, 2)
+        """
         p = np.atleast_2d(np.asarray(points, dtype=float))
         return p[:, :2] @ self.linear.T + self.offset
 
