@@ -2,7 +2,7 @@
 
 Run (from the repository root)::
 
-    python bench/series.py [--datasets ../shared/datasets] [--quick]
+    python bench/series.py [--datasets ../shared/datasets] [--quick | --only-timing]
 
 For every RECONSTRUCT ``.ser`` and PyReconstruct ``.jser`` there (plus a
 copy of each ``.jser`` in the older file-name-mapping layout, made here):
@@ -25,7 +25,10 @@ copy of each ``.jser`` in the older file-name-mapping layout, made here):
    degrees off and how many of them are not flagged.
 4. The time of ``sectiontps reconstruct`` (pictures included) on a
    synthetic series of 200 sections and 10 structures written as a
-   RECONSTRUCT series.
+   RECONSTRUCT series: wall-clock and CPU seconds (user + system of the
+   command and its worker processes; on a shared machine the wall clock
+   grows with the others' load, printed beside it, the CPU time much less).
+   ``--only-timing`` runs only this.
 
 Nothing here is asserted; the tests that hold these figures are in
 ``tests/stack/test_series_alignment.py``.
@@ -35,6 +38,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -193,32 +198,53 @@ def synthetic_series(folder: Path, sections: int = 200, structures: int = 10) ->
     return folder / "synth.ser"
 
 
-def timed_cli(series: Path, alignment: str) -> float:
+def timed_cli(series: Path, alignment: str) -> tuple[float, float]:
+    """Wall-clock and CPU seconds of ``sectiontps reconstruct SERIES --alignment ALIGNMENT``."""
     with tempfile.TemporaryDirectory() as out:
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         start = time.perf_counter()
         subprocess.run(
             ["sectiontps", "reconstruct", str(series), "-o", str(Path(out) / "o"), "--alignment",
              alignment, "--quiet"],
             check=True, capture_output=True,
         )
-        return time.perf_counter() - start
+        wall = time.perf_counter() - start
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+        return wall, cpu
+
+
+def timing_lines() -> list[str]:
+    """The table rows of the 200-section timing, one per alignment."""
+    lines = []
+    with tempfile.TemporaryDirectory() as tmp:
+        synth = synthetic_series(Path(tmp) / "synth")
+        for alignment in ("stored", "auto"):
+            load = os.getloadavg()[0]
+            wall, cpu = timed_cli(synth, alignment)
+            lines.append(
+                f"| synthetic 200 sections x 10 structures | {alignment} | `sectiontps reconstruct` with "
+                f"pictures: {wall:.1f} s ({cpu:.1f} s CPU; load average {load:.1f} on "
+                f"{os.cpu_count()} cores) |"
+            )
+    return lines
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--datasets", type=Path, default=ROOT.parent / "shared" / "datasets")
-    parser.add_argument("--quick", action="store_true", help="skip the 200-section timing")
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument("--quick", action="store_true", help="skip the 200-section timing")
+    which.add_argument("--only-timing", action="store_true", help="only the 200-section timing")
     args = parser.parse_args()
     print("| series | alignment | result |\n|---|---|---|")
-    for path in series_files(args.datasets):
-        for line in score(path):
-            print(line, flush=True)
+    if not args.only_timing:
+        for path in series_files(args.datasets):
+            for line in score(path):
+                print(line, flush=True)
     if not args.quick:
-        with tempfile.TemporaryDirectory() as tmp:
-            synth = synthetic_series(Path(tmp) / "synth")
-            for alignment in ("stored", "auto"):
-                print(f"| synthetic 200 sections x 10 structures | {alignment} | "
-                      f"`sectiontps reconstruct` with pictures: {timed_cli(synth, alignment):.1f} s |")
+        for line in timing_lines():
+            print(line, flush=True)
     print(json.dumps({"datasets": str(args.datasets)}))
 
 
