@@ -630,8 +630,16 @@ def _check_same_units(fixed_points: np.ndarray, moving_points: np.ndarray) -> No
 
 
 def _landmark_rows(ids: np.ndarray, what: str, name: str) -> dict[int, int]:
-    """Map landmark id -> point row; refuse an id carried by several points."""
-    rows = np.flatnonzero(ids >= 0)
+    """Map landmark id -> point row; refuse an id carried by several points.
+
+    Negative ids mark points that are not landmarks. In an unsigned array
+    ids beyond the signed range of its width are read the same way: they
+    are negative ids stored unsigned (-1 as 2^64 - 1 in a uint64 array).
+    """
+    if ids.dtype.kind == "u":
+        rows = np.flatnonzero(ids <= np.iinfo(f"int{8 * ids.dtype.itemsize}").max)
+    else:
+        rows = np.flatnonzero(ids >= 0)
     values = ids[rows].astype(np.int64)
     unique, counts = np.unique(values, return_counts=True)
     repeated = unique[counts > 1]
