@@ -97,7 +97,9 @@ def read_multiblock_file(path):
     """A ``.vtm`` multiblock and its block files as ``pyvista.MultiBlock``.
 
     A block file that is missing or unreadable is named, not read as an
-    empty section.
+    empty section; block indices and names are checked first
+    (:func:`sectiontps.filters.vtkxml.check_multiblock_file`), and a block
+    file that is not ``.vtp`` is refused (VTK would read it unchecked).
     """
     import pyvista as pv
     from vtkmodules.vtkIOXML import vtkXMLMultiBlockDataReader
@@ -105,6 +107,12 @@ def read_multiblock_file(path):
     p = Path(path)
     head = _head(p)
     blocks = check_multiblock_file(p, _contents(p)) if _declared_type(head) == "vtkMultiBlockDataSet" else []
+    others = [f for f in blocks if not f.lower().endswith(".vtp")]
+    if others:  # VTK would read them unchecked (see vtkxml); a stack's sections are polydata
+        msg = (f"cannot read {p}: its block file{'s' if len(others) > 1 else ''} "
+               f"{', '.join(repr(f) for f in others[:5])} {'are' if len(others) > 1 else 'is'} not .vtp "
+               "polydata sections")
+        raise ValueError(msg)
     missing = [f for f in blocks if not (p.parent / f).is_file()]
     if missing:
         msg = (f"cannot read {p}: its block file{'s' if len(missing) > 1 else ''} "
@@ -112,12 +120,11 @@ def read_multiblock_file(path):
                f"{'are' if len(missing) > 1 else 'is'} missing")
         raise ValueError(msg)
     for f in blocks:  # name a broken block file rather than the reader's anonymous error
-        if f.lower().endswith(".vtp"):
-            try:
-                read_polydata_file(p.parent / f)
-            except ValueError as exc:
-                msg = f"{exc} (a block of {p})"
-                raise ValueError(msg) from exc
+        try:
+            read_polydata_file(p.parent / f)
+        except ValueError as exc:
+            msg = f"{exc} (a block of {p})"
+            raise ValueError(msg) from exc
     data = _read_xml(p, head, vtkXMLMultiBlockDataReader(), "vtkMultiBlockDataSet")
     return pv.wrap(data)
 

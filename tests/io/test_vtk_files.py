@@ -282,3 +282,10 @@ def test_legacy_counts_beyond_the_file_are_refused_naming_the_line(tmp_path, bin
     assert kind == "ValueError", (kind, message)
     assert message.startswith(f"cannot read {tmp_path / 's.vtk'}: ")
     assert re.search(pattern, message), message
+
+
+def test_a_block_file_that_is_not_vtp_is_refused(stack):
+    stack.write_bytes(stack.read_bytes().replace(b"demo_stack/demo_stack_7.vtp", b"demo_stack/grid.vtu", 1))
+    pattern = r"demo_stack\.vtm: its block file 'demo_stack/grid\.vtu' is not \.vtp"
+    with pytest.raises(ValueError, match=pattern):
+        read_multiblock_file(stack)
