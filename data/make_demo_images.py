@@ -32,7 +32,7 @@ moved by its mounting stays on it.
   centre ``(-MARGIN + 0.5, -MARGIN + 0.5)``.
 
 The PNGs are written with the strongest zlib compression; together about
-2.5 MB.
+2.2 MB (2.0 of them the stain images).
 """
 
 from __future__ import annotations
