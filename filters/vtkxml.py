@@ -481,8 +481,11 @@ def _block_name(path: Path, node: _Element) -> str:
     relative = Path(name)
     if relative.is_absolute() or ".." in relative.parts:
         _refuse(path, f"{where} names a block file {shown!r} outside the folder of the .vtm")
-    folder = path.parent.resolve()
-    target = (folder / relative).resolve()
+    try:
+        folder = path.parent.resolve()
+        target = (folder / relative).resolve()
+    except (OSError, RuntimeError) as exc:  # a symbolic link loop (RuntimeError before Python 3.13)
+        _refuse(path, f"{where} names a block file {shown!r} that cannot be followed ({exc})")
     if folder not in target.parents:
         _refuse(path, f"{where} names a block file {shown!r} that leads outside the folder of the .vtm "
                       f"(to {target})")

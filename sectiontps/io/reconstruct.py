@@ -295,7 +295,11 @@ def _section_files(ser: Path) -> dict[int, Path]:
             skipped.append(p.name)
             continue
         if p.is_symlink():
-            target = p.resolve()
+            try:
+                target = p.resolve()
+            except (OSError, RuntimeError) as exc:  # a loop (RuntimeError before Python 3.13)
+                msg = f"{p}: section file is a symbolic link that cannot be followed ({exc})"
+                raise ValueError(msg) from None
             if target.parent != folder and folder not in target.parents:
                 msg = (
                     f"{p}: section file is a symbolic link to {target}, outside the series folder "

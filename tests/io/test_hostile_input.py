@@ -135,6 +135,13 @@ def test_points_that_overflow_when_transformed_name_file_line_and_point(tmp_path
         read_reconstruct_series(_series(tmp_path, text))
 
 
+def test_a_section_file_that_is_a_symlink_loop_is_refused(tmp_path):
+    ser = _series(tmp_path, _section())
+    (tmp_path / "s.2").symlink_to(tmp_path / "s.2")
+    with pytest.raises(ValueError, match=r"s\.2: section file is a symbolic link that cannot be followed"):
+        read_reconstruct_series(ser)
+
+
 # ---- Slicer landmarks ---------------------------------------------------------
 
 

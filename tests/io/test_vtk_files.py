@@ -289,3 +289,12 @@ def test_a_block_file_that_is_not_vtp_is_refused(stack):
     pattern = r"demo_stack\.vtm: its block file 'demo_stack/grid\.vtu' is not \.vtp"
     with pytest.raises(ValueError, match=pattern):
         read_multiblock_file(stack)
+
+
+def test_a_block_that_is_a_symlink_loop_is_refused(stack):
+    link = stack.parent / "demo_stack" / "demo_stack_7.vtp"
+    link.unlink()
+    link.symlink_to(link)
+    pattern = r"line 10: <DataSet> names a block file 'demo_stack/demo_stack_7\.vtp' that cannot be followed"
+    with pytest.raises(ValueError, match=pattern):
+        read_multiblock_file(stack)
