@@ -56,7 +56,7 @@ def read_stack(path, *, alignment_name=None):
     p = Path(path)
     if is_series(p):
         return series_to_stack(read_series(p, alignment_name=alignment_name))
-    if p.is_dir():
+    if _is_dir(p):
         files = sorted(p.glob("*.vtp"), key=_natural)
         if not files:
             msg = f"folder {p} holds no .vtp sections and no single .ser series"
@@ -98,9 +98,16 @@ def is_series(path) -> bool:
     """True for a RECONSTRUCT or PyReconstruct series: a ``.ser``, a ``.jser``, or a folder
     with one ``.ser`` and no ``.vtp`` sections (what :func:`read_stack` reads as a series)."""
     p = Path(path)
-    if p.is_dir():
+    if _is_dir(p):
         return not any(p.glob("*.vtp")) and len(list(p.glob("*.ser"))) == 1
     return p.suffix.lower() in (".ser", ".jser")
+
+
+def _is_dir(p: Path) -> bool:
+    try:
+        return p.is_dir()
+    except OSError:  # a name the file system refuses (too long): not a folder; its reader names it
+        return False
 
 
 def _natural(path: Path):

@@ -509,13 +509,18 @@ def read_reconstruct_series(path) -> Series:
     (0.05, [1.0, 2.0], [0.0, 0.0])
     """
     ser = Path(path)
-    if ser.is_dir():
-        candidates = sorted(ser.glob("*.ser"))
-        if len(candidates) != 1:
-            msg = f"{ser}: expected exactly one .ser file in the folder, found {len(candidates)}"
-            raise ValueError(msg)
-        ser = candidates[0]
-    if not ser.is_file():
+    try:
+        if ser.is_dir():
+            candidates = sorted(ser.glob("*.ser"))
+            if len(candidates) != 1:
+                msg = f"{ser}: expected exactly one .ser file in the folder, found {len(candidates)}"
+                raise ValueError(msg)
+            ser = candidates[0]
+        found = ser.is_file()
+    except OSError as exc:  # a name the file system refuses (too long), a folder that cannot be listed
+        msg = f"{ser}: cannot read the series ({exc.strerror or exc})"
+        raise ValueError(msg) from exc
+    if not found:
         msg = f"{ser}: no such RECONSTRUCT series file"
         raise ValueError(msg)
     root = _parse_xml(ser)

@@ -314,3 +314,28 @@ def test_mha_compressed_block_is_inflated_within_the_declared_size(mha):
     mha.write_bytes(head + sep + b"not zlib at all")
     with pytest.raises(ValueError, match=r"d\.mha: the compressed data block is damaged"):
         read_displacement_field(mha)
+
+
+# ---- file names the file system refuses ------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("reader", "suffix"),
+    [
+        (read_reconstruct_series, ".ser"), (read_landmarks, ".fcsv"), (read_landmarks, ".mrk.json"),
+        (read_itk_transform, ".tfm"), (read_displacement_field, ".mha"),
+    ],
+    ids=["ser", "fcsv", "mrk.json", "tfm", "mha"],
+)
+def test_a_name_too_long_for_the_file_system_is_a_value_error_naming_it(tmp_path, reader, suffix):
+    path = tmp_path / ("x" * 5000 + suffix)
+    with pytest.raises(ValueError, match=r"x{40}.*(File name too long|cannot read)"):
+        reader(path)
+
+
+@pytest.mark.parametrize("suffix", [".ser", ".jser", ".vtm", ".vtp", ""])
+def test_read_stack_of_a_name_too_long_is_a_value_error(tmp_path, suffix):
+    from sectiontps.filters.reconstruction import read_stack
+
+    with pytest.raises(ValueError, match=r"x{40}"):
+        read_stack(tmp_path / ("x" * 5000 + suffix))
