@@ -940,9 +940,11 @@ class StackDeformation:
     neighbour's frame to this section's, MATH.md section 1), the deformation
     of section ``i`` in its own frame is
 
-        E_i = f_i o E_n(i) o T_i^-1,      E = identity without a neighbour
+        E_i = f_i o E_n(i) o T_i^-1,      E_n(i) = identity without a neighbour
 
-    (the reference, sections without contours). With the composed alignment
+    (a section registered onto its reference outline has a step and no
+    neighbour; the reference section and sections without contours have
+    neither: their ``E`` is the identity). With the composed alignment
     ``A_i = A_n(i) o T_i^-1`` (section -> reference frame), ``E_i o A_i^-1 =
     f_i o f_n(i) o ... `` is the chain of splines from the reference frame to
     section ``i``: pulling section ``i``'s image through it lays it onto the
@@ -1003,16 +1005,24 @@ class StackDeformation:
         spline = self.splines[i]
         return _apply(self.steps[i], points) if spline is None else spline(points)
 
+    def _maps(self, i: int, matrix) -> tuple[list[int], list[np.ndarray]]:
+        """The chain from `i` and, per section of it, the map of the points into its frame.
+
+        One map more than sections: the last one's neighbour frame (a
+        reference outline's, or nothing beyond: its step is then the identity).
+        """
+        chain = self._chain(i)
+        matrices = [np.asarray(matrix, dtype=float)]
+        for k in chain:  # points of section k -> its neighbour's frame
+            matrices.append(np.linalg.solve(self.steps[k], matrices[-1]))
+        return chain, matrices
+
     def __call__(self, i: int, points) -> np.ndarray:
         """``E_i`` at ``(m, 2)`` points of section ``i``'s frame (exact)."""
-        p = np.asarray(points, dtype=float).reshape(-1, 2)
-        chain = self._chain(i)
-        matrices = [np.eye(3)]
-        for k in chain[:-1]:  # points of section k -> its neighbour's frame
-            matrices.append(np.linalg.solve(self.steps[k], matrices[-1]))
-        values = _apply(matrices[-1], p)
-        for depth in range(len(chain) - 2, -1, -1):
-            values = self._pair(chain[depth], values)
+        chain, matrices = self._maps(i, np.eye(3))
+        values = _apply(matrices[-1], np.asarray(points, dtype=float).reshape(-1, 2))
+        for k in reversed(chain):
+            values = self._pair(k, values)
         return values
 
     def lattice(self, i: int, matrix, nodes: np.ndarray) -> np.ndarray:
@@ -1027,19 +1037,15 @@ class StackDeformation:
         key = (nodes.shape, nodes[:1].tobytes(), nodes[-1:].tobytes())
         if key != self._nodes_key:
             self._cache, self._nodes_key = {}, key
-        chain = self._chain(i)
-        matrices = [np.asarray(matrix, dtype=float)]
-        for k in chain[:-1]:
-            matrices.append(np.linalg.solve(self.steps[k], matrices[-1]))
-        start, values = len(chain) - 1, None
-        for depth, (k, m) in enumerate(zip(chain, matrices, strict=True)):
-            values = self._cached(k, m)
+        chain, matrices = self._maps(i, matrix)
+        start, values = len(chain), None
+        for depth, k in enumerate(chain):
+            values = self._cached(k, matrices[depth])
             if values is not None:
                 start = depth
                 break
         if values is None:
             values = _apply(matrices[-1], nodes)
-            self._cache.setdefault(chain[-1], []).append((matrices[-1], values))
         for depth in range(start - 1, -1, -1):
             values = self._pair(chain[depth], values)
             self._cache.setdefault(chain[depth], []).append((matrices[depth], values))

@@ -339,6 +339,13 @@ def test_the_composed_splines_run_from_the_reference_to_each_section():
     yy, xx = np.mgrid[0:30, 0:40]
     exact = bend_two(bend_one(np.column_stack([xx.ravel(), yy.ravel()]).astype(float)))
     np.testing.assert_allclose(np.column_stack([lx.ravel(), ly.ravel()]), exact, atol=1e-9)
+    # a section registered onto its reference outline (a block face) has a step and no neighbour:
+    # the reference frame -> its frame is its own spline
+    onto_face = StackDeformation([-1, 0], [turn, np.eye(3)], [bend_one, bend_two])
+    face_warp = SectionWarp(onto_face, 1, before=np.linalg.inv(aligned))
+    np.testing.assert_allclose(face_warp.to_image(points), bend_two(bend_one(points)), atol=1e-9)
+    np.testing.assert_allclose(SectionWarp(onto_face, 0, before=np.linalg.inv(aligned)).to_image(points),
+                               bend_one(points), atol=1e-9)
 
 
 def test_the_lattice_is_close_to_the_exact_pull_and_the_kernels_agree(bent):
