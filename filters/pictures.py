@@ -75,8 +75,7 @@ def _traces(block) -> list[tuple[str, np.ndarray]]:
     )
     points = np.asarray(block.points)[:, :2]
     out = []
-    for i in range(block.n_cells):
-        ids = np.asarray(block.get_cell(i).point_ids)
+    for i, ids in enumerate(_cell_point_ids(block)):
         if ids.size < 2:
             continue
         xy = points[ids]
@@ -84,6 +83,17 @@ def _traces(block) -> list[tuple[str, np.ndarray]]:
             xy = np.vstack([xy, xy[:1]])
         out.append((str(names[i]), xy))
     return out
+
+
+def _cell_point_ids(block):
+    """Each cell's point ids in cell-id order (verts, lines, polys, strips), as ``get_cell(i).point_ids``."""
+    from vtkmodules.util import numpy_support
+
+    for cells in (block.GetVerts(), block.GetLines(), block.GetPolys(), block.GetStrips()):
+        offsets = numpy_support.vtk_to_numpy(cells.GetOffsetsArray())
+        connectivity = numpy_support.vtk_to_numpy(cells.GetConnectivityArray())
+        for k in range(len(offsets) - 1):
+            yield connectivity[offsets[k] : offsets[k + 1]]
 
 
 def _centre(block) -> np.ndarray:
