@@ -258,7 +258,7 @@ MODELS = ("similarity", "affine")
 #: shapes series, sheared by 0.18: 15-22 % of the similarity's residual, and
 #: the turn 3 degrees nearer the stored one); where outlines change between
 #: sections the extra freedom fits the change and only adds noise (the demo's
-#: neighbours: 31-103 %, median 93 %, of the residual kept).
+#: neighbours: 31-101 %, median 86 %, of the residual kept).
 AFFINE_GAIN = 0.25
 #: ... refined from the best answer and this many of the next best.
 _AFFINE_STARTS = 2
