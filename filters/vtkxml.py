@@ -464,7 +464,7 @@ def _check_blocks(path: Path, node: _Element, files: list[str]) -> None:
             if index in seen:
                 _refuse(path, f"{child.where()} repeats index {index} of line {seen[index].line}")
             seen[index] = child
-        if child.tag == "Block":
+        if child.tag in ("Block", "Piece") and child.children:  # a nested multiblock or multipiece
             _check_blocks(path, child, files)
         elif child.attrs.get("file"):
             files.append(_block_name(path, child))

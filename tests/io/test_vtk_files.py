@@ -298,3 +298,22 @@ def test_a_block_that_is_a_symlink_loop_is_refused(stack):
     pattern = r"line 10: <DataSet> names a block file 'demo_stack/demo_stack_7\.vtp' that cannot be followed"
     with pytest.raises(ValueError, match=pattern):
         read_multiblock_file(stack)
+
+
+def test_blocks_nested_in_a_block_or_a_piece_are_checked_too(stack):
+    nested = ('<Block index="49" name="more"><Piece index="0"><DataSet index="0" file="../outside.vtp"/>'
+              "</Piece></Block>")
+    stack.write_bytes(stack.read_bytes().replace(b"</vtkMultiBlockDataSet>", nested.encode() +
+                                                 b"</vtkMultiBlockDataSet>", 1))
+    with pytest.raises(ValueError, match=r"names a block file '\.\./outside\.vtp' outside the folder"):
+        read_multiblock_file(stack)
+
+
+def test_a_nested_multiblock_vtk_writes_passes_the_check(tmp_path):
+    section = pv.read(ASCII)
+    inner = pv.MultiBlock([section, section.copy()])
+    pv.MultiBlock({"first": section, "inner": inner}).save(tmp_path / "nested.vtm")
+    got = read_multiblock_file(tmp_path / "nested.vtm")
+    assert got.n_blocks == 2
+    assert got["inner"].n_blocks == 2
+    assert got["inner"][1].n_points == section.n_points
