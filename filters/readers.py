@@ -74,13 +74,23 @@ def read_polydata_file(path):
     return _finite(p, pv.wrap(data))
 
 
+#: The float arrays sectiontps reads as geometry (a section's place, its stored
+#: alignment, the registration it carries): NaN there is damage, refused on
+#: reading. A user's other arrays (a stain, a thickness with NaN for "not
+#: measured") pass through untouched.
+GEOMETRY_ARRAYS = (
+    "StoredPoints", "StoredTransform", "SectionZ", "AlignedMatrix", "AlignedRigidMatrix",
+    "PairStepMatrix", "PairSpline", "DecompressionMatrix",
+)
+
+
 def _finite(p: Path, data):
-    """``data``, refused when its points or a float array hold NaN or infinities (damaged binary data)."""
+    """``data``, refused when its points or a geometry array hold NaN or infinities (damaged binary data)."""
     import numpy as np
 
     arrays = [("points", "", data.points)]
     for kind, table in (("point", data.point_data), ("cell", data.cell_data), ("field", data.field_data)):
-        arrays += [(kind, name, table[name]) for name in table]
+        arrays += [(kind, name, table[name]) for name in table if name in GEOMETRY_ARRAYS]
     for kind, name, values in arrays:
         values = np.asarray(values)
         if values.dtype.kind != "f" or np.all(np.isfinite(values)):

@@ -184,10 +184,19 @@ def test_non_finite_points_are_refused_naming_the_array(tmp_path):
     with pytest.raises(ValueError, match=r"s\.vtp: its points hold non-finite values .* first at tuple 5"):
         read_polydata_file(tmp_path / "s.vtp")
     data = pv.read(ASCII)
-    data.point_data["bad"] = np.where(np.arange(data.n_points) == 7, np.inf, 0.0)
+    data.field_data["SectionZ"] = np.array([2.0, np.nan])
     data.save(tmp_path / "s.vtp")
-    with pytest.raises(ValueError, match=r"its point array 'bad' holds non-finite values .* tuple 7"):
+    with pytest.raises(ValueError, match=r"its field array 'SectionZ' holds non-finite values .* tuple 1"):
         read_polydata_file(tmp_path / "s.vtp")
+
+
+def test_a_users_own_array_may_hold_nan(tmp_path):
+    """NaN for "not measured" in an array sectiontps does not read as geometry is the user's business."""
+    data = pv.read(ASCII)
+    data.point_data["Thickness"] = np.where(np.arange(data.n_points) == 7, np.nan, 1.0)
+    data.save(tmp_path / "s.vtp")
+    back = read_polydata_file(tmp_path / "s.vtp")
+    assert np.isnan(back.point_data["Thickness"][7]) and back.n_points == data.n_points
 
 
 # ---- .vtm ---------------------------------------------------------------------
