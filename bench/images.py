@@ -346,31 +346,53 @@ def _kabsch(source: np.ndarray, target: np.ndarray) -> np.ndarray:
 
 
 def _registered(sections, truth, faces):
-    """The demo registered as ``sectiontps reconstruct`` does (nominal compression): transforms, seconds."""
+    """The demo registered as ``sectiontps reconstruct`` does (nominal compression).
+
+    Returns ``(rigid transforms, deformation-corrected transforms, seconds)``:
+    the first as ``sectiontps reconstruct --images`` applies them (from the
+    aligned stack and its table), the second through the pairwise splines
+    too (:func:`sectiontps.resample.stack_transforms`, ``"deformation"``;
+    None reference-free, where the placement fitted afterwards would take the
+    compiled warp path away).
+    """
     from concurrent.futures import ProcessPoolExecutor
 
-    from sectiontps.filters import reconstruct
+    import pyvista as pv
+    from vtkmodules.vtkCommonDataModel import vtkDataObject
+
+    from sectiontps.filters import StackRegistration
     from sectiontps.filters.reconstruction import _table_rows
     from sectiontps.filters.volume import aligned_transforms
+    from sectiontps.resample import stack_transforms
 
     records = truth["sections"]
     factor = float(np.mean([s["compression"] for s in records]))
     filled = sorted((s for s in records if s["structures"]), key=lambda s: s["z"])
     reference = filled[(len(filled) - 1) // 2]
     direction = reference["cutting_direction_deg"] + (0.0 if faces is not None else reference["rotation_deg"])
+    algorithm = StackRegistration()
+    algorithm.SetInputArrayToProcess(0, 0, 0, vtkDataObject.FIELD_ASSOCIATION_CELLS, "StructureName")
+    algorithm.SetCompression(factor, direction)
+    algorithm.SetInputDataObject(0, sections)
+    if faces is not None:
+        algorithm.SetInputDataObject(1, faces)
     t = time.perf_counter()
     with ProcessPoolExecutor(2) as executor:
-        aligned, _, table = reconstruct(sections, loft=None, executor=executor,
-                                        compression=(factor, direction), references=faces)
+        algorithm.SetExecutor(executor)
+        algorithm.run_for_python()
     seconds = time.perf_counter() - t
-    matrices, _, _ = aligned_transforms(aligned, _table_rows(table))
-    if faces is None:  # reference-free: the stack's one free placement, fitted to the truth
-        found = np.vstack([np.asarray(aligned[k].points)[:, :2] for k in range(aligned.n_blocks)])
-        true = np.vstack([np.asarray(sections[k].point_data["TruePoints"])[:, :2]
-                          for k in range(sections.n_blocks)])
-        placement = _kabsch(found, true)
-        matrices = [placement @ m for m in matrices]
-    return matrices, seconds
+    aligned = pv.wrap(algorithm.GetOutputDataObject(0))
+    result = algorithm.result
+    rigid_maps, _, _ = aligned_transforms(aligned, _table_rows(result.table()))
+    bent, _ = stack_transforms(result, "deformation")
+    if faces is not None:
+        return rigid_maps, bent, seconds
+    # reference-free: the stack's one free placement, fitted to the truth
+    found = np.vstack([np.asarray(aligned[k].points)[:, :2] for k in range(aligned.n_blocks)])
+    true = np.vstack([np.asarray(sections[k].point_data["TruePoints"])[:, :2]
+                      for k in range(sections.n_blocks)])
+    placement = _kabsch(found, true)
+    return [placement @ m for m in rigid_maps], None, seconds
 
 
 def demo_dice() -> None:
@@ -399,11 +421,14 @@ def demo_dice() -> None:
             [TrueMap(s) for s in records], 0.0),
         "true mounting only (rigid; the cutting deformation left)": (
             [np.linalg.inv(np.asarray(s["rigid_matrix"])) for s in records], 0.0),
-        "StackRegistration onto block faces (--references, nominal compression)": _registered(
-            sections, truth, faces),
-        "StackRegistration reference-free (each onto its neighbour), after the best rigid placement": (
-            _registered(sections, truth, None)),
     }
+    modes = (("onto block faces (--references)", faces),
+             ("reference-free (each onto its neighbour), after the best rigid placement", None))
+    for label, references in modes:
+        rigid_maps, bent, seconds = _registered(sections, truth, references)
+        cases[f"StackRegistration {label}, nominal compression"] = (rigid_maps, seconds)
+        if bent is not None:
+            cases[f"StackRegistration {label}, deformation-corrected"] = (bent, seconds)
     print(f"\n## 5. Dice on the demo: its label images ({len(images)} sections) resampled (nearest) onto the "
           f"frog's own lattice ({nx} x {ny}, the {len(records)} section slices) and compared with it\n")
     print("| transforms | registration | " + " | ".join(DEMO_ORGANS) + " |")
