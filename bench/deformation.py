@@ -16,6 +16,15 @@ alignments, and with :class:`sectiontps.resample.SectionWarp` (the splines
 composed towards the reference; exact every ``warp_step`` pixels, bilinear
 between), same output grid. Mpixel/s of output, medians of interleaved
 repeats, and the ratio to the rigid path within the run.
+
+``--demo``: accuracy on the bundled demo instead. Its 49 sections were
+mounted and cut-deformed (compression, a bulge) by known transforms, its
+label images (``data/demo_images/labels``) with them. The stack is
+registered onto its block faces (the ``TruePoints`` outlines, a frame that
+did not move, so the aligned frame is the truth's), and the label images are
+resampled nearest with ``Transform`` rigid and deformation. Per-organ Dice
+against ``frog_tissues`` (organs of more than 2000 voxels), and the voxels
+equal. A few minutes (the registration).
 """
 
 from __future__ import annotations
@@ -73,11 +82,73 @@ def registered_chain(transforms, size: int, seed: int = 7):
     return aligned, (neighbours, steps, splines)
 
 
+def demo() -> None:
+    import warnings
+
+    import pyvista as pv
+    from pyvista import examples
+    from vtkmodules.vtkCommonDataModel import vtkMultiBlockDataSet
+    from vtkmodules.vtkIOXML import vtkXMLMultiBlockDataReader
+
+    from sectiontps.data import DEMO_STACK
+    from sectiontps.filters.resample import ResampleSections, image_data
+    from sectiontps.filters.stack import StackRegistration
+    from sectiontps.io.images import read_image_folder
+
+    reader = vtkXMLMultiBlockDataReader()
+    reader.SetFileName(str(DEMO_STACK))
+    reader.Update()
+    stack = reader.GetOutput()
+    faces = vtkMultiBlockDataSet()
+    faces.DeepCopy(stack)
+    for k in range(faces.GetNumberOfBlocks()):
+        block = faces.GetBlock(k)
+        block.GetPoints().SetData(block.GetPointData().GetArray("TruePoints"))
+    images = pv.MultiBlock([pv.wrap(image_data(im)) for im in read_image_folder(ROOT / "data" / "demo_images"
+                                                                                 / "labels")])
+    frog = examples.load_frog_tissues()
+    nx, ny, nz = frog.dimensions
+    truth = np.asarray(frog.active_scalars).reshape(nz, ny, nx)[26:123:2]
+    organs = [v for v in np.unique(truth) if v > 0 and np.sum(truth == v) > 2000]
+    registration = StackRegistration()
+    registration.SetInputDataObject(0, stack)
+    registration.SetInputDataObject(1, faces)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        start = time.perf_counter()
+        registration.update_or_raise()
+    print(f"\n## The demo onto its block faces: {len(organs)} organs, registered in "
+          f"{time.perf_counter() - start:.0f} s\n")
+    print("| Transform | median organ Dice | lowest organ Dice | voxels equal | resampling time |")
+    print("|---|---:|---:|---:|---:|")
+    zmin, zmax = pv.wrap(stack).bounds[4:]
+    for transform in ("rigid", "deformation"):
+        algorithm = ResampleSections()
+        algorithm.SetLabels(True)
+        algorithm.SetTransform(transform)
+        algorithm.SetBox(0, nx - 1, 0, ny - 1, zmin, zmax)
+        algorithm.SetInputDataObject(0, images)
+        algorithm.SetInputDataObject(1, registration.GetOutputDataObject(0))
+        start = time.perf_counter()
+        algorithm.update_or_raise()
+        took = time.perf_counter() - start
+        volume = pv.wrap(algorithm.GetOutputDataObject(0))
+        values = np.asarray(volume.active_scalars).reshape(truth.shape)
+        dice = [2 * np.sum((values == v) & (truth == v)) / (np.sum(values == v) + np.sum(truth == v))
+                for v in organs]
+        print(f"| {transform} | {np.median(dice):.3f} | {min(dice):.3f} | {np.mean(values == truth):.4f} | "
+              f"{took:.1f} s |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="4 sections, 3 repeats")
+    parser.add_argument("--demo", action="store_true", help="accuracy on the bundled demo instead")
     args = parser.parse_args()
+    if args.demo:
+        demo()
+        return
     count, repeats, size = (4, 3, 1024) if args.quick else (16, 5, 1024)
     sections, transforms = speed_stack(count, size)
     images = [SectionImage(p) for p in sections]
