@@ -358,17 +358,25 @@ def _write_faces(f, triangles: np.ndarray) -> None:
     fixed-width record; a mask drops the padding of the shorter numbers.
     """
     first, last = int(triangles.min()), int(triangles.max())
-    ids = np.arange(first, last + 1)
-    corners = [_vertex_tokens(ids, before, after) for before, after in (("f ", ""), (" ", ""), (" ", "\n"))]
+    tokens, valid = _vertex_tokens(np.arange(first, last + 1))
     for start in range(0, len(triangles), _ROWS_PER_WRITE):
         rows = triangles[start : start + _ROWS_PER_WRITE] - first
-        text = np.column_stack([tokens[rows[:, k]] for k, (tokens, _) in enumerate(corners)])
-        keep = np.column_stack([valid[rows[:, k]] for k, (_, valid) in enumerate(corners)])
-        f.write(text.view(np.uint8)[keep.view(bool)].tobytes())
+        ends = np.ones((len(rows), 1), dtype=bool)
+        text = np.column_stack(
+            [
+                np.full((len(rows), 1), ord("f"), np.uint8),
+                *(tokens[rows[:, k]].view(np.uint8).reshape(len(rows), -1) for k in range(3)),
+                np.full((len(rows), 1), ord("\n"), np.uint8),
+            ]
+        )
+        keep = np.column_stack(
+            [ends, *(valid[rows[:, k]].view(bool).reshape(len(rows), -1) for k in range(3)), ends]
+        )
+        f.write(text[keep].tobytes())
 
 
-def _vertex_tokens(ids: np.ndarray, before: str, after: str) -> tuple[np.ndarray, np.ndarray]:
-    """``before + "i//i" + after`` for every id, as fixed-width records, and the mask of their characters.
+def _vertex_tokens(ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`` i//i`` for every id, as fixed-width records, and the mask of their characters.
 
     Returns ``(tokens, valid)``, ``(n,)`` arrays of records of 8k bytes
     (fast to gather): viewed as ``uint8`` rows, the digits are
@@ -378,19 +386,14 @@ def _vertex_tokens(ids: np.ndarray, before: str, after: str) -> tuple[np.ndarray
     powers = 10 ** np.arange(width - 1, -1, -1, dtype=np.int64)
     digits = (ids[:, None] // powers % 10 + ord("0")).astype(np.uint8)
     used = (ids[:, None] >= powers) | (powers == 1)  # no leading zeros; 0 is "0"
-
-    def constant(text):
-        return np.tile(np.frombuffer(text.encode("ascii"), np.uint8), (count, 1))
-
-    def shown(text):
-        return np.ones((count, len(text)), bool)
-
-    tokens = np.hstack([constant(before), digits, constant("//"), digits, constant(after)])
-    valid = np.hstack([shown(before), used, shown("//"), used, shown(after)])
-    padding = -tokens.shape[1] % 8
-    tokens = np.hstack([tokens, np.zeros((count, padding), np.uint8)])
-    valid = np.hstack([valid, np.zeros((count, padding), bool)])
-    record = np.dtype(f"V{tokens.shape[1]}")
+    size = -(-(2 * width + 3) // 8) * 8
+    tokens = np.zeros((count, size), np.uint8)
+    valid = np.zeros((count, size), bool)
+    tokens[:, 0], tokens[:, width + 1 : width + 3] = ord(" "), ord("/")
+    valid[:, 0], valid[:, width + 1 : width + 3] = True, True
+    tokens[:, 1 : width + 1], tokens[:, width + 3 : 2 * width + 3] = digits, digits
+    valid[:, 1 : width + 1], valid[:, width + 3 : 2 * width + 3] = used, used
+    record = np.dtype(f"V{size}")
     return tokens.view(record).ravel(), valid.view(record).ravel()
 
 
