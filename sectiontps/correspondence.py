@@ -47,7 +47,7 @@ from sectiontps.refinement import (
     _rescore,
 )
 from sectiontps.units import correspondence_in_units, working_unit
-from sectiontps.validation import ArgumentTypeError, check_flag
+from sectiontps.validation import ArgumentTypeError, as_real_array, check_flag
 
 __all__ = [
     "FAILURES",
@@ -432,9 +432,11 @@ def _structures(section, side: str) -> list[tuple[str | None, np.ndarray]]:
     if isinstance(section, Mapping):
         items = [(str(k), v) for k, v in section.items()]
     else:
-        try:
-            arr = np.asarray(section, dtype=float)
-        except (TypeError, ValueError):
+        try:  # complex values, strings and objects are not converted (an array's: refused, naming it)
+            arr = as_real_array(section, side)
+        except ValueError:
+            if isinstance(section, np.ndarray):
+                raise
             arr = None
         if arr is not None and arr.ndim == 2:
             items = [(None, arr)]

@@ -366,7 +366,11 @@ def _register_in_units(caller_fixed, caller_moving, units, c, options, names, re
             notes.append(f"the robust rigid fit gave zero weight to landmarks {', '.join(ignored)}")
     else:
         lin, off = spline.linear, spline.offset
-    rotation = _rotation_of(lin, kind)
+    try:
+        rotation = _rotation_of(lin, kind)
+    except RegistrationError:  # a folding affine part: said with the caller's determinant
+        _rotation_of(lin * (unit_m / unit_f), kind)
+        raise
     scale = float(np.sqrt(abs(np.linalg.det(lin))))
     image = spline(c[None])[0] if options["anchor"] == "spline" else lin @ c + off
     rigid_part = rigid_about_center(rotation, image, c)

@@ -17,7 +17,6 @@ stretched along the cutting direction turned by its own alignment
 
 from __future__ import annotations
 
-import contextlib
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor, as_completed
@@ -519,8 +518,11 @@ def _structure_entries(structures, where: str):
     if isinstance(structures, Mapping):
         return [(str(k), v, None) for k, v in structures.items()]
     arr = None
-    with contextlib.suppress(TypeError, ValueError):
-        arr = np.asarray(structures, dtype=float)
+    try:  # complex values, strings and objects are not converted (an array's: refused, naming it)
+        arr = as_real_array(structures, f"{where}, contour 0")
+    except ValueError:
+        if isinstance(structures, np.ndarray):
+            raise
     if arr is not None and arr.ndim == 2:
         return [(None, arr, None)]
     if not isinstance(structures, Sequence) or isinstance(structures, str):

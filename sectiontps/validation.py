@@ -141,7 +141,10 @@ def power_of_two_scale(*arrays: np.ndarray) -> float:
     >>> power_of_two_scale(np.array([3.0, -1e300])) == 2.0 ** 996
     True
     """
-    largest = max((float(np.max(np.abs(a))) for a in arrays if a.size), default=0.0)
+    largest = 0.0
+    for a in arrays:  # (a loop of ndarray methods: this runs several times per registration)
+        if a.size:
+            largest = max(largest, float(np.abs(a).max()))
     if not largest or not math.isfinite(largest):
         return 1.0
     return math.ldexp(1.0, math.frexp(largest)[1] - 1)
