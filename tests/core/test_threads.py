@@ -102,6 +102,7 @@ def serial() -> tuple[dict, list]:
     return pickle.loads(done.stdout)
 
 
+@pytest.mark.slow
 def test_eight_threads_at_once_match_a_fresh_serial_process_bit_for_bit(serial):
     reference, _ = serial
     before = blas_threads()

@@ -189,6 +189,7 @@ def _second_derivatives(xi, centres, weights):
     )
 
 
+@pytest.mark.slow
 def test_bending_energy_equals_the_integral_of_squared_second_derivatives():
     rng = np.random.default_rng(7)
     p = rng.uniform(-50, 50, (8, 2))

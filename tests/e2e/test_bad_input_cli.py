@@ -320,6 +320,7 @@ def test_ctrl_c_and_sigterm_write_nothing_and_leave_no_staging(tmp_path, signal_
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_a_second_run_is_refused_and_a_killed_runs_staging_is_removed_by_the_next(tmp_path):
     out = tmp_path / "demo"
     first = _start_demo(out)

@@ -47,6 +47,7 @@ def _png_is_a_picture(path: Path) -> None:
     assert (pixels < 200).any(axis=2).mean() > 0.01  # something drawn on the white page
 
 
+@pytest.mark.slow
 def test_register_the_bundled_pair_writes_every_output(tmp_path):
     out = tmp_path / "pair"
     done = run("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out)
@@ -68,6 +69,7 @@ def test_register_the_bundled_pair_writes_every_output(tmp_path):
     _png_is_a_picture(out / "registration.png")
 
 
+@pytest.mark.slow
 def test_contours_without_landmark_ids_are_matched_not_paired_by_order(tmp_path):
     bare = []
     for path in (SAMPLE_FIXED, SAMPLE_MOVING):
@@ -89,6 +91,7 @@ def test_contours_without_landmark_ids_are_matched_not_paired_by_order(tmp_path)
     assert abs(params["RotationDeg"] - 60) > 30  # why it is never done unasked
 
 
+@pytest.mark.slow
 def test_the_itk_rigid_transform_maps_fixed_landmarks_as_ours(tmp_path):
     sitk = pytest.importorskip("SimpleITK")
     out = tmp_path / "pair"
@@ -233,6 +236,7 @@ def test_reconstruct_the_demo_onto_its_block_faces(tmp_path):
     assert all(abs(r - 1) < 0.04 for r in truth["volume_ratio"].values())
 
 
+@pytest.mark.slow
 def test_a_missing_block_face_is_bridged_and_references_elsewhere_fail_with_exit_1(tmp_path):
     faces = pv.read(demo_block_faces(tmp_path / "faces.vtm"))
     del faces[5]
@@ -253,6 +257,7 @@ def test_a_missing_block_face_is_bridged_and_references_elsewhere_fail_with_exit
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_reconstruct_a_folder_of_vtp_sections(tmp_path):
     blocks = pv.read(Path(SAMPLE_FIXED).parent / "demo_stack.vtm")
     folder = tmp_path / "sections"

@@ -39,6 +39,7 @@ TIMEOUT = 180
 
 pytestmark = [
     pytest.mark.paraview,
+    pytest.mark.slow,  # pvbatch runs take longer than 10 s
     pytest.mark.skipif(PVBATCH is None, reason="pvbatch not found: install ParaView (Debian: "
                                                "apt-get install paraview python3-paraview)"),
 ]

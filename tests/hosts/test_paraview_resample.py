@@ -26,6 +26,7 @@ SCRIPT = HERE / "pv_resample_script.py"
 
 pytestmark = [
     pytest.mark.paraview,
+    pytest.mark.slow,  # pvbatch runs take longer than 10 s
     pytest.mark.skipif(PVBATCH is None, reason="pvbatch not found: install ParaView (Debian: "
                                                "apt-get install paraview python3-paraview)"),
 ]

@@ -219,6 +219,7 @@ def test_split_refuses_a_tilted_contour():
         logic.split_sections(tilted)
 
 
+@pytest.mark.slow
 def test_reconstruct_gives_a_closed_surface():
     result = logic.reconstruct(logic.merge_sections(_demo_blocks()),
                                stack_options={"Drift": "trend"},
@@ -251,6 +252,7 @@ def _block_faces(blocks):
     return faces
 
 
+@pytest.mark.slow
 def test_reconstruct_onto_a_block_face_model():
     """Both the stack and its block faces as one model each, as a Slicer user holds them."""
     demo = _demo_blocks()

@@ -279,6 +279,7 @@ def lobed_stack(folder: Path) -> tuple[Path, Path]:
     return stack, images
 
 
+@pytest.mark.slow
 def test_reconstruct_with_images_writes_the_aligned_volume_beside_the_surfaces(tmp_path):
     sitk = pytest.importorskip("SimpleITK", reason="SimpleITK reads the NRRD back")
     stack, images = lobed_stack(tmp_path)

@@ -319,6 +319,7 @@ def demo_volumes(surface) -> dict[str, float]:
     return dict(zip(names, map(float, surface.field_data["Volume"]), strict=True))
 
 
+@pytest.mark.slow
 def test_demo_with_its_nominal_compression_lofts_closer_to_the_true_volumes(tmp_path, capsys):
     """``sectiontps reconstruct`` on the demo undoes its nominal compression by default."""
     truth = json.loads((DATA / "demo_truth.json").read_text())

@@ -121,6 +121,7 @@ def test_the_demo_stack_fails_only_at_its_unrecognisable_end():
     assert np.median(steps) < 0.6  # measured 0.52
 
 
+@pytest.mark.slow
 def test_the_demo_onto_its_block_faces_meets_the_accuracy_targets():
     """With each section's undeformed outline as its reference, nothing drifts.
 

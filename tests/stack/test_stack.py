@@ -97,6 +97,7 @@ def test_trend_mode_keeps_a_curved_object_curved():
     assert plain.drift_shares == ()
 
 
+@pytest.mark.slow
 def test_trend_mode_leaves_mounting_errors_that_only_look_like_a_trend():
     """A straight object, mounted with large independent errors: nothing slow to take out.
 
@@ -300,6 +301,7 @@ def test_references_take_the_place_of_the_neighbours():
     factor=st.floats(0.8, 1.0),
     direction=st.floats(0, 180),
 )
+@pytest.mark.slow
 def test_any_mounting_of_a_compressed_section_is_recovered_from_its_block_face(
     turns, shift, factor, direction
 ):
