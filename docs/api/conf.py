@@ -26,7 +26,7 @@ import sectiontps  # noqa: E402
 
 project = "sectiontps"
 author = "the sectiontps developers"
-copyright = "2026, the sectiontps developers"  # noqa: A001 (Sphinx's name)
+copyright = "2026, the sectiontps developers"
 release = version = sectiontps.__version__
 
 extensions = [
