@@ -842,6 +842,9 @@ def register_sections(fixed, moving, *, method: str = "default", linear=None, sm
         if name is not None and not isinstance(name, str):
             msg = f"{option} must be the name of a point array (a str), got {type(name).__name__} {name!r}"
             raise FilterError(msg)
+    if not landmarks:  # ('' for moving_landmarks, as None, means the same array as landmarks)
+        msg = f"landmarks must name a point array, got {landmarks!r}"
+        raise FilterError(msg)
     algorithm.SetInputArrayToProcess(0, 0, 0, points, landmarks)
     algorithm.SetInputArrayToProcess(1, 1, 0, points, moving_landmarks or landmarks)
     set_options(algorithm, (

@@ -29,6 +29,7 @@ def pair():
         ({"max_rotation": "x"}, "max_rotation='x'"),
         ({"smoothing": [1]}, "smoothing=[1]"),
         ({"landmarks": 5}, "landmarks must be the name of a point array"),
+        ({"landmarks": ""}, "landmarks must name a point array, got ''"),
         ({"moving_landmarks": 2.5}, "moving_landmarks must be the name of a point array"),
     ],
 )
