@@ -30,6 +30,7 @@ from vtkmodules.vtkFiltersSources import vtkGlyphSource2D
 import sectiontps
 from sectiontps.contours import area_centroid, signed_area
 from sectiontps.correspondence import match_sections
+from sectiontps.landmarks import distinct_mask
 from sectiontps.stack import UNITS_RATIO_MAX
 
 from .base import (
@@ -554,6 +555,7 @@ def _pairs_from_contours(fixed, moving, fixed_points, moving_points, name: str, 
                f"contours found no landmark pairs to trust: {reasons}; add landmark ids")
         raise FilterError(msg)
     keep = corr.inlier if corr.inlier.sum() >= 3 else np.ones(len(corr.fixed), dtype=bool)
+    keep = keep & distinct_mask(corr.moving)  # two samples matched onto one corner: one landmark
     count = int(keep.sum())
     note = (f"neither section has the landmark point array {name!r}: {count} landmark pairs "
             f"were found by matching the contours (turn {corr.rotation_deg:.1f} deg, residual "

@@ -85,6 +85,26 @@ def _as_points(points, name: str) -> np.ndarray:
     return as_contour(points, name=name, minimum=1)
 
 
+def distinct_mask(points: np.ndarray) -> np.ndarray:
+    """``(n,)`` bool: the first of every group of points that :func:`as_landmark_pairs` takes as one.
+
+    For correspondences found on outlines (two samples projected onto one
+    corner of the other outline), so that they can be fitted: the
+    duplicates after the first are left out.
+    """
+    points = np.asarray(points, dtype=float)
+    keep = np.ones(len(points), dtype=bool)
+    if len(points) < 2:
+        return keep
+    unit = power_of_two_scale(points)
+    scaled = points / unit
+    extent = float(np.max(np.ptp(scaled, axis=0))) or max(float(np.max(np.abs(scaled))), np.finfo(float).tiny)
+    for i, j in sorted(cKDTree(scaled).query_pairs(DUPLICATE_TOLERANCE * extent)):
+        if keep[i]:
+            keep[j] = False
+    return keep
+
+
 def _check_duplicates(points: np.ndarray, which: str) -> None:
     with np.errstate(over="ignore"):
         extent = float(np.max(np.maximum.reduce(points, axis=0) - np.minimum.reduce(points, axis=0)))

@@ -21,6 +21,7 @@ import warnings
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -34,6 +35,7 @@ from .correspondence import (
 )
 from .errors import RegistrationError
 from .flags import Flag
+from .landmarks import distinct_mask
 from .registration import Registration, register, register_procrustes
 from .rigid import RigidTransform
 from .units import stack_in_unit, stack_result_in_units
@@ -133,6 +135,13 @@ class StackSection:
     landmark_ids: tuple
     index: int
     name: str
+
+    @cached_property
+    def centre(self) -> np.ndarray:
+        """Area-weighted mean of the structures' area centroids (0, 0 when empty; read-only)."""
+        centre = _section_centre(self)
+        centre.setflags(write=False)
+        return centre
 
 
 @dataclass(frozen=True)
@@ -322,7 +331,7 @@ class StackResult:
     def _row(self, i: int) -> dict:
         section = self.sections[i]
         final = self.transforms[i]
-        centre = _section_centre(section)
+        centre = section.centre
         # reported as every output reports it: aligned frame -> section as acquired
         # (fixed -> moving, as register() does), the inverse of what aligns it
         aligned_centre = final(centre[None])[0]
@@ -747,6 +756,8 @@ def register_pair(
     centre = _matched_centre(fixed, corr)
     # outline without a counterpart (a joining limb) would only pull the fit
     keep = corr.inlier if corr.inlier.sum() >= 3 else np.ones(len(corr.fixed), dtype=bool)
+    # two samples matched onto one point of the other outline (a corner) are one landmark
+    keep = keep & distinct_mask(corr.moving)
     pts_f, pts_m = corr.fixed[keep], corr.moving[keep]
     try:
         if method == "procrustes":
@@ -802,7 +813,7 @@ def _matched_centre(section: StackSection, corr: Correspondence) -> np.ndarray:
     used = StackSection(
         section.z, tuple(section.structures[i] for i, _ in corr.pairs), (), 0, section.name
     )
-    return _section_centre(used)
+    return used.centre
 
 
 def _reference_position(reference, sections: list[StackSection]) -> int:
@@ -1284,7 +1295,7 @@ def _align(ordered, targets, ref, drift, sigma, notes, kwargs, executor, progres
 def _stored_result(ordered, ref, notes, earned, kwargs) -> StackResult:
     """The stack as stored: every transform the identity, nothing registered."""
     n = len(ordered)
-    identity = tuple(_about(RigidTransform(), _section_centre(s)) for s in ordered)
+    identity = tuple(_about(RigidTransform(), s.centre) for s in ordered)
     extra = {i: {Flag.STORED} for i in range(n)}
     return StackResult(
         sections=tuple(ordered),
@@ -1316,7 +1327,7 @@ def _anchored(ordered, neighbours, steps, ref) -> list[RigidTransform]:
     from scipy.sparse.linalg import spsolve
 
     filled = [s for s in ordered if s.structures]
-    centre = np.mean([_section_centre(s) for s in filled], axis=0) if filled else np.zeros(2)
+    centre = np.mean([s.centre for s in filled], axis=0) if filled else np.zeros(2)
     n = len(ordered)
     rows, cols, vals, rhs, weights = [], [], [], [], []
     for k, step in enumerate(steps):
@@ -1350,7 +1361,7 @@ def _anchored(ordered, neighbours, steps, ref) -> list[RigidTransform]:
     normal = (design.T @ design.multiply(w[:, None])).tocsc()
     solution = np.atleast_1d(spsolve(normal, design.T @ (w * np.asarray(rhs)))).reshape(n, 3)
     return [
-        _about(RigidTransform(float(np.degrees(p[0])), p[1:], centre), _section_centre(s))
+        _about(RigidTransform(float(np.degrees(p[0])), p[1:], centre), s.centre)
         for p, s in zip(solution, ordered, strict=True)
     ]
 
@@ -1615,7 +1626,7 @@ def _align_to_references(ordered, targets, ref, kwargs, executor, progress):
         steps[i] = result
         report(done / len(pairs))
     roots = {
-        i: _about(steps[i].transform.inverse(), _section_centre(ordered[i]))
+        i: _about(steps[i].transform.inverse(), ordered[i].centre)
         for i in pairs
         if steps[i].composable
     }
@@ -1642,7 +1653,7 @@ def _compose(ordered, neighbours, steps, roots) -> list[RigidTransform]:
         nb = neighbours[i]
         if nb < 0:  # no contour: take the nearest composed section's transform
             continue
-        out[i] = _about(out[nb] @ steps[i].transform.inverse(), _section_centre(ordered[i]))
+        out[i] = _about(out[nb] @ steps[i].transform.inverse(), ordered[i].centre)
     for i in range(len(ordered)):
         if out[i] is None:
             out[i] = _nearest_transform(out, i)
@@ -1671,7 +1682,7 @@ def _remove_trend(ordered, composed, ref, sigma, trusted):
     section cannot bend it, and shrunk towards none by how much of it the
     jitter alone would make (:func:`_trend_shares`).
     """
-    centre = np.mean([_section_centre(s) for s in ordered if s.structures], axis=0)
+    centre = np.mean([s.centre for s in ordered if s.structures], axis=0)
     zs = np.array([s.z for s in ordered])
     phi = np.unwrap(np.radians([t.angle_deg for t in composed]))
     shift = np.array([t(centre[None])[0] - centre for t in composed])
@@ -1680,7 +1691,7 @@ def _remove_trend(ordered, composed, ref, sigma, trusted):
     shares = _trend_shares(values, smooth, trusted > 0, *traces)
     kept = values - shares * (smooth - smooth[ref])
     transforms = [
-        _about(RigidTransform(float(np.degrees(row[0])), row[1:], centre), _section_centre(s))
+        _about(RigidTransform(float(np.degrees(row[0])), row[1:], centre), s.centre)
         for row, s in zip(kept, ordered, strict=True)
     ]
     return transforms, tuple(float(a) for a in shares)
