@@ -180,7 +180,11 @@ def _points(path: Path, node: _Node) -> np.ndarray:
     """Parse ``points="x y, x y, ..."`` (RECONSTRUCT ends the list with a comma)."""
     text = _attr(path, node, "points")
     chunks = [c for c in text.split(",") if c.strip()]
-    out = np.empty((len(chunks), 2))
+    out = _parsed_at_once(chunks)
+    if out is not None:
+        chunks = []  # every point is two numbers: nothing to name
+    else:
+        out = np.empty((len(chunks), 2))
     for i, chunk in enumerate(chunks):
         parts = chunk.split()
         try:
@@ -197,6 +201,17 @@ def _points(path: Path, node: _Node) -> np.ndarray:
         msg = f"{_where(path, node)} attribute points holds a non-finite value"
         raise ValueError(msg)
     return out
+
+
+def _parsed_at_once(chunks: list[str]) -> np.ndarray | None:
+    """The ``(m, 2)`` points of ``"x y"`` chunks in one numpy call, or None to parse them one by one."""
+    tokens = [c.split() for c in chunks]
+    if any(len(t) != 2 for t in tokens):
+        return None
+    try:
+        return np.array([float(v) for t in tokens for v in t]).reshape(-1, 2)
+    except ValueError:
+        return None
 
 
 def _mapped(path: Path, node: _Node, transform, points: np.ndarray, what: str) -> np.ndarray:
