@@ -262,6 +262,11 @@ MODELS = ("similarity", "affine")
 AFFINE_GAIN = 0.25
 #: ... refined from the best answer and this many of the next best.
 _AFFINE_STARTS = 2
+#: ... and only where this many structures are matched: one outline that an affine map
+#: fits far better may simply have changed shape (on the frog's neighbouring organ
+#: outlines it made one right match fail, bench/pairs.py); several that agree on one
+#: affine map are a shear of the whole section.
+AFFINE_MIN_STRUCTURES = 2
 #: The sample-count budget, checked where ``count`` enters: the anchored
 #: resampling holds ``count x count`` index arrays, so 4096 samples are
 #: about 0.4 GiB at the peak.
@@ -838,10 +843,11 @@ def match_sections(
         direction, but on outlines that change from section to section its
         extra freedom makes the rotation noisier (measured on the demo stack:
         median pairwise error 1.1 against 0.9 degrees). With ``"similarity"``
-        the answer is refined once more as an affine map, and that is kept
-        where it leaves at most ``AFFINE_GAIN`` of the residual: a section
-        sheared or scaled unequally by its mounting (its traces fit an affine
-        map all but exactly), not an outline that changed.
+        the answer of a section of several structures is refined once more as
+        an affine map, and that is kept where it leaves at most ``AFFINE_GAIN``
+        of the residual: a section sheared or scaled unequally by its mounting
+        (its traces fit an affine map all but exactly), not an outline that
+        changed.
     max_rotation : float, optional
         The largest turn, in degrees, of the moving section against the
         fixed one: what the user knows of the mounting (sections laid on the
@@ -1112,7 +1118,7 @@ def _match_once(
         if refine and not best["converged"]:
             best = _finished(pairs, best, mirrored, model, max_iter)
             best["cost"] = float(trimmed_cost(samples, *_placement(best))[0])
-    if refine and model == "similarity":
+    if refine and model == "similarity" and len(pairs) >= AFFINE_MIN_STRUCTURES:
         best = _affine_if_sheared(pairs, best, _allowed(outcomes, limit), mirrored, max_iter)
     residual, rotation, linear, shift = (
         best[k] for k in ("residual", "rotation", "linear", "shift")
