@@ -26,15 +26,25 @@ from pathlib import Path
 import numpy as np
 
 from sectiontps.io.images import IMAGE_SUFFIXES, read_folder_sidecar, read_image_folder, read_series_images
-from sectiontps.resample import ResampleWarning, VolumeGrid, covering_grid, resample_sections
+from sectiontps.resample import (
+    ResampleWarning,
+    SectionWarp,
+    StackDeformation,
+    VolumeGrid,
+    covering_grid,
+    resample_sections,
+    spline_from_array,
+)
 
 __all__ = [
+    "IMAGE_TRANSFORMS",
     "LABEL_VALUES",
     "PICTURE_FILE",
     "VOLUME_FILE",
     "SectionImages",
     "aligned_contours",
     "aligned_transforms",
+    "deformation_transforms",
     "demo_images",
     "folder_images",
     "read_transforms",
@@ -53,6 +63,13 @@ LABEL_VALUES = 64
 PICTURE_MARGIN = 0.08
 #: Nominal compression factors closer to 1 than this leave the sections unstretched.
 NO_COMPRESSION = 1e-12
+#: What the images are pulled through (``--image-transform``): each section's alignment (rigid, its
+#: compression undone; a series' stored alignment as stored), or also the pairwise splines of the
+#: registration composed towards the reference (:class:`sectiontps.resample.StackDeformation`),
+#: which only an aligned stack (``aligned.vtm``) carries.
+IMAGE_TRANSFORMS = ("rigid", "deformation")
+#: Field data of ``aligned.vtm``'s blocks that the deformation reads (``filters.resample.deformation_fields``).
+PAIR_FIELDS = ("PairNeighbour", "PairStepMatrix", "DecompressionMatrix")
 
 
 @dataclass(frozen=True)
@@ -219,7 +236,7 @@ def _number(row: dict, key: str) -> float | None:
         return None
 
 
-def aligned_transforms(aligned, rows=None) -> tuple[list[np.ndarray], list[float], list[str]]:
+def aligned_transforms(aligned, rows=None, transform: str = "rigid") -> tuple[list, list[float], list[str]]:
     """Each section's whole alignment (acquired image frame -> aligned frame), z and name.
 
     Parameters
@@ -233,16 +250,22 @@ def aligned_transforms(aligned, rows=None) -> tuple[list[np.ndarray], list[float
         ``SectionCuttingDirectionDeg`` about their centroid before the rigid
         alignment; the images get the same stretch (its centre: the block's
         aligned points' mean mapped back).
+    transform : {"rigid", "deformation"}, default: "rigid"
+        ``"deformation"``: each section's :class:`~sectiontps.resample.SectionWarp`
+        instead of its matrix (:func:`deformation_transforms`).
 
     Returns
     -------
-    matrices, z, names
+    transforms, z, names
+        ``transforms``: (3, 3) arrays, or SectionWarp with ``"deformation"``.
 
     Raises
     ------
     ValueError
-        A block without ``AlignedMatrix``, a compressed stack without its rows.
+        A block without ``AlignedMatrix``, a compressed stack without its rows,
+        an unknown `transform`, a block without its pair (``"deformation"``).
     """
+    _check_transform(transform)
     matrices, z, names = [], [], []
     for k in range(aligned.n_blocks):
         block = aligned[k]
@@ -268,7 +291,79 @@ def aligned_transforms(aligned, rows=None) -> tuple[list[np.ndarray], list[float
         z.append(float(np.asarray(block.points)[:, 2].mean()) if block.n_points
                  else float(np.ravel(fields["SectionZ"])[0]))
         names.append(name)
+    if transform == "deformation":
+        matrices = deformation_transforms(aligned)
     return matrices, z, names
+
+
+def _check_transform(transform: str) -> None:
+    if transform not in IMAGE_TRANSFORMS:
+        msg = f"transform must be one of {', '.join(IMAGE_TRANSFORMS)}, got {transform!r}"
+        raise ValueError(msg)
+
+
+def _field_matrix(fields, key: str, shape, what: str) -> np.ndarray:
+    values = np.asarray(fields[key], dtype=float).ravel()
+    if values.size != math.prod(shape) or not np.all(np.isfinite(values)):
+        msg = f"{what}: its {key} must be {math.prod(shape)} finite values, got {values.size}"
+        raise ValueError(msg)
+    return values.reshape(shape)
+
+
+def deformation_transforms(aligned) -> list[SectionWarp]:
+    """Per block of an aligned stack, its pull through the pairwise splines composed towards the reference.
+
+    What ``ResampleSections``' ``Transform`` deformation applies, read from
+    the field data ``sectiontps reconstruct`` writes on every block of
+    ``aligned.vtm``: ``AlignedMatrix``, ``AlignedRigidMatrix``,
+    ``PairNeighbour``, ``PairStepMatrix``, ``DecompressionMatrix`` and, where
+    the pair has a spline, ``PairSpline``.
+
+    Parameters
+    ----------
+    aligned : pyvista.MultiBlock
+        ``aligned.vtm``, its blocks in the stack's order.
+
+    Returns
+    -------
+    list of SectionWarp
+        Aligned frame -> image frame, one per block.
+
+    Raises
+    ------
+    ValueError
+        A block without its pair's fields (naming the blocks), a neighbour
+        outside the stack, a spline that does not read.
+    """
+    count = aligned.n_blocks
+    lacking, neighbours, steps, splines, frames = [], [], [], [], []
+    for k in range(count):
+        block = aligned[k]
+        fields = block.field_data if block is not None else {}
+        what = f"aligned section {k} ({aligned.get_block_name(k) or k})"
+        if block is None or any(key not in fields for key in ("AlignedMatrix", *PAIR_FIELDS)):
+            lacking.append(k)
+            continue
+        applied = _plane(_field_matrix(fields, "AlignedMatrix", (4, 4), what))
+        rigid = (_plane(_field_matrix(fields, "AlignedRigidMatrix", (4, 4), what))
+                 if "AlignedRigidMatrix" in fields else applied)
+        neighbour = int(np.ravel(fields["PairNeighbour"])[0])
+        if not -1 <= neighbour < count:
+            msg = f"{what} names a PairNeighbour {neighbour} outside the {count} sections"
+            raise ValueError(msg)
+        neighbours.append(neighbour)
+        steps.append(_field_matrix(fields, "PairStepMatrix", (3, 3), what))
+        splines.append(spline_from_array(np.asarray(fields["PairSpline"]), f"{what}: its PairSpline")
+                       if "PairSpline" in fields else None)
+        stored = np.linalg.solve(rigid, applied)  # acquired -> the frame it was registered in
+        decompression = _field_matrix(fields, "DecompressionMatrix", (3, 3), what)
+        frames.append((np.linalg.inv(rigid), np.linalg.inv(decompression @ stored)))
+    if lacking:
+        msg = (f"aligned sections {_ids(lacking)} have no {', '.join(PAIR_FIELDS)}: the deformation needs "
+               "the aligned.vtm of sectiontps reconstruct (run it again to write them)")
+        raise ValueError(msg)
+    deformation = StackDeformation(neighbours, steps, splines)
+    return [SectionWarp(deformation, k, before, after) for k, (before, after) in enumerate(frames)]
 
 
 def table_transforms(rows) -> tuple[list[np.ndarray], list[float], list[str]]:
@@ -319,7 +414,7 @@ def aligned_contours(aligned) -> list:
             for k in range(aligned.n_blocks)]
 
 
-def read_transforms(path):
+def read_transforms(path, transform: str = "rigid"):
     """The alignment ``sectiontps resample`` applies: ``(transforms, z, names, contours, series or None)``.
 
     ``contours`` holds each section's aligned contour points (None where
@@ -332,15 +427,24 @@ def read_transforms(path):
         folder of ``sectiontps reconstruct`` (its ``aligned.vtm``), a
         ``sections.csv``, or a RECONSTRUCT / PyReconstruct series (its stored
         alignment: exact, also for RECONSTRUCT's polynomials).
+    transform : {"rigid", "deformation"}, default: "rigid"
+        ``"deformation"`` needs an ``aligned.vtm`` (:func:`aligned_transforms`).
 
     Raises
     ------
     ValueError
-        Anything else, or a file that does not hold what it should.
+        Anything else, a file that does not hold what it should, or
+        ``"deformation"`` from a series or a ``sections.csv`` alone (no pairwise
+        splines).
     """
     from .reconstruction import is_series, read_series, read_stack
 
+    _check_transform(transform)
     p = Path(path)
+    if transform == "deformation" and is_series(p):
+        msg = (f"{p}: the deformation needs the pairwise splines of the aligned.vtm of sectiontps "
+               "reconstruct; a series holds only its stored alignment")
+        raise ValueError(msg)
     if is_series(p):
         series = read_series(p)
         sections = list(series.sections)
@@ -354,12 +458,16 @@ def read_transforms(path):
         table = p.with_name("sections.csv")
         rows = read_rows(table) if table.is_file() else None
         aligned = read_stack(p)
-        return (*aligned_transforms(aligned, rows), aligned_contours(aligned), None)
+        return (*aligned_transforms(aligned, rows, transform), aligned_contours(aligned), None)
     if p.suffix.lower() == ".csv":
         stack = p.with_name("aligned.vtm")
         if stack.is_file():
             aligned = read_stack(stack)
-            return (*aligned_transforms(aligned, read_rows(p)), aligned_contours(aligned), None)
+            return (*aligned_transforms(aligned, read_rows(p), transform), aligned_contours(aligned), None)
+        if transform == "deformation":
+            msg = (f"{p} holds only the rigid alignment: the deformation needs the pairwise splines of the "
+                   f"aligned.vtm of sectiontps reconstruct (keep it beside {p.name}, or give it)")
+            raise ValueError(msg)
         rows = read_rows(p)
         if not rows or "RotationDeg" not in rows[0]:
             msg = f"{p} is not the sections.csv of sectiontps reconstruct (no column RotationDeg)"
@@ -430,14 +538,15 @@ def _index(grid: VolumeGrid, point) -> tuple[int, int, int]:
 
 def write_volume_files(found: SectionImages, transforms, z, out_dir, *, labels: bool | None = None,
                        pixel_size=None, contours=None, max_bytes=None, picture: bool = True,
-                       units=None) -> dict:
+                       units=None, transform: str = "rigid") -> dict:
     """Resample the section images into ``out_dir/volume.nrrd``; draw ``volume.png``; return a summary.
 
     Parameters
     ----------
     found : SectionImages
-    transforms : sequence of (3, 3) array_like or Section
-        Per section: acquired image frame -> aligned frame.
+    transforms : sequence of (3, 3) array_like, Section or SectionWarp
+        Per section: acquired image frame -> aligned frame (a SectionWarp:
+        aligned -> image, the composed splines).
     z : sequence of float
     out_dir : Path
     labels : bool, optional
@@ -453,16 +562,19 @@ def write_volume_files(found: SectionImages, transforms, z, out_dir, *, labels: 
     picture : bool, default: True
     units : str, optional
         The length unit for the picture's axes.
+    transform : {"rigid", "deformation"}, default: "rigid"
+        What `transforms` are (:data:`IMAGE_TRANSFORMS`), for the summary.
 
     Returns
     -------
     dict
         ``file``, ``shape`` (nz, ny, nx), ``spacing``, ``origin``, ``dtype``,
-        ``channels``, ``labels``, ``interpolation``, ``source``, ``missing``,
-        ``warnings``.
+        ``channels``, ``labels``, ``interpolation``, ``transform``, ``source``,
+        ``missing``, ``warnings``.
     """
     from sectiontps.io.images import NrrdSlabWriter
 
+    _check_transform(transform)
     out_dir = Path(out_dir)
     channels, dtype = check_images(found)
     is_labels = are_labels(found, labels)
@@ -487,8 +599,8 @@ def write_volume_files(found: SectionImages, transforms, z, out_dir, *, labels: 
     summary = {
         "file": VOLUME_FILE, "shape": list(grid.shape), "spacing": list(grid.spacing),
         "origin": list(grid.origin), "dtype": str(dtype), "channels": channels, "labels": is_labels,
-        "interpolation": interpolation, "source": found.source, "missing": list(result.missing),
-        "warnings": notes,
+        "interpolation": interpolation, "transform": transform, "source": found.source,
+        "missing": list(result.missing), "warnings": notes,
     }
     if picture:
         acquired = [_to_image(t, c) for t, c in zip(transforms, contours, strict=True)

@@ -174,6 +174,11 @@ def _image_options(p: argparse.ArgumentParser, default: str) -> None:
     p.add_argument("--labels", action=argparse.BooleanOptionalAction, default=None,
                    help="the images are label maps: resampled nearest, never blended (default: "
                    "as images.json says, else integer images of at most 64 values)")
+    p.add_argument("--image-transform", choices=("rigid", "deformation"), default=None,
+                   help="what the images are pulled through: each section's alignment (rigid, with its "
+                   "compression undone; a series' stored alignment as stored), or also the pairwise "
+                   "splines of the registration composed towards the reference, which unbends a "
+                   "deformed section (needs the aligned.vtm of reconstruct; default: rigid)")
     p.add_argument("--pixel-size", type=float, metavar="SIZE",
                    help="the images' pixel size, in the stack's units (default: images.json's, "
                    "else the files' own; needed when they differ)")
@@ -924,7 +929,8 @@ def _stack_images(args, stack: Path, demo: bool):
 
     series = not demo and is_series(stack)
     if args.images is None and not series and not demo:
-        for flag, value in (("--labels", args.labels), ("--pixel-size", args.pixel_size)):
+        for flag, value in (("--labels", args.labels), ("--pixel-size", args.pixel_size),
+                            ("--image-transform", args.image_transform)):
             if value is not None:
                 msg = f"{flag} applies to section images: give them with --images DIR"
                 raise UsageError(msg)
@@ -987,7 +993,9 @@ def _aligned_volume(args, found, folder: Path) -> str:
     from .filters import volume
 
     aligned = pv.read(folder / "aligned.vtm")
-    transforms, z, _ = volume.aligned_transforms(aligned, volume.read_rows(folder / "sections.csv"))
+    transform = _image_transform(args)
+    transforms, z, _ = volume.aligned_transforms(aligned, volume.read_rows(folder / "sections.csv"),
+                                                 transform)
     contours = volume.aligned_contours(aligned)
     units = next((str(aligned[k].field_data["Units"][0]) for k in range(aligned.n_blocks)
                   if aligned[k] is not None and "Units" in aligned[k].field_data), None)
@@ -995,7 +1003,7 @@ def _aligned_volume(args, found, folder: Path) -> str:
         made = volume.write_volume_files(found, transforms, z, folder, labels=args.labels,
                                          pixel_size=args.pixel_size, contours=contours,
                                          max_bytes=_memory_budget(args), picture=not args.no_png,
-                                         units=units)
+                                         units=units, transform=transform)
     except ValueError as exc:
         if "memory budget" in str(exc):
             raise UsageError(str(exc)) from None
@@ -1007,9 +1015,15 @@ def _aligned_volume(args, found, folder: Path) -> str:
     return _volume_line(made)
 
 
+def _image_transform(args) -> str:
+    """``--image-transform``, rigid when not given."""
+    return args.image_transform or "rigid"
+
+
 def _volume_line(made: dict) -> str:
     nz, ny, nx = made["shape"]
     kind = "labels, nearest" if made["labels"] else f"{made['interpolation']}"
+    kind += f", {made['transform']}" if made.get("transform", "rigid") != "rigid" else ""
     return (f"volume: {made['file']} {nx} x {ny} x {nz} voxels of {made['dtype']} x {made['channels']} "
             f"({kind}; spacing {' x '.join(f'{s:g}' for s in made['spacing'])}) from {made['source']}"
             + (f", picture {made['picture']}" if made.get("picture") else ""))
@@ -1027,7 +1041,12 @@ def _run_resample(args) -> int:
     if not source.exists():
         msg = f"{source} does not exist"
         raise UsageError(msg)
-    transforms, z, names, contours, series = volume.read_transforms(source)
+    try:
+        transforms, z, names, contours, series = volume.read_transforms(source, _image_transform(args))
+    except ValueError as exc:
+        if "deformation needs" not in str(exc):
+            raise
+        raise UsageError(f"--image-transform deformation: {exc}") from None
     if args.images is None and series is None:
         msg = (f"{source} holds no images: give the folder of the section images with --images DIR "
                "(a series' own images are used when it references them)")
@@ -1052,7 +1071,8 @@ def _resample(args, found, transforms, z, contours, out: _Output) -> int:
         warnings.simplefilter("always")
         made = volume.write_volume_files(found, transforms, z, out.staging, labels=args.labels,
                                          pixel_size=args.pixel_size, contours=contours,
-                                         max_bytes=_memory_budget(args), picture=not args.no_png)
+                                         max_bytes=_memory_budget(args), picture=not args.no_png,
+                                         transform=_image_transform(args))
     messages = [str(w.message) for w in caught]
     made["transforms"] = str(args.transforms)
     out.path("summary.json").write_text(json.dumps({"volume": made}, indent=2, default=float) + "\n")
