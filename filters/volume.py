@@ -68,7 +68,8 @@ NO_COMPRESSION = 1e-12
 #: registration composed towards the reference (:class:`sectiontps.resample.StackDeformation`),
 #: which only an aligned stack (``aligned.vtm``) carries.
 IMAGE_TRANSFORMS = ("rigid", "deformation")
-#: Field data of ``aligned.vtm``'s blocks that the deformation reads (``filters.resample.deformation_fields``).
+#: Field data of ``aligned.vtm``'s blocks that the deformation reads
+#: (``filters.resample.deformation_fields`` writes them).
 PAIR_FIELDS = ("PairNeighbour", "PairStepMatrix", "DecompressionMatrix")
 
 

@@ -1,4 +1,4 @@
-"""``--image-transform`` of ``sectiontps reconstruct`` and ``sectiontps resample``: real runs on a bent stack."""
+"""``--image-transform`` of ``sectiontps reconstruct`` and ``resample``: real runs on a bent stack."""
 
 from __future__ import annotations
 
@@ -58,8 +58,8 @@ def reconstructed(bent_files, tmp_path_factory):
 
 
 def truth_on_grid(truth: np.ndarray, summary: dict) -> np.ndarray:
-    """The truth's labels at the volume's voxels (nearest pixel; 0 outside): the reference frame is the truth's."""
-    nz, ny, nx = summary["shape"]
+    """The truth's labels at the volume's voxels (nearest pixel, 0 outside): the reference is the truth."""
+    _, ny, nx = summary["shape"]
     (x0, y0, _), (sx, sy, _) = summary["origin"], summary["spacing"]
     x = np.rint(x0 + sx * np.arange(nx)).astype(int)
     y = np.rint(y0 + sy * np.arange(ny)).astype(int)
@@ -99,7 +99,8 @@ def test_the_choice_is_recorded_in_the_summary_and_the_log(reconstructed):
 
 
 @pytest.mark.slow
-def test_resample_from_the_aligned_stack_gives_the_volume_reconstruct_gives(bent_files, reconstructed, tmp_path):
+def test_resample_from_the_aligned_stack_gives_the_volume_reconstruct_gives(bent_files, reconstructed,
+                                                                           tmp_path):
     _, images, _ = bent_files
     made = reconstructed["deformation"]
     out = tmp_path / "resampled"
