@@ -284,6 +284,7 @@ def test_reconstruct_a_reconstruct_series_and_a_pyreconstruct_file(tmp_path):
         assert summary["open_or_non_manifold_edges"] == 0
 
 
+@pytest.mark.slow
 def test_max_rotation_settles_the_cubes_quarter_turns(tmp_path):
     """The RECONSTRUCT cube's square sections fit themselves a quarter turn round: without a
     limit their turns are undetermined and kept as stored (the cube is aligned: nothing turns);
@@ -329,6 +330,7 @@ def test_registration_options_reach_the_filter(tmp_path):
 # ---- outputs: all or nothing, one run at a time ---------------------------------------
 
 
+@pytest.mark.slow
 def test_an_existing_output_folder_is_refused_unless_overwrite_replaces_it_whole(tmp_path):
     out = tmp_path / "pair"
     assert run("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out, "--no-png").returncode == 0

@@ -313,6 +313,7 @@ def test_reconstruct_refuses_bad_images_before_any_work(tmp_path):
     assert "--labels applies to section images: give them with --images DIR" in done.stderr
 
 
+@pytest.mark.slow
 def test_reconstruct_a_series_resamples_its_own_images_and_says_why_when_they_are_missing(tmp_path):
     series = pyreconstruct_series(tmp_path)
     out = tmp_path / "out"
