@@ -388,7 +388,8 @@ def _harmonic(forward: np.ndarray, backward: np.ndarray, samples: SectionSamples
     """Harmonic mean of the two directions' trimmed mean squares (floored at the resolution)."""
     floor = (samples.resolution * samples.radius) ** 2
     forward, backward = forward + floor, backward + floor
-    return 2 * forward * backward / (forward + backward) - floor
+    # an exact fit gives floor - floor: never below 0 by rounding (its square root is taken)
+    return np.maximum(2 * forward * backward / (forward + backward) - floor, 0.0)
 
 
 @dataclass(frozen=True)

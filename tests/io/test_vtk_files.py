@@ -196,7 +196,8 @@ def test_a_users_own_array_may_hold_nan(tmp_path):
     data.point_data["Thickness"] = np.where(np.arange(data.n_points) == 7, np.nan, 1.0)
     data.save(tmp_path / "s.vtp")
     back = read_polydata_file(tmp_path / "s.vtp")
-    assert np.isnan(back.point_data["Thickness"][7]) and back.n_points == data.n_points
+    assert np.isnan(back.point_data["Thickness"][7])
+    assert back.n_points == data.n_points
 
 
 # ---- .vtm ---------------------------------------------------------------------
