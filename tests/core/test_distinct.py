@@ -22,7 +22,7 @@ def test_what_it_keeps_register_accepts():
     """Two fixed samples matched onto one corner: refused as they are, fitted once each after the mask."""
     t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
     fixed = np.column_stack([10 * np.cos(t), 6 * np.sin(t)])
-    moving = [*fixed, 3.0, -2.0]
+    moving = fixed + np.array([3.0, -2.0])
     moving[5] = moving[4]  # a corner two samples landed on
     with pytest.raises(RegistrationError, match="duplicate moving landmarks at indices 4 and 5"):
         register(fixed, moving)
