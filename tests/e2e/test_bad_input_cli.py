@@ -273,7 +273,7 @@ def test_a_bad_input_gets_its_message_and_exit_code(case, files, tmp_path):
 
 
 def test_docs_errors_md_lists_every_case_and_only_those():
-    table = ERRORS_MD.read_text().split("## The table", 1)[1]
+    table = ERRORS_MD.read_text().split("## The table", 1)[1].split("\n## ", 1)[0]  # the CLI's table only
     rows = [line.split("|")[1].strip() for line in table.splitlines()
             if line.startswith("| ") and not line.startswith("| Input tried")]
     listed = [r.strip("`") for r in rows]
