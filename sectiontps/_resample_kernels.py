@@ -99,16 +99,7 @@ def cubic(src, m, out, bg, lo, hi, integer):
             if outside(x, y, w, h):
                 out[r, c] = bg
                 continue
-            xf, yf = math.floor(x), math.floor(y)
-            fx, fy = x - xf, y - yf
-            v = 0.0
-            for a in range(4):
-                yy = min(max(int(yf) + a - 1, 0), h - 1)
-                line = 0.0
-                for b in range(4):
-                    line += keys(fx, b) * src[yy, min(max(int(xf) + b - 1, 0), w - 1)]
-                v += keys(fy, a) * line
-            out[r, c] = rounded(v, lo, hi, integer)
+            out[r, c] = rounded(cubic_at(src, x, y, w, h), lo, hi, integer)
 
 
 @njit(inline="always")

@@ -437,6 +437,12 @@ def _section_spacing(z: np.ndarray, section_spacing) -> float:
     return float(np.median(steps)) if steps.size else 1.0
 
 
+#: Steps along one axis beyond which a lattice is refused before its size is
+#: computed (a pixel size in other units than the images'): far beyond what any
+#: memory budget holds, yet far from where the arithmetic overflows.
+MAX_GRID_STEPS = 1e12
+
+
 def covering_grid(images, transforms, z, *, pixel_size=None, section_spacing=None,
                   box=None) -> VolumeGrid:
     """The output lattice that covers every aligned section image (or a given box).
@@ -497,19 +503,33 @@ def covering_grid(images, transforms, z, *, pixel_size=None, section_spacing=Non
         lo, hi = box[0:4:2], box[1:4:2]
         zlo, zhi = (box[4], box[5]) if box.size == 6 else (z.min(), z.max())
     else:
-        corners = [_aligned_corners(image, matrix)
-                   for image, matrix in zip(images, matrices, strict=True) if image is not None]
+        with np.errstate(over="ignore", invalid="ignore"):
+            corners = [_aligned_corners(image, matrix)
+                       for image, matrix in zip(images, matrices, strict=True) if image is not None]
         if not corners:
             msg = "no section has an image: nothing to resample"
             raise ValueError(msg)
         points = np.vstack(corners)
         # the first and last voxel centres half a pixel inside the covered area
+        if not np.all(np.isfinite(points)):
+            msg = (f"the images' extent at pixel size {size[0]:g} x {size[1]:g} is beyond the float "
+                   "range: is the pixel size in the images' units?")
+            raise ValueError(msg)
         lo, hi = points.min(axis=0) + 0.5 * np.asarray(size), points.max(axis=0) - 0.5 * np.asarray(size)
         hi = np.maximum(hi, lo)
         zlo, zhi = z.min(), z.max()
-    counts = [(math.floor((h - l) / s + 1e-9)) + 1 for l, h, s in zip(lo, hi, size, strict=True)]
-    nz = (math.floor((zhi - zlo) / dz + 1e-9)) + 1
-    lo = np.round(lo, 12) + 0.0  # -0.0 -> 0.0, and no 1e-17 noise in the origin
+    with np.errstate(over="ignore", invalid="ignore"):
+        spans = [(h - l) / s for l, h, s in zip(lo, hi, size, strict=True)] + [(zhi - zlo) / dz]
+    if not all(np.isfinite(spans)) or max(spans) >= MAX_GRID_STEPS:
+        msg = (f"the output lattice would have {', '.join(f'{v:.3g}' for v in spans)} steps in x, y "
+               f"and z (pixel size {size[0]:g} x {size[1]:g}, section spacing {dz:g}): beyond the "
+               f"{MAX_GRID_STEPS:.0e} a lattice may have; is the pixel size in the images' units?")
+        raise ValueError(msg)
+    counts = [(math.floor(v + 1e-9)) + 1 for v in spans[:2]]
+    nz = (math.floor(spans[2] + 1e-9)) + 1
+    with np.errstate(over="ignore", invalid="ignore"):
+        rounded = np.round(lo, 12)  # no 1e-17 noise in the origin (where it can be rounded)
+    lo = np.where(np.isfinite(rounded), rounded, lo) + 0.0  # and -0.0 -> 0.0
     return VolumeGrid((float(lo[0]), float(lo[1]), float(zlo)), (size[0], size[1], dz),
                       (nz, counts[1], counts[0]))
 

@@ -99,7 +99,11 @@ class ImageFile:
 
     def load(self) -> SectionImage:
         """Read the pixels (a :class:`SectionImage`); a ``ValueError`` names the file if it changed."""
-        pixels = _read_pixels(self.path)
+        try:
+            pixels = _read_pixels(self.path)
+        except (OSError, ValueError, SyntaxError) as exc:  # Pillow: a truncated or damaged file
+            msg = f"{self.path}: cannot read the image: {exc}"
+            raise ValueError(msg) from None
         image = SectionImage(pixels, self.spacing, self.origin)
         if image.shape != self.shape or image.channels != self.channels or image.dtype != self.dtype:
             msg = (f"{self.path}: read as {image.shape} x {image.channels} {image.dtype}, its header said "
