@@ -588,12 +588,18 @@ def write_volume_files(found: SectionImages, transforms, z, out_dir, *, labels: 
         aligned_box = (*grid.origin[:2], *grid.bounds()[1:4:2])
     centre = 0.5 * (np.array(aligned_box[:2]) + aligned_box[2:])
     at = _index(grid, (*centre, middle))
+    # each section's contours where they lay (the images' frame): an image that does not cover
+    # them is reported, naming the section
+    acquired = None if contours is None else [
+        _to_image(t, c) if c is not None and len(c) else None
+        for t, c in zip(transforms, contours, strict=True)
+    ]
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ResampleWarning)
         with NrrdSlabWriter(out_dir / VOLUME_FILE, grid, dtype, channels, encoding="gzip") as writer:
             after = _Slices(shape, dtype, at, writer)
             result = resample_sections(found.images, transforms, z, grid=grid, interpolation=interpolation,
-                                       out=after, max_bytes=max_bytes or 2**62)
+                                       contours=acquired, out=after, max_bytes=max_bytes or 2**62)
     notes = [str(w.message) for w in caught if issubclass(w.category, ResampleWarning)]
     for note in notes:
         warnings.warn(f"volume: {note}", UserWarning, stacklevel=2)
@@ -604,10 +610,8 @@ def write_volume_files(found: SectionImages, transforms, z, out_dir, *, labels: 
         "missing": list(result.missing), "warnings": notes,
     }
     if picture:
-        acquired = [_to_image(t, c) for t, c in zip(transforms, contours, strict=True)
-                    if c is not None and len(c)] if contours is not None else []
         before = _unaligned_slices(found, transforms, z, centre, at[2], pixel_size, interpolation, shape,
-                                   dtype, _box(acquired))
+                                   dtype, _box([a for a in acquired or () if a is not None]))
         render_volume(before, (after, grid, aligned_box), out_dir / PICTURE_FILE, labels=is_labels,
                       units=units or found.units)
         summary["picture"] = PICTURE_FILE

@@ -328,3 +328,19 @@ def test_reconstruct_a_series_resamples_its_own_images_and_says_why_when_they_ar
     log = (tmp_path / "out2" / "log.txt").read_text()  # the warning in full
     assert "section_1.png, which does not exist; give the images with --images DIR" in log
     assert not (tmp_path / "out2" / "volume.nrrd").exists()
+
+
+def test_an_image_that_does_not_cover_its_contours_is_reported_with_the_section(tmp_path):
+    """Section 1's image cropped to its top-left corner: the volume is written, and the summary and
+    the run's output say which section's image misses its contours."""
+    stack, images = lobed_stack(tmp_path)
+    with Image.open(images / "section_1.png") as picture:
+        cropped = np.asarray(picture)[: ROWS // 3, : COLS // 3].copy()
+    Image.fromarray(cropped).save(images / "section_1.png")
+    out = tmp_path / "out"
+    done = run("reconstruct", stack, "--images", images, "-o", out, "--jobs", "1", "--no-png")
+    assert done.returncode == 0, done.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())["volume"]
+    assert any("do not cover their contours" in w and "1" in w for w in summary["warnings"]), summary
+    assert not any("section 0" in w or "section 2" in w for w in summary["warnings"]), summary
+    assert "do not cover their contours" in done.stdout + done.stderr
