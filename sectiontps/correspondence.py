@@ -1215,21 +1215,30 @@ def _affine_if_sheared(pairs, best: dict, outcomes: list, reflected: bool, max_i
     ``AFFINE_GAIN`` of the best one's residual.
 
     The answers refined on are the best one and the ``_AFFINE_STARTS`` best-scoring
-    others: under a shear the similarity's best may have settled where the
-    affine map cannot follow (pairs slid along the outline).
+    others that turn within ``_DISTINCT_DEG`` of it: under a shear the
+    similarity's best may have settled where the affine map cannot follow
+    (pairs slid along the outline). An affine answer turning further from the
+    best is not taken (a symmetric outline's twin is not a shear).
     """
-    others = sorted((o for o in outcomes if o is not best), key=lambda o: o["robust"])
-    chosen = None
+    near = [o for o in outcomes
+            if o is not best and _turn_gap_deg(o["rotation"], best["rotation"]) <= _DISTINCT_DEG]
+    others = sorted(near, key=lambda o: o["robust"])
+    chosen = best
     for outcome in [best, *others[:_AFFINE_STARTS]]:
         u, linear, shift, _ = outcome["state"]
         # the reweighted phase from the start: the pairs are already about in place
         start = {**outcome, "state": (u, linear, shift, _PLAIN_ITERATIONS)}
         affine = _finished(pairs, start, reflected, "affine", _PLAIN_ITERATIONS + max_iter)
-        if chosen is None or affine["residual"] < chosen["residual"]:
+        if (_turn_gap_deg(affine["rotation"], best["rotation"]) <= _DISTINCT_DEG
+                and affine["residual"] <= AFFINE_GAIN * best["residual"]
+                and (chosen is best or affine["residual"] < chosen["residual"])):
             chosen = affine
-    if chosen["residual"] > AFFINE_GAIN * best["residual"]:
-        return best
     return chosen
+
+
+def _turn_gap_deg(a: float, b: float) -> float:
+    """Absolute difference of two turns in degrees, in [0, 180]."""
+    return abs((a - b + 180.0) % 360.0 - 180.0)
 
 
 def _reversed(corr: Correspondence) -> Correspondence:
