@@ -45,15 +45,7 @@ def linear(src, m, out, bg, lo, hi, integer):
             if outside(x, y, w, h):
                 out[r, c] = bg
                 continue
-            xf, yf = math.floor(x), math.floor(y)
-            ix, iy = int(xf), int(yf)
-            fx, fy = x - xf, y - yf
-            x0, x1 = max(ix, 0), min(ix + 1, w - 1)
-            y0, y1 = max(iy, 0), min(iy + 1, h - 1)
-            a, b = np.float64(src[y0, x0]), np.float64(src[y0, x1])
-            top = a + fx * (b - a)
-            a, b = np.float64(src[y1, x0]), np.float64(src[y1, x1])
-            v = top + fy * (a + fx * (b - a) - top)
+            v = linear_at(src, x, y, w, h)
             if integer and lo >= 0:  # a blend of unsigned values: no clip, truncation rounds
                 out[r, c] = v + 0.5
             else:

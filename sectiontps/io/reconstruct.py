@@ -451,6 +451,17 @@ def _read_section(path: Path, index: int, data: bytes | None = None) -> tuple[Se
     return section, skipped
 
 
+def series_file(path: Path) -> Path:
+    """``path``, or the one ``.ser`` file in it when it is a folder (a ValueError for none or several)."""
+    if path.is_dir():
+        candidates = sorted(path.glob("*.ser"))
+        if len(candidates) != 1:
+            msg = f"{path}: expected exactly one .ser file in the folder, found {len(candidates)}"
+            raise ValueError(msg)
+        return candidates[0]
+    return path
+
+
 def read_reconstruct_series(path) -> Series:
     """Read a RECONSTRUCT series (``NAME.ser`` and its section files ``NAME.N``).
 
@@ -525,12 +536,7 @@ def read_reconstruct_series(path) -> Series:
     """
     ser = Path(path)
     try:
-        if ser.is_dir():
-            candidates = sorted(ser.glob("*.ser"))
-            if len(candidates) != 1:
-                msg = f"{ser}: expected exactly one .ser file in the folder, found {len(candidates)}"
-                raise ValueError(msg)
-            ser = candidates[0]
+        ser = series_file(ser)
         found = ser.is_file()
     except OSError as exc:  # a name the file system refuses (too long), a folder that cannot be listed
         msg = f"{ser}: cannot read the series ({exc.strerror or exc})"

@@ -36,6 +36,7 @@ from .reconstruct import (
     _section_files,
     _transform,
     read_reconstruct_series,
+    series_file,
 )
 from .series import NO_ALIGNMENT, PolynomialTransform, SeriesWarning
 
@@ -406,13 +407,7 @@ def write_reconstruct_series(source, output, transforms) -> Path:
     >>> bool(np.allclose(s.transform, turn)), s.traces[0].points[0].tolist()
     (True, [1.0, 2.0])
     """
-    ser = Path(source)
-    if ser.is_dir():
-        candidates = sorted(ser.glob("*.ser"))
-        if len(candidates) != 1:
-            msg = f"{ser}: expected exactly one .ser file in the folder, found {len(candidates)}"
-            raise ValueError(msg)
-        ser = candidates[0]
+    ser = series_file(Path(source))
     out_dir = Path(output)
     if _inside(out_dir, ser.parent):
         msg = (
