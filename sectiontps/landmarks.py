@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -46,6 +48,85 @@ def as_landmark_pairs(fixed, moving, *, minimum: int = 3) -> tuple[np.ndarray, n
     their magnitude (exact), so coordinates in any units float64 holds
     (1e-300 ... 1e300) get the same verdict.
     """
+    return checked_pairs(fixed, moving, minimum=minimum)[:2]
+
+
+def checked_pairs(fixed, moving, *, minimum: int = 3) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """:func:`as_landmark_pairs`, and :func:`~sectiontps.validation.power_of_two_scale` of each set.
+
+    The fits divide the landmarks by these scales (``tps.landmark_units``),
+    which the checks compute anyway. Two float64 ``(n, 2)`` arrays (the
+    common case) take :func:`_checked_arrays`, which runs the same tests in
+    a few batched calls; anything else, and any test that fails there, goes
+    through :func:`_checked_slowly`, whose messages name the problem.
+    """
+    if _plain_points(fixed) and _plain_points(moving) and len(fixed) == len(moving) >= max(minimum, 2):
+        checked = _checked_arrays(np.ascontiguousarray(fixed), np.ascontiguousarray(moving))
+        if checked is not None:
+            return checked
+    return _checked_slowly(fixed, moving, minimum)
+
+
+def _plain_points(points) -> bool:
+    plain = type(points) is np.ndarray and points.dtype == np.float64
+    return plain and points.ndim == 2 and points.shape[1] == 2
+
+
+def _checked_arrays(f: np.ndarray, m: np.ndarray):
+    """The tests of :func:`_checked_slowly` on two float64 ``(n, 2)`` arrays; None if any fails.
+
+    The same arithmetic on both sets side by side in one ``(n, 4)`` array:
+    extents and magnitudes from one max and one min per column, the x-gap
+    pre-test of the duplicate check on both sorted x columns at once, then
+    the spread and mirror tests exactly as there. None sends the caller to
+    :func:`_checked_slowly` for the message (or for the k-d tree, when two
+    landmarks lie within the tolerance in x).
+    """
+    both = np.concatenate((f, m), axis=1)
+    if not np.isfinite(both).all():
+        return None
+    hi = np.maximum.reduce(both, axis=0).tolist()
+    lo = np.minimum.reduce(both, axis=0).tolist()
+    # Python floats: a difference beyond the float range is inf, silently.
+    extent_f = max(hi[0] - lo[0], hi[1] - lo[1])
+    extent_m = max(hi[2] - lo[2], hi[3] - lo[3])
+    if not (0 < extent_f < math.inf and 0 < extent_m < math.inf):
+        return None  # halved work, coincident points: _check_duplicates' own branches
+    xs = np.sort(both[:, ::2], axis=0)
+    gap_f, gap_m = np.minimum.reduce(xs[1:] - xs[:-1], axis=0).tolist()
+    if gap_f <= _GAP_MARGIN * (DUPLICATE_TOLERANCE * extent_f) or gap_m <= _GAP_MARGIN * (
+        DUPLICATE_TOLERANCE * extent_m
+    ):
+        return None
+    # power_of_two_scale of each set, from the same max and min.
+    scale_f = _power_of_two(max(hi[0], hi[1], -lo[0], -lo[1]))
+    scale_m = _power_of_two(max(hi[2], hi[3], -lo[2], -lo[3]))
+    both /= np.array((scale_f, scale_f, scale_m, scale_m))
+    both -= np.add.reduce(both, axis=0) / len(both)
+    size = np.maximum.reduce(np.abs(both), axis=0).tolist()
+    again_f, again_m = _power_of_two(max(size[0], size[1])), _power_of_two(max(size[2], size[3]))
+    both /= np.array((again_f, again_f, again_m, again_m))
+    scale_f2, scale_m2 = scale_f * again_f, scale_m * again_m
+    gram = both.T @ both
+    g = gram.tolist()
+    if not _spread_ok(both[:, :2], g[0][0], g[1][1], g[0][1]):
+        return None
+    if not _spread_ok(both[:, 2:], g[2][2], g[3][3], g[2][3]):
+        return None
+    if g[0][2] * g[1][3] - g[0][3] * g[1][2] < 0:  # _check_mirror's test: it then words the verdict
+        _check_mirror(both[:, :2], both[:, 2:], gram[:2, 2:], scale_m2 / scale_f2)
+    return f, m, scale_f, scale_m
+
+
+def _power_of_two(largest: float) -> float:
+    """:func:`~sectiontps.validation.power_of_two_scale` from the largest magnitude itself."""
+    if not largest or not math.isfinite(largest):
+        return 1.0
+    return math.ldexp(1.0, math.frexp(largest)[1] - 1)
+
+
+def _checked_slowly(fixed, moving, minimum: int):
+    """Every test one at a time, in the order the messages promise (:func:`as_landmark_pairs`)."""
     f = _as_points(fixed, "fixed landmarks")
     m = _as_points(moving, "moving landmarks")
     if len(f) != len(m):
@@ -72,7 +153,7 @@ def as_landmark_pairs(fixed, moving, *, minimum: int = 3) -> tuple[np.ndarray, n
     _check_spread(both[:, :2], gram[:2, :2], "fixed")
     _check_spread(both[:, 2:], gram[2:, 2:], "moving")
     _check_mirror(both[:, :2], both[:, 2:], gram[:2, 2:], scale_m / scale_f)
-    return f, m
+    return f, m, power_of_two_scale(f), power_of_two_scale(m)
 
 
 def _as_points(points, name: str) -> np.ndarray:
@@ -130,30 +211,36 @@ def _check_duplicates(points: np.ndarray, which: str) -> None:
         raise RegistrationError(msg)
 
 
-def _singular_values(centred: np.ndarray, gram: np.ndarray) -> tuple[float, float]:
+def _singular_values(centred: np.ndarray, aa: float, bb: float, ab: float) -> tuple[float, float]:
     """Singular values of a centred ``(n, 2)`` array, largest first, without an SVD.
 
-    ``gram = centred^T centred``. ``s0 s1 = |u| |v - (u.v / u.u) u|`` (u the
-    longer column) is accurate to ``eps s0^2`` in absolute terms, where
+    ``[[aa, ab], [ab, bb]] = centred^T centred``. ``s0 s1 = |u| |v - (u.v / u.u) u|``
+    (u the longer column) is accurate to ``eps s0^2`` in absolute terms, where
     ``s0^2 s1^2 = det(gram)`` would lose half the digits;
     ``s0^2 + s1^2 = trace(gram)``.
     """
-    aa, bb, ab = float(gram[0, 0]), float(gram[1, 1]), float(gram[0, 1])
     first = aa >= bb
     uu = aa if first else bb
     if uu == 0:
         return 0.0, 0.0
     u, v = (centred[:, 0], centred[:, 1]) if first else (centred[:, 1], centred[:, 0])
     perp = v - (ab / uu) * u
-    area = np.sqrt(uu * float(perp @ perp))
+    # math.sqrt and np.sqrt are both the correctly rounded square root.
+    area = math.sqrt(uu * float(perp @ perp))
     total = aa + bb
-    s0 = np.sqrt(0.5 * (total + np.sqrt(max(total * total - 4 * area * area, 0.0))))
-    return float(s0), float(area / s0)
+    s0 = math.sqrt(0.5 * (total + math.sqrt(max(total * total - 4 * area * area, 0.0))))
+    return s0, area / s0
+
+
+def _spread_ok(centred: np.ndarray, aa: float, bb: float, ab: float) -> bool:
+    """The test of :func:`_check_spread`, on the Gram entries."""
+    s0, s1 = _singular_values(centred, aa, bb, ab)
+    return not (s0 == 0 or s1 <= COLLINEAR_TOLERANCE * s0)
 
 
 def _check_spread(centred: np.ndarray, gram: np.ndarray, which: str) -> None:
-    s0, s1 = _singular_values(centred, gram)
-    if s0 == 0 or s1 <= COLLINEAR_TOLERANCE * s0:
+    (aa, ab), (_, bb) = gram.tolist()
+    if not _spread_ok(centred, aa, bb, ab):
         msg = (
             f"all {which} landmarks are collinear (or coincide): a plane transform is not "
             "determined by points on one line"

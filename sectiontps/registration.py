@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import RegistrationError
-from .landmarks import as_landmark_pairs
+from .landmarks import checked_pairs
 from .lowrank import LowRankFit, fit_with_choice, plan_centres
 from .rigid import (
     LinearFit,
@@ -331,11 +331,11 @@ def register(
     sectiontps.errors.RegistrationError: the moving landmarks are a mirror image ...
     """
     options = _resolve(method, linear=linear, smoothing=smoothing, anchor=anchor, robust=robust, rigid=rigid)
-    fixed, moving = as_landmark_pairs(fixed, moving)
+    fixed, moving, *scales = checked_pairs(fixed, moving)
     options["centres"] = plan_centres(len(fixed), centres)  # the memory budget, before any work
     names = _check_labels(labels, len(fixed))
     report = check_callable(progress, "progress") or (lambda fraction: None)
-    units = landmark_units(fixed, moving)
+    units = landmark_units(fixed, moving, scales=scales)
     c = _check_center(center, fixed, units[0])
     return _register_in_units(fixed, moving, units, c, options, names, report)
 
@@ -642,8 +642,8 @@ def register_procrustes(
     """
     scaling = check_flag(scaling, "scaling")
     robust = check_flag(robust, "robust")
-    fixed, moving = as_landmark_pairs(fixed, moving)
-    units = landmark_units(fixed, moving)
+    fixed, moving, *scales = checked_pairs(fixed, moving)
+    units = landmark_units(fixed, moving, scales=scales)
     if not scaling:  # a rigid fit has no scale to absorb units of their own: one for both
         units = (max(units),) * 2
     c = _check_center(center, fixed, units[0])

@@ -29,13 +29,15 @@ import contextlib
 import math
 import numbers
 import threading
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import eigvalsh_tridiagonal, lapack
 
 from .errors import RegistrationError
 from .kernel import kernel_apply, landmark_kernel
+from .landmarks import checked_pairs
+from .lowrank import fit_lowrank, plan_centres
 from .validation import ArgumentTypeError, power_of_two_scale
 
 __all__ = ["ThinPlateSpline", "fit_tps"]
@@ -440,7 +442,7 @@ def _linear_part(gram: np.ndarray, kind: str) -> _LinearSolution | None:
         theta = _solve_small(s, rhs)
         if theta is None:
             return None
-        ax, ay, sn, cs = theta
+        ax, ay, sn, cs = theta.tolist()
         alpha = np.array([[-ax, -ay], [-cs, -sn], [sn, -cs], [1.0, 0.0], [0.0, 1.0]])
         return _LinearSolution(alpha, np.array([[cs, -sn], [sn, cs]]), np.array([ax, ay]), s)
     s = gram[:3, :3].copy()
@@ -452,12 +454,19 @@ def _linear_part(gram: np.ndarray, kind: str) -> _LinearSolution | None:
 
 
 def _solve_small(s: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
+    """``S^-1 rhs``, or None when ``S`` is not finite or its 2-norm condition exceeds ``_SCHUR_COND_MAX``.
+
+    LAPACK's ``gesdd`` (singular values only) and ``gesv`` called directly:
+    what ``np.linalg.svd(compute_uv=False)`` and ``np.linalg.solve`` run,
+    without their wrappers (a third of the cost of a fit at n = 31).
+    """
     if not np.isfinite(s).all():
         return None
-    singular = np.linalg.svd(s, compute_uv=False)
-    if not singular[0] <= _SCHUR_COND_MAX * singular[-1]:  # the 2-norm condition number
+    _, singular, _, info = lapack.dgesdd(s, compute_uv=0)
+    if info != 0 or not singular[0] <= _SCHUR_COND_MAX * singular[-1]:  # the 2-norm condition number
         return None
-    return np.linalg.solve(s, rhs)
+    _, _, solution, info = lapack.dgesv(s, rhs)
+    return solution if info == 0 else None
 
 
 # --------------------------------------------------------------------------
@@ -532,16 +541,13 @@ def fit_tps(fixed, moving, *, linear: str = "similarity", smoothing=0.0, centres
     >>> np.allclose(tps(fixed), moving), abs(tps.bending_energy) < 1e-20
     (True, True)
     """
-    from .landmarks import as_landmark_pairs
-    from .lowrank import fit_lowrank, plan_centres
-
-    fixed, moving = as_landmark_pairs(fixed, moving)
+    fixed, moving, *scales = checked_pairs(fixed, moving)
     kind = check_linear(linear)
     lam = check_smoothing(smoothing)
     # Divided by a power of two near their size (exact): no product below
     # overflows or underflows whatever the units, and the answer multiplied
     # back is the one in the caller's units (bit for bit where those are safe).
-    unit_f, unit_m = landmark_units(fixed, moving)
+    unit_f, unit_m = landmark_units(fixed, moving, scales=scales)
     unit_fixed, unit_moving = fixed / unit_f, moving / unit_m
     centres = plan_centres(len(fixed), centres)  # the memory budget, before any work
     if centres is not None:
@@ -556,7 +562,7 @@ def fit_tps(fixed, moving, *, linear: str = "similarity", smoothing=0.0, centres
 _UNITS_APART_MAX = 2.0**1000
 
 
-def landmark_units(fixed: np.ndarray, moving: np.ndarray) -> tuple[float, float]:
+def landmark_units(fixed: np.ndarray, moving: np.ndarray, *, scales=None) -> tuple[float, float]:
     """The powers of two the fit divides the fixed and the moving landmarks by.
 
     Each near its set's largest magnitude
@@ -567,8 +573,10 @@ def landmark_units(fixed: np.ndarray, moving: np.ndarray) -> tuple[float, float]
     as one computed in the caller's units wherever those are safe. The
     fixed set fixes the kernel's geometry; the moving set only enters the
     right-hand side, linearly, so the two may have units of their own.
+    ``scales``: the two powers of two when known already
+    (:func:`sectiontps.landmarks.checked_pairs` computes them).
     """
-    unit_f, unit_m = power_of_two_scale(fixed), power_of_two_scale(moving)
+    unit_f, unit_m = (power_of_two_scale(fixed), power_of_two_scale(moving)) if scales is None else scales
     if not 1 / _UNITS_APART_MAX < unit_m / unit_f < _UNITS_APART_MAX:
         msg = (f"the fixed and moving landmarks differ in size by a factor of about 2^"
                f"{abs(math.frexp(unit_m)[1] - math.frexp(unit_f)[1])}: no map between them fits in float64")
@@ -591,11 +599,19 @@ def spline_in_units(spline: ThinPlateSpline, unit_f: float, unit_m: float, fixed
     ratio = unit_m / unit_f
     # The low-rank spline keeps its centres, not every landmark (lowrank.py).
     landmarks = fixed if len(fixed) == len(spline.landmarks) else spline.landmarks * unit_f
-    with np.errstate(over="ignore"):  # an energy beyond the float range is inf (twice: 0 stays 0)
-        energy = spline.bending_energy * ratio * ratio
-    return replace(spline, landmarks=landmarks, weights=spline.weights * ratio, linear=spline.linear * ratio,
-                   offset=spline.offset * unit_m, origin=spline.origin * unit_f,
-                   radius=spline.radius * unit_f, bending_energy=energy)
+    # Python floats: an energy beyond the float range is inf, silently (twice: 0 stays 0).
+    energy = float(spline.bending_energy) * ratio * ratio
+    return ThinPlateSpline(
+        landmarks=landmarks,
+        weights=spline.weights * ratio,
+        linear=spline.linear * ratio,
+        offset=spline.offset * unit_m,
+        bending_energy=energy,
+        smoothing=spline.smoothing,
+        linear_kind=spline.linear_kind,
+        origin=spline.origin * unit_f,
+        radius=spline.radius * unit_f,
+    )
 
 
 def check_linear(linear) -> str:
