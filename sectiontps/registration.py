@@ -8,6 +8,7 @@ the least-squares baseline that RECONSTRUCT, PyReconstruct and TrakEM2 fit.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -29,8 +30,10 @@ from .rigid import (
     tukey_rigid,
 )
 from .tps import (
+    SINGLE_THREAD_BELOW,
     Fit,
     ThinPlateSpline,
+    _blas_threads,
     _fit,
     check_linear,
     check_smoothing,
@@ -352,7 +355,8 @@ def _register_in_units(caller_fixed, caller_moving, units, c, options, names, re
     unit_f, unit_m = units
     fixed, moving = caller_fixed / unit_f, caller_moving / unit_m
     report(0.0)
-    keep, dropped, fit, aniso, kind, drops, flagged = _fit_dropping(fixed, moving, options, report)
+    with _blas_group(len(fixed), options):
+        keep, dropped, fit, aniso, kind, drops, flagged = _fit_dropping(fixed, moving, options, report)
     spline = fit.spline
     notes: list[str] = []
     weights = None
@@ -436,6 +440,20 @@ def _register_in_units(caller_fixed, caller_moving, units, c, options, names, re
         rms_after=_rms(aligned - fixed),
         landmark_weights=weights,
     )
+
+
+def _blas_group(n: int, options):
+    """One BLAS thread group for a whole GCV registration below ``SINGLE_THREAD_BELOW`` landmarks.
+
+    Its spectral work takes the one-thread group several times (GCV, the
+    leave-one-out diagonal, each robust refit); entered once here, the
+    calls inside only count themselves (``tps._BlasThreads``), the same
+    thread count at a quarter of the cost at n = 31. Other registrations
+    take their groups call by call (a small fit needs none).
+    """
+    if options["smoothing"] == "auto" and not options.get("centres") and n < SINGLE_THREAD_BELOW:
+        return _blas_threads(n, spectral=True)
+    return contextlib.nullcontext()
 
 
 def _fit_dropping(fixed, moving, options, report):

@@ -294,7 +294,7 @@ _IRLS_RTOL = 1e-5
 
 def _inverse_2x2(m: np.ndarray) -> np.ndarray:
     """The inverse of a 2x2 matrix by its adjugate (a covariance: positive definite here)."""
-    (a, b), (c, d) = m
+    (a, b), (c, d) = m.tolist()  # Python floats: the same products, without numpy scalars
     det = a * d - b * c
     if det == 0:
         msg = "the weighted landmarks are collinear: no affine fit"
