@@ -300,15 +300,70 @@ def _polydata(part: _Part):
     return mesh
 
 
+#: The 80-byte header of a binary STL, as VTK's ``vtkSTLWriter`` writes it (zeros after the text).
+_STL_HEADER = b"Visualization Toolkit generated SLA File".ljust(80, b"\0")
+#: One binary STL triangle: its normal, its three corners (float32) and a zero attribute word.
+_STL_TRIANGLE = np.dtype([("normal", "<f4", 3), ("corners", "<f4", (3, 3)), ("attribute", "<u2")])
+
+
 def _write_stl(path: Path, part: _Part) -> Path:
-    # STL stores a normal per triangle, from its corners: point normals pyvista would recompute go unused.
-    _polydata(part).save(path, binary=True, recompute_normals=False)
+    """Binary STL, the bytes ``vtkSTLWriter`` writes, made by numpy.
+
+    STL stores a normal per triangle, from its corners, as
+    ``vtkTriangle::ComputeNormal`` does it (``(c - b) x (a - b)``, in
+    float64, divided by its length unless 0), then rounded to float32.
+    """
+    corners = part.points[part.triangles]  # (t, 3, 3)
+    a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
+    u, v = c - b, a - b
+    normal = np.empty_like(u)
+    normal[:, 0] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
+    normal[:, 1] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
+    normal[:, 2] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+    length = np.sqrt(normal[:, 0] * normal[:, 0] + normal[:, 1] * normal[:, 1] + normal[:, 2] * normal[:, 2])
+    nonzero = length != 0
+    normal[nonzero] /= length[nonzero, None]
+    records = np.zeros(len(part.triangles), dtype=_STL_TRIANGLE)
+    records["normal"] = normal
+    records["corners"] = corners
+    with path.open("wb") as f:
+        f.write(_STL_HEADER + struct.pack("<I", len(records)))
+        f.write(records.tobytes())
     return path
 
 
+#: The header of a binary PLY as VTK's ``vtkPLYWriter`` writes it, with normals and colours.
+_PLY_HEADER = (
+    "ply\nformat binary_little_endian 1.0\ncomment VTK generated PLY File\n"
+    "obj_info vtkPolyData points and polygons: vtk4.0\nelement vertex {points}\n"
+    "property float x\nproperty float y\nproperty float z\n"
+    "property float nx\nproperty float ny\nproperty float nz\n"
+    "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+    "element face {triangles}\nproperty list uchar int vertex_indices\nend_header\n"
+)
+_PLY_VERTEX = np.dtype([("point", "<f4", 3), ("normal", "<f4", 3), ("rgb", "u1", 3)])
+_PLY_FACE = np.dtype([("count", "u1"), ("ids", "<i4", 3)])
+
+
 def _write_ply(path: Path, part: _Part) -> Path:
-    rgb = np.tile(np.round(np.asarray(part.colour) * 255).astype(np.uint8), (len(part.points), 1))
-    _polydata(part).save(path, binary=True, texture=rgb)
+    """Binary PLY with per-vertex normals and colour, the bytes of pyvista's ``save(binary=True)``.
+
+    As pyvista's ``save`` does for PLY, the normals written are recomputed
+    from the part's triangles (``compute_normals`` with its defaults); the
+    records are packed by numpy.
+    """
+    normals = np.asarray(_polydata(part).compute_normals().point_data["Normals"])
+    vertices = np.zeros(len(part.points), dtype=_PLY_VERTEX)
+    vertices["point"] = part.points
+    vertices["normal"] = normals
+    vertices["rgb"] = np.round(np.asarray(part.colour) * 255).astype(np.uint8)
+    faces = np.zeros(len(part.triangles), dtype=_PLY_FACE)
+    faces["count"] = 3
+    faces["ids"] = part.triangles
+    with path.open("wb") as f:
+        f.write(_PLY_HEADER.format(points=len(vertices), triangles=len(faces)).encode("ascii"))
+        f.write(vertices.tobytes())
+        f.write(faces.tobytes())
     return path
 
 

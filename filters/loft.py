@@ -59,6 +59,7 @@ from .convert import (
     points_from_numpy,
     points_to_numpy,
 )
+from .plain import polydata_arrays, polydata_from_arrays
 
 __all__ = ["FLAGS", "METHODS", "LoftSections", "LoftSectionsWarning", "loft_sections"]
 
@@ -124,7 +125,9 @@ class LoftSections(SectionAlgorithm):
     (implicit grid step along z; 0: automatic, the
     section spacing or a fraction of it where shapes change between
     sections), ``SectionSpacing`` (0: z from the points), ``RingPoints``
-    (ruled points per ring; 0: the most any contour of the tube has).
+    (ruled points per ring; 0: the most any contour of the tube has);
+    ``Executor`` (Python only, :meth:`SetExecutor`) lofts the structures
+    side by side.
 
     Notes
     -----
@@ -176,6 +179,7 @@ class LoftSections(SectionAlgorithm):
         self._z_spacing = 0.0
         self._section_spacing = 0.0
         self._ring_points = 0
+        self._executor = None
 
     # ---- properties ------------------------------------------------------------
 
@@ -241,6 +245,19 @@ class LoftSections(SectionAlgorithm):
     def GetRingPoints(self):
         return self._ring_points
 
+    def SetExecutor(self, executor):
+        """Loft the structures on a ``concurrent.futures.Executor`` (None: here); Python only.
+
+        Each structure is lofted on its own (plain arrays go to the
+        workers and come back), with the same code and so the same surface.
+        """
+        if self._executor is not executor:
+            self._executor = executor
+            self.Modified()
+
+    def GetExecutor(self):
+        return self._executor
+
     def GetOutput(self, port: int = 0):
         return self.GetOutputDataObject(port)
 
@@ -251,13 +268,18 @@ class LoftSections(SectionAlgorithm):
         notes: list[str] = []
         sections = self._read_sections(stack, notes)
         names, per_structure = self._structures(sections)
-        surfaces, rows = [], []
-        for sid, name in enumerate(names):
-            stages = (sid / len(names), (sid + 1) / len(names))
+        z = np.array([s.z for s in sections])
+        jobs = []
+        for name in names:
             contours = [[c for c, n in zip(s.contours, s.names, strict=True) if n == name] for s in sections]
-            z = np.array([s.z for s in sections])
-            surface, structure_notes, grid = self._loft(contours, z, stages)
             overlapping = [s.label for s, c in zip(sections, contours, strict=True) if _overlap(c)]
+            jobs.append((contours, overlapping))
+        options = self._options()
+        results = self._loft_all(names, jobs, z, options)
+        surfaces, rows = [], []
+        for sid, (name, (_, overlapping), (surface, structure_notes, row)) in enumerate(
+            zip(names, jobs, results, strict=True)
+        ):
             if overlapping:
                 structure_notes.append(
                     f"traces overlap on {len(overlapping)} sections ({', '.join(overlapping[:5])}"
@@ -265,7 +287,7 @@ class LoftSections(SectionAlgorithm):
                     "CavalieriVolume, the sum of trace areas, counts each overlap twice"
                 )
             notes.extend(f"{name}: {note}" if per_structure else note for note in structure_notes)
-            rows.append(_measure(surface, contours, z, name, grid, bool(overlapping)))
+            rows.append(row)
             _label_cells(surface, sid)
             surfaces.append(surface)
         for note in notes:
@@ -275,6 +297,47 @@ class LoftSections(SectionAlgorithm):
         self.output_data(outInfo, 0).ShallowCopy(output)
         self.output_data(outInfo, 1).ShallowCopy(_table(rows, self._method))
         return 1
+
+    def _options(self) -> _Options:
+        return _Options(
+            method=self._method,
+            spacing=self._spacing,
+            resolution=self._resolution,
+            cells_across=self._cells_across,
+            preserve_area=self._preserve_area,
+            z_spacing=self._z_spacing,
+            ring_points=self._ring_points,
+        )
+
+    def _loft_all(self, names, jobs, z, options) -> list[tuple[vtkPolyData, list[str], dict]]:
+        """``(surface, notes, row)`` per structure: here, or on the executor when there are several.
+
+        The executor gets and returns plain arrays (:func:`_loft_job`); each
+        structure runs the same code as here, so the surfaces are the same.
+        """
+        if self._executor is None or len(names) < 2:
+            results = []
+            for sid, (name, (contours, overlapping)) in enumerate(zip(names, jobs, strict=True)):
+                stages = (sid / len(names), (sid + 1) / len(names))
+                surface, notes, grid = _loft(contours, z, options, self.progress, stages)
+                row = _measure(surface, contours, z, name, grid, bool(overlapping))
+                results.append((surface, notes, row))
+            return results
+        report = self.progress(0.0, 1.0, "Lofting structures")
+        futures = [
+            self._executor.submit(_loft_job, contours, z, name, bool(overlapping), options)
+            for name, (contours, overlapping) in zip(names, jobs, strict=True)
+        ]
+        results = []
+        try:
+            for done, future in enumerate(futures):
+                arrays, notes, row = future.result()
+                results.append((polydata_from_arrays(arrays), notes, row))
+                report((done + 1) / len(futures))
+        finally:
+            for future in futures:
+                future.cancel()
+        return results
 
     def _read_sections(self, stack, notes) -> list[_Section]:
         leaves = composite_leaves(stack)
@@ -324,80 +387,118 @@ class LoftSections(SectionAlgorithm):
         names = list(dict.fromkeys(n for s in sections for n in s.names))
         return names, names != [ALL]
 
-    def _loft(self, contours, z, stages) -> tuple[vtkPolyData, list[str], tuple]:
-        """One structure's surface, its notes and its grid ``(in-plane step, z step, pieces, coarsened)``."""
-        start, stop = stages
-        if self._method == "ruled":
-            result = loft.loft_ruled(
-                contours,
-                z,
-                count=self._ring_points or None,
-                progress=self.progress(start, stop, "Ruled lofting"),
-            )
-            if len(result.mesh.triangles) == 0:
-                return vtkPolyData(), list(result.warnings), (0.0, 0.0, 1, False)
-            mesh = _polydata(result.mesh.points, result.mesh.triangles)
-            return _normals(mesh, auto_orient=False), list(result.warnings), (0.0, 0.0, 1, False)
-        # Pieces that do not meet get a grid each, sized to them, not to their spread.
-        pieces = loft.separate_pieces(contours)
-        surfaces, notes, steps = [], [], []
-        for k, piece in enumerate(pieces):
-            span = stop - start
-            stage = (start + span * k / len(pieces), start + span * (k + 1) / len(pieces))
-            surface, field = self._implicit_piece(piece, z, stage)
-            where = f"piece {k + 1} of {len(pieces)}: " if len(pieces) > 1 else ""
-            notes.extend(where + note for note in field.notes)
-            steps.append((float(field.spacing[0]), float(field.spacing[2])))
-            if surface.GetNumberOfCells() == 0:
-                notes.append(
-                    f"{where}its contours are smaller than the grid spacing {field.spacing[0]:g}; no surface"
-                )
-            else:
-                surfaces.append(surface)
-        grid = (max(h for h, _ in steps), max(dz for _, dz in steps), len(pieces), any(notes))
-        self.progress(start, stop)(1.0)
-        if not surfaces:
-            return vtkPolyData(), notes, grid
-        return _normals(_append(surfaces), auto_orient=True), notes, grid
 
-    def _implicit_piece(self, contours, z, stage):
-        """Flying edges of one piece's signed distance, and the field's description."""
-        start, stop = stage
-        present = [i for i, c in enumerate(contours) if c]
-        # The grid spans only the sections holding the piece (and their
-        # neighbours, where the surface closes).
-        first, last = max(present[0] - 1, 0), min(present[-1] + 1, len(z) - 1)
-        contours, z = contours[first : last + 1], z[first : last + 1]
-        # An oblique piece is lofted in a frame that follows it (a compact grid).
-        offsets = loft.path_offsets(contours, z)
-        field = loft.signed_distance_stack(
-            [[c - offsets[i] for c in section] for i, section in enumerate(contours)],
+
+@dataclass(frozen=True)
+class _Options:
+    """The lofting properties of :class:`LoftSections` (plain values: they go to worker processes)."""
+
+    method: str
+    spacing: float
+    resolution: int
+    cells_across: float
+    preserve_area: bool
+    z_spacing: float
+    ring_points: int
+
+
+def _no_progress(start: float = 0.0, stop: float = 1.0, text: str | None = None):
+    """A ``SectionAlgorithm.progress`` stand-in for a worker process: reports nothing."""
+    return None
+
+
+def _loft_job(contours, z, name, overlapping, options) -> tuple[dict, list[str], dict]:
+    """One structure lofted and measured, for an executor: ``(surface arrays, notes, row)``.
+
+    Takes and returns plain arrays (:func:`sectiontps.filters.plain.polydata_arrays`), no VTK object.
+    """
+    surface, notes, grid = _loft(contours, z, options, _no_progress, (0.0, 1.0))
+    row = _measure(surface, contours, z, name, grid, overlapping)
+    return polydata_arrays(surface), notes, row
+
+
+def _loft(contours, z, options, progress, stages) -> tuple[vtkPolyData, list[str], tuple]:
+    """One structure's surface, its notes and its grid ``(in-plane step, z step, pieces, coarsened)``.
+
+    ``progress(start, stop, text)`` makes the core's progress callbacks
+    (:meth:`SectionAlgorithm.progress`), ``stages`` the share of the
+    filter's progress that this structure takes.
+    """
+    start, stop = stages
+    if options.method == "ruled":
+        result = loft.loft_ruled(
+            contours,
             z,
-            spacing=self._spacing or None,
-            resolution=self._resolution,
-            cells_across=self._cells_across,
-            z_spacing=self._z_spacing or None,
-            preserve_area=self._preserve_area,
-            progress=self.progress(start, start + 0.8 * (stop - start), "Signed distance"),
+            count=options.ring_points or None,
+            progress=progress(start, stop, "Ruled lofting"),
         )
-        image = vtkImageData()
-        image.SetDimensions(*field.dimensions)
-        image.SetOrigin(*field.origin)
-        image.SetSpacing(*field.spacing)
-        image.GetPointData().SetScalars(array_from_numpy(field.values.ravel(), "SignedDistance"))
-        contour = vtkFlyingEdges3D()
-        contour.SetInputData(image)
-        contour.SetValue(0, 0.0)
-        contour.ComputeNormalsOff()
-        contour.ComputeGradientsOff()
-        contour.ComputeScalarsOff()
-        contour.Update()
-        surface = vtkPolyData()
-        surface.ShallowCopy(contour.GetOutput())
-        if surface.GetNumberOfPoints() and np.any(offsets):
-            moved = loft.follow_path(points_to_numpy(surface, "the lofted surface"), z, offsets)
-            surface.SetPoints(points_from_numpy(moved))
-        return surface, field
+        if len(result.mesh.triangles) == 0:
+            return vtkPolyData(), list(result.warnings), (0.0, 0.0, 1, False)
+        mesh = _polydata(result.mesh.points, result.mesh.triangles)
+        return _normals(mesh, auto_orient=False), list(result.warnings), (0.0, 0.0, 1, False)
+    # Pieces that do not meet get a grid each, sized to them, not to their spread.
+    pieces = loft.separate_pieces(contours)
+    surfaces, notes, steps = [], [], []
+    for k, piece in enumerate(pieces):
+        span = stop - start
+        stage = (start + span * k / len(pieces), start + span * (k + 1) / len(pieces))
+        surface, field = _implicit_piece(piece, z, options, progress, stage)
+        where = f"piece {k + 1} of {len(pieces)}: " if len(pieces) > 1 else ""
+        notes.extend(where + note for note in field.notes)
+        steps.append((float(field.spacing[0]), float(field.spacing[2])))
+        if surface.GetNumberOfCells() == 0:
+            notes.append(
+                f"{where}its contours are smaller than the grid spacing {field.spacing[0]:g}; no surface"
+            )
+        else:
+            surfaces.append(surface)
+    grid = (max(h for h, _ in steps), max(dz for _, dz in steps), len(pieces), any(notes))
+    done = progress(start, stop)
+    if done is not None:
+        done(1.0)
+    if not surfaces:
+        return vtkPolyData(), notes, grid
+    return _normals(_append(surfaces), auto_orient=True), notes, grid
+
+
+def _implicit_piece(contours, z, options, progress, stage):
+    """Flying edges of one piece's signed distance, and the field's description."""
+    start, stop = stage
+    present = [i for i, c in enumerate(contours) if c]
+    # The grid spans only the sections holding the piece (and their
+    # neighbours, where the surface closes).
+    first, last = max(present[0] - 1, 0), min(present[-1] + 1, len(z) - 1)
+    contours, z = contours[first : last + 1], z[first : last + 1]
+    # An oblique piece is lofted in a frame that follows it (a compact grid).
+    offsets = loft.path_offsets(contours, z)
+    field = loft.signed_distance_stack(
+        [[c - offsets[i] for c in section] for i, section in enumerate(contours)],
+        z,
+        spacing=options.spacing or None,
+        resolution=options.resolution,
+        cells_across=options.cells_across,
+        z_spacing=options.z_spacing or None,
+        preserve_area=options.preserve_area,
+        progress=progress(start, start + 0.8 * (stop - start), "Signed distance"),
+    )
+    image = vtkImageData()
+    image.SetDimensions(*field.dimensions)
+    image.SetOrigin(*field.origin)
+    image.SetSpacing(*field.spacing)
+    image.GetPointData().SetScalars(array_from_numpy(field.values.ravel(), "SignedDistance"))
+    contour = vtkFlyingEdges3D()
+    contour.SetInputData(image)
+    contour.SetValue(0, 0.0)
+    contour.ComputeNormalsOff()
+    contour.ComputeGradientsOff()
+    contour.ComputeScalarsOff()
+    contour.Update()
+    surface = vtkPolyData()
+    surface.ShallowCopy(contour.GetOutput())
+    if surface.GetNumberOfPoints() and np.any(offsets):
+        moved = loft.follow_path(points_to_numpy(surface, "the lofted surface"), z, offsets)
+        surface.SetPoints(points_from_numpy(moved))
+    return surface, field
 
 
 @dataclass(frozen=True)
@@ -620,6 +721,7 @@ def loft_sections(
     section_spacing: float = 0.0,
     ring_points: int = 0,
     progress_bar: bool = False,
+    executor=None,
 ):
     """Loft an aligned stack into a closed surface through :class:`LoftSections`.
 
@@ -636,6 +738,9 @@ def loft_sections(
         As the filter's properties; 0 means automatic.
     progress_bar : bool, default: False
         Show a tqdm bar driven by the filter's ``ProgressEvent``.
+    executor : concurrent.futures.Executor, optional
+        Lofts the structures side by side (a process pool); the surface is
+        the same as without it.
 
     Returns
     -------
@@ -705,6 +810,7 @@ def loft_sections(
         ("RingPoints", ring_points),
     ):
         getattr(algorithm, f"Set{setter}")(value)
+    algorithm.SetExecutor(executor)
     algorithm.SetInputDataObject(0, stack)
     algorithm.run_for_python(progress_bar="LoftSections" if progress_bar else None)
     surface = pv.wrap(algorithm.GetOutputDataObject(0)).copy(deep=False)

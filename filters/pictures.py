@@ -79,10 +79,24 @@ def _traces(block) -> list[tuple[str, np.ndarray]]:
         if ids.size < 2:
             continue
         xy = points[ids]
-        if not np.allclose(xy[0], xy[-1]):
+        if not _same_point(xy[0], xy[-1]):
             xy = np.vstack([xy, xy[:1]])
         out.append((str(names[i]), xy))
     return out
+
+
+def _same_point(a: np.ndarray, b: np.ndarray) -> bool:
+    """``numpy.allclose(a, b)`` (its default tolerances) for two points, without its overhead per call.
+
+    A section's traces are thousands of calls, where ``allclose`` cost more than the drawing.
+    """
+    if np.array_equal(a, b):  # also equal infinities
+        return True
+    return bool(np.all(np.abs(a - b) <= _ALLCLOSE_ATOL + _ALLCLOSE_RTOL * np.abs(b)))
+
+
+#: ``numpy.allclose``'s default absolute and relative tolerances.
+_ALLCLOSE_ATOL, _ALLCLOSE_RTOL = 1e-8, 1e-5
 
 
 def _cell_point_ids(block):
@@ -563,12 +577,12 @@ def render_surface(surface, filename, *, units=None, window_size=(1500, 850)) ->
     p = _plotter((int(width * 0.58), height - 50))
     drawn = []
     for sid, name in enumerate(names):
-        part = surface if ids is None else surface.extract_cells(np.flatnonzero(ids == sid))
+        part = _structure_part(surface, ids, sid)
         if part.n_cells == 0:
             continue
         drawn.append(sid)
         p.add_mesh(
-            part.extract_surface(algorithm=None),
+            part,
             smooth_shading=True,
             color=colours[name],
             opacity=0.18 if _enclosing(name, names) else 1.0,
@@ -594,6 +608,30 @@ def render_surface(surface, filename, *, units=None, window_size=(1500, 850)) ->
     fig.savefig(filename, dpi=DPI)
     plt.close(fig)
     return Path(filename)
+
+
+def _structure_part(surface, ids, sid: int):
+    """The polygons of structure ``sid`` (all of them without ``ids``) as polydata of their own points.
+
+    Made with numpy from the triangles (``extract_cells`` then
+    ``extract_surface`` built the same shape through an unstructured grid,
+    at twice the cost); points keep their order, point data comes along.
+    """
+    import pyvista as pv
+
+    if ids is None or not surface.n_cells:
+        return surface if isinstance(surface, pv.PolyData) else surface.extract_surface(algorithm=None)
+    if not surface.is_all_triangles or surface.n_lines or surface.n_verts:
+        return surface.extract_cells(np.flatnonzero(ids == sid)).extract_surface(algorithm=None)
+    triangles = surface.faces.reshape(-1, 4)[ids == sid, 1:]
+    used = np.zeros(surface.n_points, dtype=bool)
+    used[triangles] = True
+    local = np.cumsum(used) - 1
+    part = pv.PolyData(np.asarray(surface.points)[used], faces=np.column_stack(
+        [np.full(len(triangles), 3), local[triangles]]).ravel())
+    for key, values in surface.point_data.items():
+        part.point_data[key] = np.asarray(values)[used]
+    return part
 
 
 def _measurement_table(ax, surface, names, drawn, colours, unit) -> None:

@@ -246,38 +246,87 @@ def run_reconstruction(
             alignment=alignment,
             **register_options,
         )
+        # The per-structure files and the surface's picture take the workers; the rest is written here.
+        on_surface = _SurfaceTasks(surface, executor)
+        if surface.n_cells:  # per structure, never one mesh of nested shells
+            on_surface.run(export_structures, out / "surfaces", stem="surface")
+        units = _units(sections)
+        if pictures:
+            on_surface.run(render_surface, out / "surface.png", units=units)
+        aligned.save(out / "aligned.vtm")
+        _write_surface(surface, out / "surface.vtp")
+        rows = _table_rows(table)
+        _write_csv(out / "sections.csv", rows)
+        (out / "sections.columns.json").write_text(json.dumps(_columns(rows), indent=2) + "\n")
+        summary = _summary(surface, rows)
+        summary["compression"] = list(compression) if compression is not None else None
+        summary["references"] = str(references) if references is not None else None
+        summary["alignment"] = alignment if alignment_name is None else f"stored ({alignment_name})"
+        summary["written_back"] = None
+        if alignment != "stored" and is_series(stack_path):
+            try:
+                summary["written_back"] = str(write_back(stack_path, aligned, out).relative_to(out))
+            except ValueError as exc:  # the writer checks everything before it writes anything
+                summary["write_back_error"] = str(exc)
+                warnings.warn(f"the series was not written back: {exc}", UserWarning, stacklevel=2)
+        if demo_truth:
+            summary["ground_truth"] = truth_errors(aligned)
+            summary["ground_truth"]["volume_ratio"] = demo_volume_ratios(summary["structures"])
+        (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+        if pictures:
+            panels = [(sections, "Sections as acquired"), (aligned, "Sections aligned")]
+            render_stack(panels, out / "stack.png", units=units)
+            plot_parameters(rows, out / "parameters.png", units=units, aligned=aligned)
+        on_surface.wait()
     finally:
         if executor is not None:
-            executor.shutdown()
-    aligned.save(out / "aligned.vtm")
-    _write_surface(surface, out / "surface.vtp")
-    if surface.n_cells:  # per structure, never one mesh of nested shells
-        export_structures(surface, out / "surfaces", stem="surface")
-    rows = _table_rows(table)
-    _write_csv(out / "sections.csv", rows)
-    (out / "sections.columns.json").write_text(json.dumps(_columns(rows), indent=2) + "\n")
-    summary = _summary(surface, rows)
-    summary["compression"] = list(compression) if compression is not None else None
-    summary["references"] = str(references) if references is not None else None
-    summary["alignment"] = alignment if alignment_name is None else f"stored ({alignment_name})"
-    summary["written_back"] = None
-    if alignment != "stored" and is_series(stack_path):
-        try:
-            summary["written_back"] = str(write_back(stack_path, aligned, out).relative_to(out))
-        except ValueError as exc:  # the writer checks everything before it writes anything
-            summary["write_back_error"] = str(exc)
-            warnings.warn(f"the series was not written back: {exc}", UserWarning, stacklevel=2)
-    if demo_truth:
-        summary["ground_truth"] = truth_errors(aligned)
-        summary["ground_truth"]["volume_ratio"] = demo_volume_ratios(summary["structures"])
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
-    if pictures:
-        units = _units(sections)
-        panels = [(sections, "Sections as acquired"), (aligned, "Sections aligned")]
-        render_stack(panels, out / "stack.png", units=units)
-        render_surface(surface, out / "surface.png", units=units)
-        plot_parameters(rows, out / "parameters.png", units=units, aligned=aligned)
+            executor.shutdown(cancel_futures=True)
     return format_summary(summary)
+
+
+class _SurfaceTasks:
+    """Jobs on the lofted surface (writers, its picture): on the executor's workers, or here without one.
+
+    A worker gets the surface as plain arrays
+    (:func:`sectiontps.filters.plain.polydata_arrays`, made once), rebuilds
+    the same polydata and runs the job; its warnings come back and are
+    raised here again (:meth:`wait`), its errors too.
+    """
+
+    def __init__(self, surface, executor):
+        self._surface = surface
+        self._executor = executor
+        self._arrays = None
+        self._futures = []
+
+    def run(self, task, *args, **kwargs) -> None:
+        """``task(surface, *args, **kwargs)``, in a worker when there is an executor."""
+        if self._executor is None:
+            task(self._surface, *args, **kwargs)
+            return
+        if self._arrays is None:
+            from .plain import polydata_arrays
+
+            self._arrays = polydata_arrays(self._surface)
+        self._futures.append(self._executor.submit(_surface_task, task, self._arrays, args, kwargs))
+
+    def wait(self) -> None:
+        """Wait for the workers' jobs; raise their warnings and errors here, in submission order."""
+        for future in self._futures:
+            for category, message in future.result():
+                warnings.warn(message, category, stacklevel=3)
+        self._futures = []
+
+
+def _surface_task(task, arrays, args, kwargs) -> list[tuple[type, str]]:
+    """``task(surface, *args, **kwargs)`` in a worker, the surface rebuilt from ``arrays``; its warnings."""
+    import pyvista as pv
+
+    from .plain import polydata_from_arrays
+
+    with warnings.catch_warnings(record=True) as caught:
+        task(pv.wrap(polydata_from_arrays(arrays)), *args, **kwargs)
+    return [(w.category, str(w.message)) for w in caught]
 
 
 #: zlib level of ``surface.vtp``: the fastest; the default (5) took twice the time for 3 % less on a
@@ -286,13 +335,19 @@ SURFACE_COMPRESSION_LEVEL = 1
 
 
 def _write_surface(surface, path: Path) -> None:
-    """``surface.save(path)`` (VTK XML, binary, zlib) at :data:`SURFACE_COMPRESSION_LEVEL`."""
+    """``surface.save(path)`` (VTK XML, zlib at :data:`SURFACE_COMPRESSION_LEVEL`), appended raw.
+
+    Raw appended data (not base64): a quarter smaller and a third faster to
+    write (34 MB in 1.1 s against 45 MB in 1.6 s for a million points); every
+    VTK XML reader reads it, and :mod:`sectiontps.filters.vtkxml` checks it.
+    """
     from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
 
     writer = vtkXMLPolyDataWriter()
     writer.SetFileName(str(path))
     writer.SetInputData(surface)
-    writer.SetDataModeToBinary()
+    writer.SetDataModeToAppended()
+    writer.EncodeAppendedDataOff()
     writer.SetCompressorTypeToZLib()
     writer.SetCompressionLevel(SURFACE_COMPRESSION_LEVEL)
     if not writer.Write():

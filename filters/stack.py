@@ -539,7 +539,8 @@ def reconstruct(
         Lofting method of :func:`sectiontps.filters.loft.loft_sections`; None
         skips the surface.
     executor : concurrent.futures.Executor, optional
-        Runs the pairwise registrations (a process pool, a dask client's).
+        Runs the pairwise registrations (a process pool, a dask client's)
+        and the structures' lofts.
     progress_bar : bool, default: False
         A tqdm bar over the registrations (and the lofting).
     structure_array, landmark_array : str
@@ -665,6 +666,7 @@ def reconstruct(
         method=loft,
         structure_array=structure_array,
         progress_bar=progress_bar,
+        executor=executor,
         **(loft_options or {}),
     )
     return aligned, surface, table
