@@ -375,9 +375,7 @@ def _register_in_units(caller_fixed, caller_moving, units, c, options, names, re
     except RegistrationError:  # a folding affine part: said with the caller's determinant
         _rotation_of(lin * (unit_m / unit_f), kind)
         raise
-    scale = float(np.sqrt(abs(np.linalg.det(lin))))
     image = spline(c[None])[0] if options["anchor"] == "spline" else lin @ c + off
-    rigid_part = rigid_about_center(rotation, image, c)
     influence = np.zeros(len(fixed))
     influence[keep] = drops
     if dropped:
@@ -414,7 +412,8 @@ def _register_in_units(caller_fixed, caller_moving, units, c, options, names, re
     rigid_part = rigid_about_center(rotation, image * unit_m, c * unit_f)
     with np.errstate(over="ignore"):  # (the same bits as in the caller's units, where its square fits)
         in_units = float(np.sqrt(abs(np.linalg.det(lin * ratio))))
-    scale = in_units if np.isfinite(in_units) else scale * ratio
+    # Where the caller's units overflow it, the scale in the working units times the ratio.
+    scale = in_units if np.isfinite(in_units) else float(np.sqrt(abs(np.linalg.det(lin)))) * ratio
     similarity = SimilarityTransform(scale, _similarity_angle(lin), off * unit_m)
     spline = spline_in_units(spline, unit_f, unit_m, caller_fixed)
     with np.errstate(over="ignore"):  # twice, so that 0 stays 0 where the square overflows

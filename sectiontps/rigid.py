@@ -363,9 +363,13 @@ def _median(values: np.ndarray) -> float:
     """``np.median`` of a finite 1-D array, the same arithmetic without its checks."""
     n = len(values)
     half = n // 2
+    # ndarray.partition on a copy is what np.partition does, without its wrapper.
+    part = values.copy()
     if n % 2:
-        return float(np.partition(values, half)[half])
-    low, high = np.partition(values, [half - 1, half])[half - 1 : half + 1]
+        part.partition(half)
+        return float(part[half])
+    part.partition([half - 1, half])
+    low, high = part[half - 1 : half + 1]
     return float((low + high) / 2)
 
 

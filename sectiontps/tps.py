@@ -367,12 +367,13 @@ class _Factor:
     The factors serve the reciprocal condition number and the inverse diagonal.
     """
 
-    def __init__(self, kernel: np.ndarray, smoothing: float, rhs: np.ndarray):
+    def __init__(self, kernel: np.ndarray, smoothing: float, rhs: np.ndarray, *, overwrite: bool = False):
         n = len(kernel)
-        self.n, self.kernel, self.smoothing = n, kernel, smoothing
+        # ``overwrite``: the caller needs K no more (fit_tps), so the factors take its place.
+        self.n, self.kernel, self.smoothing = n, None if overwrite else kernel, smoothing
         # Overwritten by the factors. The transpose of a C-ordered copy is the
         # Fortran-ordered array LAPACK wants (K is symmetric), so f2py copies nothing.
-        a = kernel.copy().T
+        a = kernel.T if overwrite else kernel.copy().T
         if smoothing:
             a.flat[:: n + 1] += smoothing
         # n max|a_ij| bounds the 1-norm (by at most a factor n) without an
@@ -405,7 +406,7 @@ class _Factor:
             inv, info = lapack.dgetri(self.lu, self.ipiv, lwork=max(lwork, 1))
         elif hasattr(lapack, "dsytri"):
             inv, info = lapack.dsytri(self.lu, self.ipiv, lower=1)
-        else:  # scipy < 1.11
+        else:  # scipy < 1.11 (never with overwrite: fit_tps asks for no diagonal)
             a = self.kernel + self.smoothing * np.eye(self.n)
             return np.diag(np.linalg.inv(a)).copy()
         if info != 0:  # pragma: no cover - ok=True excludes a singular factor
@@ -553,7 +554,7 @@ def fit_tps(fixed, moving, *, linear: str = "similarity", smoothing=0.0, centres
     if centres is not None:
         spline = fit_lowrank(unit_fixed, unit_moving, kind, lam, centres).spline
     else:
-        spline = _fit(normalise(unit_fixed, unit_moving), unit_fixed, kind, lam).spline
+        spline = _fit(normalise(unit_fixed, unit_moving), unit_fixed, kind, lam, scratch_kernel=True).spline
     return spline_in_units(spline, unit_f, unit_m, fixed)
 
 
@@ -661,11 +662,16 @@ class Fit:
     spectrum: _Eigen | _Tridiagonal | None = None
 
 
-def _fit(norm: _Normalised, fixed: np.ndarray, kind: str, smoothing, *, kernel=None, same_system=None) -> Fit:
+def _fit(
+    norm: _Normalised, fixed: np.ndarray, kind: str, smoothing, *, kernel=None, same_system=None,
+    scratch_kernel: bool = False,
+) -> Fit:
     """Fit ``kind``; ``same_system``: a fit of the other kind on the same K, R and lambda.
 
     The fits of the two linear parts share ``X = (K + lambda I)^-1 R``, so
     with ``same_system`` the second costs only its 5x5 algebra.
+    ``scratch_kernel``: only the spline is wanted (:func:`fit_tps`), so the
+    factorisation may overwrite K instead of a copy (``Fit.kernel`` is then None).
     """
     n = len(fixed)
     spectral = smoothing == "auto" or (same_system is not None and same_system.spectrum is not None)
@@ -682,8 +688,11 @@ def _fit(norm: _Normalised, fixed: np.ndarray, kind: str, smoothing, *, kernel=N
             smoothing, spectrum = gcv_smoothing(kernel, norm, kind)
             x = spectrum.solve(smoothing)
         else:
-            factor = _Factor(kernel, smoothing, r)
+            scratch = scratch_kernel and kernel is not None
+            factor = _Factor(kernel, smoothing, r, overwrite=scratch)
             x = factor.solution if factor.ok else None
+            if scratch:
+                kernel = None
         if x is not None:
             sol = _linear_part(r.T @ x, kind)
             if sol is not None:
@@ -694,6 +703,8 @@ def _fit(norm: _Normalised, fixed: np.ndarray, kind: str, smoothing, *, kernel=N
                     quad -= smoothing * float(np.add.reduce(weights * weights, axis=None))
                 spline = _spline(norm, fixed, kind, smoothing, quad, weights, sol.linear, sol.offset)
                 return Fit(spline, norm, kernel, factor, x, sol, spectrum)
+        if kernel is None:  # overwritten by the factors: built again for the dense fallback
+            kernel = _kernel_of(norm)
         weights, lin, off = solve_dense(kernel, norm, kind, smoothing)
         quad = float(np.sum(weights * (kernel @ weights)))
     spline = _spline(norm, fixed, kind, smoothing, quad, weights, lin, off)

@@ -1,0 +1,161 @@
+"""The lean paths of the small fits give what the plain ones give (issue 15).
+
+Each shortcut taken for speed is checked against the code it replaces:
+the batched landmark checks against the one-at-a-time ones (verdicts,
+messages and the units), the direct LAPACK calls against numpy's and
+scipy's wrappers, and fit_tps's overwritten kernel against a kept one,
+including the dense fallback that has to build K again.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.linalg import eigvalsh_tridiagonal
+
+from sectiontps import fit_tps, register, rigid, tps
+from sectiontps import landmarks as lm
+from sectiontps.errors import RegistrationError
+from sectiontps.validation import power_of_two_scale
+
+
+def _pairs(n, seed, scale=1.0, shift=0.0):
+    rng = np.random.default_rng(seed)
+    fixed = rng.random((n, 2)) * scale + shift
+    angle = rng.uniform(-np.pi, np.pi)
+    rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    moving = fixed @ rot.T * 1.05 + rng.normal(size=2) * scale + 0.01 * scale * rng.normal(size=(n, 2))
+    return fixed, moving
+
+
+def _outcome(call):
+    try:
+        return "ok", call()
+    except (ValueError, RegistrationError) as exc:
+        return type(exc).__name__, str(exc)
+
+
+def _bad_sets():
+    fixed, moving = _pairs(12, 1)
+    square = np.array([[0.0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0.2]])
+    duplicate = fixed.copy()
+    duplicate[7] = duplicate[2]
+    near = fixed.copy()
+    near[5, 0] = near[3, 0]  # the same x, not the same point: the tree decides
+    nan = fixed.copy()
+    nan[4, 1] = np.nan
+    line = np.column_stack([np.arange(6.0), 2 * np.arange(6.0)])
+    yield "fine", fixed, moving
+    yield "tiny units", fixed * 1e-300, moving * 1e-300
+    yield "huge units", fixed * 1e300, moving * 1e300
+    yield "stage offset", fixed + 1e6, moving - 3e5
+    yield "duplicate fixed", duplicate, moving
+    yield "duplicate moving", fixed, duplicate
+    yield "same x", near, moving
+    yield "NaN", nan, moving
+    yield "collinear fixed", line, line[:, ::-1] + 1
+    yield "collinear moving", square, np.column_stack([np.arange(5.0), np.arange(5.0)])
+    yield "mirror", square, square * [-1, 1]
+    yield "coincident", np.ones((5, 2)), square
+    yield "overflowing extent", np.array([[-1e308, 0], [1e308, 1], [0, -1e308]]), square[:3]
+    yield "three", square[:3], square[:3] @ [[0, -1], [1, 0]]
+
+
+@pytest.mark.parametrize(("name", "fixed", "moving"), list(_bad_sets()), ids=[c[0] for c in _bad_sets()])
+def test_batched_checks_agree_with_the_slow_ones(name, fixed, moving):
+    fast = _outcome(lambda: lm.checked_pairs(fixed, moving))
+    slow = _outcome(lambda: lm._checked_slowly(fixed, moving, 3))
+    assert fast[0] == slow[0], name
+    if fast[0] != "ok":
+        assert fast[1] == slow[1]
+        return
+    f, m, scale_f, scale_m = fast[1]
+    assert f is fixed
+    assert m is moving
+    assert (scale_f, scale_m) == (power_of_two_scale(fixed), power_of_two_scale(moving))
+    assert (scale_f, scale_m) == slow[1][2:]
+
+
+def test_fit_tps_with_its_kernel_overwritten_equals_a_kept_one():
+    fixed, moving = _pairs(40, 3)
+    for kind in tps.LINEAR_PARTS:
+        for lam in (0.0, 0.01):
+            spline = fit_tps(fixed, moving, linear=kind, smoothing=lam)
+            kept = tps._fit(tps.normalise(fixed, moving), fixed, kind, lam)
+            np.testing.assert_array_equal(spline.weights, kept.spline.weights)
+            np.testing.assert_array_equal(spline.linear, kept.spline.linear)
+            assert spline.bending_energy == kept.spline.bending_energy
+
+
+def test_dense_fallback_builds_the_overwritten_kernel_again(monkeypatch):
+    fixed, moving = _pairs(25, 4)
+    reference = fit_tps(fixed, moving)
+    # Every factorisation of K now counts as singular: the saddle system is solved densely.
+    original_init = tps._Factor.__init__
+
+    def singular(self, *args, **kwargs):
+        original_init(self, *args, **kwargs)
+        self.ok = False
+
+    monkeypatch.setattr(tps._Factor, "__init__", singular)
+    calls = []
+    original = tps.solve_dense
+
+    def spy(kernel, norm, kind, smoothing):
+        calls.append(kernel.copy())
+        return original(kernel, norm, kind, smoothing)
+
+    monkeypatch.setattr(tps, "solve_dense", spy)
+    dense = fit_tps(fixed, moving)
+    assert len(calls) == 1
+    np.testing.assert_array_equal(calls[0], tps._kernel_of(tps.normalise(fixed, moving)))
+    np.testing.assert_allclose(dense(fixed), moving, atol=1e-9)
+    np.testing.assert_allclose(dense.weights, reference.weights, rtol=1e-7, atol=1e-9)
+
+
+def test_solve_small_equals_numpy():
+    rng = np.random.default_rng(5)
+    for size, width in ((4, None), (3, 2)):
+        for _ in range(50):
+            a = rng.normal(size=(size, size))
+            s = a @ a.T
+            rhs = rng.normal(size=size if width is None else (size, width))
+            np.testing.assert_allclose(tps._solve_small(s, rhs), np.linalg.solve(s, rhs), rtol=1e-12)
+    singular = np.diag([1.0, 1.0, 1e-14])
+    assert tps._solve_small(singular, np.ones((3, 2))) is None
+    assert tps._solve_small(np.full((3, 3), np.nan), np.ones((3, 2))) is None
+
+
+def test_geomspace_and_sterf_equal_numpy_and_scipy():
+    for a, b in zip(tps.GCV_GRID[:-1], tps.GCV_GRID[1:], strict=True):
+        np.testing.assert_array_equal(tps._geomspace(float(a), float(b), 9), np.geomspace(a, b, 9))
+    rng = np.random.default_rng(6)
+    for n in (2, 3, 50, 301):
+        d, e = rng.normal(size=n), rng.normal(size=n - 1)
+        np.testing.assert_array_equal(
+            tps._tridiagonal_eigenvalues(d, e), eigvalsh_tridiagonal(d, e, lapack_driver="sterf")
+        )
+
+
+def test_median_equals_numpy():
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 3, 10, 31, 100):
+        values = rng.random(n)
+        before = values.copy()
+        assert rigid._median(values) == float(np.median(values))
+        np.testing.assert_array_equal(values, before)  # the input is left as it was
+
+
+def test_register_choices_unchanged_by_the_shared_blas_group():
+    # One group for the whole GCV registration, or none (paper): same answers
+    # as the calls made one by one inside a group of their own.
+    fixed, moving = _pairs(60, 8)
+    moving[9] += 0.5
+    for method in ("default", "paper"):
+        reg = register(fixed, moving, method=method)
+        with tps._BLAS.single():
+            again = register(fixed, moving, method=method)
+        assert reg.suspects == again.suspects
+        assert reg.options == again.options
+        np.testing.assert_array_equal(reg.influence, again.influence)
+        assert reg.rotation_deg == again.rotation_deg
