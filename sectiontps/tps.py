@@ -892,19 +892,24 @@ def gcv_scores(spectrum, kind: str, lambdas) -> np.ndarray:
     ``inf``.
     """
     lambdas = np.asarray(lambdas, dtype=float)
-    regular = np.abs(spectrum.eigenvalues[None, :] + lambdas[:, None]).min(axis=1) > 1e-8 * spectrum.spread
+    shifted = spectrum.eigenvalues[None, :] + lambdas[:, None]  # mu_k + lambda
+    regular = np.abs(shifted).min(axis=1) > 1e-8 * spectrum.spread
     out = np.full(len(lambdas), np.inf)
     if not regular.any():
         return out
-    lam = lambdas[regular]
-    g1, g2 = spectrum.grams(lam)
-    trace_k = (1.0 / (spectrum.eigenvalues[None, :] + lam[:, None])).sum(axis=1)
+    # (Selections are skipped when they would keep everything, the usual case: the same numbers.)
+    every = bool(regular.all())
+    lam = lambdas if every else lambdas[regular]
+    inverse = 1.0 / (shifted if every else shifted[regular])  # 1 / (mu_k + lambda)
+    g1, g2 = spectrum.grams(lam, inverse=inverse)
+    trace_k = inverse.sum(axis=1)
     s, rhs, zz = _schur_stack(g1, kind), _schur_rhs_stack(g1, kind), _schur_stack(g2, kind)
     ok = np.isfinite(s).all(axis=(1, 2))
-    ok[ok] = np.linalg.cond(s[ok]) < _SCHUR_COND_MAX
+    ok[ok] = np.linalg.cond(s if ok.all() else s[ok]) < _SCHUR_COND_MAX
     scores = np.full(len(lam), np.inf)
     if ok.any():
-        s, rhs, zz, g2, trace_k = s[ok], rhs[ok], zz[ok], g2[ok], trace_k[ok]
+        if not ok.all():
+            s, rhs, zz, g2, trace_k = s[ok], rhs[ok], zz[ok], g2[ok], trace_k[ok]
         coef = np.linalg.solve(s, rhs)
         alpha = _alpha_stack(coef, kind)
         trace = np.trace(np.linalg.solve(s, zz), axis1=1, axis2=2)
@@ -980,9 +985,12 @@ class _Eigen:
         """``diag((K + lambda I)^-1)``."""
         return np.square(self.vectors) @ (1.0 / (self.eigenvalues + lam))
 
-    def grams(self, lambdas: np.ndarray):
-        """``R^T (K + lambda I)^-k R`` for k = 1, 2 and every lambda: two products with ``P_n P_n^T``."""
-        inv = 1.0 / (self.eigenvalues[None, :] + lambdas[:, None])
+    def grams(self, lambdas: np.ndarray, *, inverse=None):
+        """``R^T (K + lambda I)^-k R`` for k = 1, 2 and every lambda: two products with ``P_n P_n^T``.
+
+        ``inverse``: ``1 / (mu_k + lambda)``, (L, n), when the caller has it already.
+        """
+        inv = 1.0 / (self.eigenvalues[None, :] + lambdas[:, None]) if inverse is None else inverse
         shape = (len(lambdas), *self.outer.shape[1:])
         return (inv @ self.outer_flat).reshape(shape), (np.square(inv) @ self.outer_flat).reshape(shape)
 
@@ -1016,7 +1024,8 @@ class _Tridiagonal:
         self.spread = max(float(np.abs(self.eigenvalues).max()), 1e-300)
         self.projected = np.asfortranarray(self.apply_qt(columns))  # Q^T R, as gtsv reads it
 
-    def grams(self, lambdas: np.ndarray):
+    def grams(self, lambdas: np.ndarray, *, inverse=None):
+        """As :meth:`_Eigen.grams`, one tridiagonal solve per lambda (``inverse`` is not needed)."""
         g1, g2 = [], []
         for lam in lambdas:
             y = self.solve_shifted(lam, self.projected)  # Q^T (K + lambda I)^-1 R
