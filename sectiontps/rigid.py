@@ -252,6 +252,12 @@ def fit_similarity(fixed, moving, *, scaling: bool = True, weights=None):
     cross-covariance; a reflection is never returned (the caller checks for
     mirrored input separately).
     """
+    scale, angle, translation, _ = _similarity_parts(fixed, moving, scaling, weights)
+    return scale, angle, translation
+
+
+def _similarity_parts(fixed, moving, scaling: bool, weights):
+    """:func:`fit_similarity`, and the rotation matrix it built on the way (IRLS reuses it)."""
     w, _total, mf, mm, pf, pm = _centered(fixed, moving, weights)
     sxx = np.add.reduce(w[:, None] * pf * pm, axis=0)  # (sum x u, sum y v)
     cross = np.add.reduce(w * (pf[:, 0] * pm[:, 1] - pf[:, 1] * pm[:, 0]))
@@ -263,7 +269,7 @@ def fit_similarity(fixed, moving, *, scaling: bool = True, weights=None):
         scale = float(np.hypot(cross, dot) / var)
     r = _rotation(np.rad2deg(angle))
     translation = mm - scale * (r @ mf)
-    return scale, float(np.rad2deg(angle)), translation
+    return scale, float(np.rad2deg(angle)), translation, r
 
 
 def kabsch(fixed, moving, *, weights=None) -> tuple[float, np.ndarray]:
@@ -310,8 +316,8 @@ def _weighted_linear(fixed, moving, weights, model: str):
         cross = pm.T @ weighted  # sum_i w_i q_i p_i^T
         linear = cross @ _inverse_2x2(cov)
         return linear, mm - linear @ mf
-    scale, angle, offset = fit_similarity(fixed, moving, scaling=model == "similarity", weights=weights)
-    return scale * _rotation(angle), offset
+    scale, _, offset, rotation = _similarity_parts(fixed, moving, model == "similarity", weights)
+    return scale * rotation, offset
 
 
 def tukey_fit(fixed, moving, *, model: str = "rigid", c: float = 4.685, max_iter: int = 50) -> LinearFit:
