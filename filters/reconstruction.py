@@ -234,6 +234,9 @@ def run_reconstruction(
         jobs = min(_usable_cores(), max(1, len(sections) - 1))
     executor = ProcessPoolExecutor(jobs) if jobs > 1 else None
     try:
+        if executor is not None:  # the workers start now and import what they need while this one aligns
+            for _ in range(jobs):
+                executor.submit(_warm_up, pictures)
         aligned, surface, table = reconstruct(
             sections,
             reference=reference,
@@ -316,6 +319,21 @@ class _SurfaceTasks:
             for category, message in future.result():
                 warnings.warn(message, category, stacklevel=3)
         self._futures = []
+
+
+def _warm_up(pictures: bool) -> None:
+    """Import in a worker what its jobs use (lofting, exports and, with ``pictures``, matplotlib and
+    pyvista's plotting), while the parent process reads and aligns the stack."""
+    from . import export, loft, plain  # noqa: F401
+
+    if pictures:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot
+        import pyvista.plotting  # noqa: F401
+
+        from . import pictures as _pictures  # noqa: F401
 
 
 def _surface_task(task, arrays, args, kwargs) -> list[tuple[type, str]]:
