@@ -535,7 +535,7 @@ def _check_labels(labels, n: int) -> list[str] | _RowNames:
 def _check_center(center, fixed, unit: float = 1.0) -> np.ndarray:
     """C divided by ``unit`` (a power of two, :func:`_register_in_units`): the given one or the fixed mean."""
     if center is None:
-        return (fixed / unit).mean(axis=0)
+        return np.add.reduce(fixed / unit, axis=0) / len(fixed)  # .mean(axis=0), without its wrapper
     c = as_real_array(center, "center").reshape(-1)
     if c.shape != (2,) or not np.isfinite(c).all():
         msg = f"center must be two finite numbers (x, y), got {center!r}"

@@ -157,4 +157,5 @@ def scaled_rms(d: np.ndarray) -> float:
         return 0.0
     s = power_of_two_scale(d)
     u = d / s
-    return float(s * np.sqrt((u * u).sum(axis=1).mean()))
+    # add.reduce / count is what .sum and .mean compute, without their wrappers.
+    return float(s * np.sqrt(np.add.reduce(np.add.reduce(u * u, axis=1)) / len(u)))
