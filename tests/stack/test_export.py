@@ -234,3 +234,18 @@ def test_bad_requests_name_the_problem(surface, tmp_path):
     with pytest.raises(ValueError, match=r"colour of 'a/b' must be three numbers in \[0, 1\]"):
         export_structures(surface, tmp_path, colours={"a/b": (0, 2, 0)})
     assert FORMATS == ("stl", "obj", "ply", "glb")
+
+
+def test_stl_and_ply_are_the_bytes_vtks_writers_write(surface, written, tmp_path):
+    """The numpy writers pack what ``vtkSTLWriter`` and ``vtkPLYWriter`` (through pyvista) wrote before."""
+    from sectiontps.filters.export import _parts, _polydata
+
+    _, paths = written
+    for part in _parts(surface, None):
+        stl, ply = tmp_path / f"{part.token}.stl", tmp_path / f"{part.token}.ply"
+        _polydata(part).save(stl, binary=True, recompute_normals=False)
+        rgb = np.tile(np.round(np.asarray(part.colour) * 255).astype(np.uint8), (len(part.points), 1))
+        _polydata(part).save(ply, binary=True, texture=rgb)
+        mine = {p.name: p.read_bytes() for p in paths if p.stem == f"surface_{part.token}"}
+        assert mine[f"surface_{part.token}.stl"] == stl.read_bytes(), part.name
+        assert mine[f"surface_{part.token}.ply"] == ply.read_bytes(), part.name
