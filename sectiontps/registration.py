@@ -604,16 +604,20 @@ def _suspects(drops: np.ndarray) -> np.ndarray:
     ``z = (log d - median) / (1.4826 MAD)``.
     """
     finite = np.isfinite(drops)
-    if finite.sum() < 4:
+    every = bool(finite.all())  # the usual case: the selections below would keep everything
+    if (len(drops) if every else np.count_nonzero(finite)) < 4:
         return np.array([], dtype=int)
     # _median is np.median's arithmetic without its checks (the values are finite).
-    scale = _median(np.abs(drops[finite]))
+    scale = _median(np.abs(drops if every else drops[finite]))
     if scale <= 1e-12:  # no bending to speak of (an exact similarity): nothing is suspect
         return np.array([], dtype=int)
-    logs = np.log(np.maximum(np.where(finite, drops, scale), 1e-12 * scale))
-    med = _median(logs[finite])
-    mad = 1.4826 * _median(np.abs(logs[finite] - med))
-    z = np.where(finite, (logs - med) / max(mad, 1e-12), np.inf)
+    logs = np.log(np.maximum(drops if every else np.where(finite, drops, scale), 1e-12 * scale))
+    finite_logs = logs if every else logs[finite]
+    med = _median(finite_logs)
+    mad = 1.4826 * _median(np.abs(finite_logs - med))
+    z = (logs - med) / max(mad, 1e-12)
+    if not every:
+        z = np.where(finite, z, np.inf)
     return np.flatnonzero(z > SUSPECT_Z)
 
 

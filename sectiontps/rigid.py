@@ -147,7 +147,8 @@ class RigidTransform:
 
     def __call__(self, points) -> np.ndarray:
         """Apply to ``(m, 2)`` points, or ``(m, 3)`` points keeping z."""
-        return _apply_2d(points, self.rotation, self.offset)
+        rotation = self.rotation  # (the offset property would build it again)
+        return _apply_2d(points, rotation, self.center + self.translation - rotation @ self.center)
 
     def inverse(self) -> RigidTransform:
         """The inverse, about the image of the centre.

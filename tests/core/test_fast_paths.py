@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy.linalg import eigvalsh_tridiagonal
 
-from sectiontps import fit_tps, register, rigid, tps
+from sectiontps import fit_tps, register, registration, rigid, tps
 from sectiontps import landmarks as lm
 from sectiontps.errors import RegistrationError
 from sectiontps.validation import power_of_two_scale
@@ -159,3 +159,29 @@ def test_register_choices_unchanged_by_the_shared_blas_group():
         assert reg.options == again.options
         np.testing.assert_array_equal(reg.influence, again.influence)
         assert reg.rotation_deg == again.rotation_deg
+
+
+def _suspects_as_before(drops):
+    """registration._suspects as it was before its all-finite shortcut (np.median for _median)."""
+    finite = np.isfinite(drops)
+    if finite.sum() < 4:
+        return np.array([], dtype=int)
+    scale = float(np.median(np.abs(drops[finite])))
+    if scale <= 1e-12:
+        return np.array([], dtype=int)
+    logs = np.log(np.maximum(np.where(finite, drops, scale), 1e-12 * scale))
+    med = float(np.median(logs[finite]))
+    mad = 1.4826 * float(np.median(np.abs(logs[finite] - med)))
+    z = np.where(finite, (logs - med) / max(mad, 1e-12), np.inf)
+    return np.flatnonzero(z > registration.SUSPECT_Z)
+
+
+def test_suspects_equal_the_plain_computation():
+    rng = np.random.default_rng(9)
+    for n in (3, 4, 5, 8, 31, 100):
+        for infinite in (0, 1, 3):
+            drops = rng.lognormal(size=n)
+            drops[rng.integers(n)] *= 1e4  # an outlier
+            drops[rng.choice(n, size=min(infinite, n), replace=False)] = np.inf
+            np.testing.assert_array_equal(registration._suspects(drops), _suspects_as_before(drops))
+    np.testing.assert_array_equal(registration._suspects(np.zeros(10)), [])
