@@ -36,6 +36,7 @@ References
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy import ndimage
@@ -124,10 +125,6 @@ class _Table:
         jy, jx = ndimage.distance_transform_edt(empty, return_distances=False, return_indices=True)
         return cls(origin, cell, nx, ny, owner[jy, jx].ravel())
 
-    def __call__(self, points: np.ndarray) -> np.ndarray:
-        ix = np.clip(np.floor((points.real - self.origin.real) / self.cell).astype(int), 0, self.nx - 1)
-        iy = np.clip(np.floor((points.imag - self.origin.imag) / self.cell).astype(int), 0, self.ny - 1)
-        return self.nearest[iy * self.nx + ix]
 
 
 @dataclass(frozen=True)
@@ -160,6 +157,28 @@ class Outline:
     normals: np.ndarray
     neighbours: np.ndarray
     tables: tuple
+
+    @cached_property
+    def _lookup(self) -> tuple:
+        """Every structure's table as arrays indexed by structure, and all their cells in one array."""
+        sizes = [t.nx * t.ny for t in self.tables]
+        return (
+            np.array([t.origin.real for t in self.tables]),
+            np.array([t.origin.imag for t in self.tables]),
+            np.array([t.cell for t in self.tables]),
+            np.array([t.nx for t in self.tables]),
+            np.array([t.ny for t in self.tables]),
+            np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int),
+            np.concatenate([t.nearest for t in self.tables]),
+        )
+
+    def _looked_up(self, points: np.ndarray, owner: np.ndarray) -> np.ndarray:
+        """The table's dense point for each of ``(h, n)`` points on its structure ``owner`` (n,)."""
+        x0, y0, cell, nx, ny, first, nearest = self._lookup
+        x0, y0, cell, nx, ny, first = x0[owner], y0[owner], cell[owner], nx[owner], ny[owner], first[owner]
+        ix = np.minimum(np.maximum(np.floor((points.real - x0) / cell).astype(int), 0), nx - 1)
+        iy = np.minimum(np.maximum(np.floor((points.imag - y0) / cell).astype(int), 0), ny - 1)
+        return nearest[first + iy * nx + ix]
 
     @classmethod
     def of(cls, contours: list[np.ndarray], total: int) -> Outline:
@@ -199,24 +218,24 @@ class Outline:
         (locally), so the answer does not depend on where the cell
         boundaries fall.
         """
-        out = np.empty(points.shape, dtype=int)
-        for k, table in enumerate(self.tables):
-            mine = owner == k
-            out[:, mine] = table(points[:, mine])
-        best = np.abs(self.dense[out] - points)
+        out = self._looked_up(points, owner).ravel()
+        flat = np.broadcast_to(points, out.reshape(points.shape).shape).ravel()
+        best = np.abs(self.dense[out] - flat)
+        # a point that moves on neither side stays where it is: only those that moved climb on
+        active = np.arange(out.size)
         for _ in range(CLIMB_STEPS):
-            moved = False
+            moved = np.zeros(active.size, dtype=bool)
             for side in self.neighbours:
-                step = side[out]
-                closer = np.abs(self.dense[step] - points)
-                better = closer < best
-                if better.any():
-                    moved = True
-                    out = np.where(better, step, out)
-                    best = np.where(better, closer, best)
-            if not moved:
+                step = side[out[active]]
+                closer = np.abs(self.dense[step] - flat[active])
+                better = closer < best[active]
+                out[active[better]] = step[better]
+                best[active[better]] = closer[better]
+                moved |= better
+            active = active[moved]
+            if not active.size:
                 break
-        return out
+        return out.reshape(np.shape(points))
 
     def distance(self, points: np.ndarray, owner: np.ndarray) -> np.ndarray:
         """``(h, n)``: distances of ``(h, n)`` points to their structures' outline (segments)."""
