@@ -1,8 +1,9 @@
 """Packaging for sectiontps: one distribution, three import packages.
 
-``sectiontps`` is the numerical core (numpy and scipy only) with the command
-line; ``sectiontps.filters`` (the VTK algorithms) lives in ``filters/`` and
-``sectiontps.data`` (the bundled sample sections) in ``data/``. The links
+``sectiontps`` is the numerical core (numpy and scipy only), with the command
+line in its application subpackage ``sectiontps.app``; ``sectiontps.filters``
+(the VTK algorithms) lives in ``filters/`` and ``sectiontps.data`` (the bundled
+sample sections) in ``data/``. The links
 ``sectiontps/filters`` and ``sectiontps/data`` point at those folders, so that
 the source tree imports as the installed package does: run from the repository
 root (``python -m pytest``, a script saved there), ``import sectiontps`` finds
@@ -26,7 +27,7 @@ setup(
     long_description_content_type="text/markdown",
     license="BSD-3-Clause",
     python_requires=">=3.10",
-    packages=["sectiontps", "sectiontps.io", "sectiontps.filters", "sectiontps.data"],
+    packages=["sectiontps", "sectiontps.io", "sectiontps.app", "sectiontps.filters", "sectiontps.data"],
     package_dir={"sectiontps.filters": "filters", "sectiontps.data": "data"},
     package_data={"sectiontps.data": ["*.vtp", "*.vtm", "*.json", "*.csv", "*.md", "*/*.vtp",
                                       "demo_images/*.md", "demo_images/*/*.png", "demo_images/*/*.json"]},
@@ -42,5 +43,5 @@ setup(
         # the API reference: python -m sphinx -W -b html docs/api build/apidocs
         "docs": ["sphinx>=7", "numpydoc>=1.6"],
     },
-    entry_points={"console_scripts": ["sectiontps=sectiontps.cli:main"]},
+    entry_points={"console_scripts": ["sectiontps=sectiontps.app.cli:main"]},
 )

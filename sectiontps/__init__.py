@@ -6,7 +6,7 @@ acquisition misalignment from the natural deformation of each section, and
 reconstruction of the aligned stack into a 3D surface.
 
 This package is the numerical core (numpy and scipy only). The VTK filters
-are in :mod:`sectiontps.filters`, the command line in :mod:`sectiontps.cli`.
+are in :mod:`sectiontps.filters`, the command line in :mod:`sectiontps.app.cli`.
 """
 
 from .contours import arc_length, area_centroid, orientation, resample, signed_area

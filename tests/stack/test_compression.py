@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 from vtkmodules.vtkIOXML import vtkXMLMultiBlockDataReader
 
 from sectiontps import RigidTransform, signed_area
-from sectiontps.cli import main
+from sectiontps.app.cli import main
 from sectiontps.filters.loft import LoftSections
 from sectiontps.filters.stack import StackRegistration, reconstruct
 from sectiontps.stack import StackWarning, check_compression, decompress, register_stack

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .registration import METHODS
+from ..registration import METHODS
 
 USAGE, FAILED, INTERRUPTED = 2, 1, 130
 LANDMARK_SUFFIXES = (".mrk.json", ".fcsv")
@@ -565,9 +565,9 @@ def _register(args, options, pair, out: _Output) -> int:
     import pyvista as pv
     from vtkmodules.vtkCommonDataModel import vtkDataObject
 
-    from .filters import SectionRegistration, render_registration
-    from .filters.registration import table_to_dict
-    from .io import write_registration
+    from ..filters import SectionRegistration, render_registration
+    from ..filters.registration import table_to_dict
+    from ..io import write_registration
 
     fixed, moving, from_ras, landmarks = pair
     algorithm = SectionRegistration()
@@ -609,7 +609,7 @@ def _read_pair(fixed_path: Path, moving_path: Path, landmarks: str):
         raise UsageError(msg)
     if kinds[0]:
         return (*_landmark_sections(fixed_path, moving_path), "LandmarkId")
-    from .filters.reconstruction import read_polydata
+    from ..filters.reconstruction import read_polydata
 
     sections = [read_polydata(path) for path in (fixed_path, moving_path)]
     return sections[0], sections[1], False, landmarks or DEFAULT_LANDMARKS
@@ -630,7 +630,7 @@ def _check_landmarks(fixed, moving, name: str, named: bool) -> None:
 def _landmark_sections(fixed_path: Path, moving_path: Path):
     import pyvista as pv
 
-    from .io import pair_landmarks, read_landmarks
+    from ..io import pair_landmarks, read_landmarks
 
     labels, fixed, moving = pair_landmarks(*read_landmarks(fixed_path), *read_landmarks(moving_path))
     sections = []
@@ -682,7 +682,7 @@ def _print_registration(params: dict, folder: Path) -> None:
 
 
 def _run_reconstruct(args) -> int:
-    from .data import DEMO_STACK
+    from ..data import DEMO_STACK
 
     stack = args.stack if args.stack is not None else Path(DEMO_STACK)
     _check_stack_path(stack, f"stack {stack} does not exist")
@@ -718,7 +718,7 @@ def _run_reconstruct(args) -> int:
 
 def _max_rotation(args) -> float | None:
     """``--max-rotation`` checked: None (any turn) or degrees in (0, 180]."""
-    from .correspondence import check_max_rotation
+    from ..correspondence import check_max_rotation
 
     if args.max_rotation is None:
         return None
@@ -731,8 +731,8 @@ def _max_rotation(args) -> float | None:
 
 def _alignment(args, stack: Path) -> tuple[str, str | None]:
     """``(alignment, PyReconstruct alignment name or None)`` for the stack from the command line."""
-    from .filters.reconstruction import is_series
-    from .stack import ALIGNMENTS
+    from ..filters.reconstruction import is_series
+    from ..stack import ALIGNMENTS
 
     series = args.stack is not None and is_series(stack)
     if series:
@@ -754,7 +754,7 @@ def _alignment(args, stack: Path) -> tuple[str, str | None]:
             )
             raise UsageError(msg)
         chosen, name = "stored", chosen
-        from .filters.reconstruction import read_series
+        from ..filters.reconstruction import read_series
 
         try:
             known = read_series(stack).alignment_names()
@@ -782,7 +782,7 @@ def _alignment(args, stack: Path) -> tuple[str, str | None]:
 
 def _check_stack_path(path: Path, missing: str) -> None:
     """A stack path that exists and is of a kind read_stack reads, else a usage error."""
-    from .filters.reconstruction import STACK_SUFFIXES
+    from ..filters.reconstruction import STACK_SUFFIXES
 
     if not path.exists():
         raise UsageError(missing)
@@ -802,7 +802,7 @@ def _check_stack_path(path: Path, missing: str) -> None:
 
 def _check_reference(stack: Path, reference: int) -> None:
     """``--reference N``: a section of the stack (counted from 0, in file order) with contours."""
-    from .filters.reconstruction import read_stack
+    from ..filters.reconstruction import read_stack
 
     if reference < 0:
         msg = f"--reference must be 'middle' or a section index >= 0, got {reference}"
@@ -824,7 +824,7 @@ def _compression(args, demo: bool, reference) -> tuple[float, float] | None:
     """(factor, direction) from the command line; on the demo its nominal values fill the gaps."""
     factor, direction = args.compression, args.cutting_direction
     if demo and (factor is None or direction is None):
-        from .data import DEMO_TRUTH
+        from ..data import DEMO_TRUTH
 
         sections = json.loads(Path(DEMO_TRUTH).read_text())["sections"]
         filled = []
@@ -877,7 +877,7 @@ def _demo_reference(sections: list[dict], reference) -> dict:
 
 def _reconstruct(args, stack: Path, reference, options, demo: bool, out: _Output, images=None,
                  notes=()) -> int:
-    from .filters.reconstruction import run_reconstruction
+    from ..filters.reconstruction import run_reconstruction
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -906,7 +906,7 @@ def _reconstruct(args, stack: Path, reference, options, demo: bool, out: _Output
 
 def _section_names(stack: Path):
     """The block names and z of a stack, as read_stack reads it (the images are matched to them)."""
-    from .filters.reconstruction import read_stack
+    from ..filters.reconstruction import read_stack
 
     sections = read_stack(stack)
     names, z = [], []
@@ -924,8 +924,8 @@ def _section_names(stack: Path):
 
 def _stack_images(args, stack: Path, demo: bool):
     """The section images of ``reconstruct`` (None: no volume) and notes; checked before any work."""
-    from .filters import volume
-    from .filters.reconstruction import is_series
+    from ..filters import volume
+    from ..filters.reconstruction import is_series
 
     series = not demo and is_series(stack)
     if args.images is None and not series and not demo:
@@ -936,7 +936,7 @@ def _stack_images(args, stack: Path, demo: bool):
                 raise UsageError(msg)
         return None, ()
     if args.images is None and series:
-        from .io.images import read_series_images
+        from ..io.images import read_series_images
 
         try:
             if all(image is None for image in read_series_images(stack, pixel_size=args.pixel_size)):
@@ -953,7 +953,7 @@ def _stack_images(args, stack: Path, demo: bool):
 
 
 def _folder_images(args, names, demo: bool):
-    from .filters import volume
+    from ..filters import volume
 
     if args.images is None:
         return volume.demo_images(names)
@@ -973,7 +973,7 @@ def _folder_images(args, names, demo: bool):
 
 def _check_volume(args, found, transforms, z, how: str) -> None:
     """Images of one kind, a volume within --max-memory; a usage error before any work otherwise."""
-    from .filters import volume
+    from ..filters import volume
 
     try:
         volume.check_images(found)
@@ -990,7 +990,7 @@ def _aligned_volume(args, found, folder: Path) -> str:
     """Resample the images with the alignment just written to ``folder``; add it to summary.json."""
     import pyvista as pv
 
-    from .filters import volume
+    from ..filters import volume
 
     aligned = pv.read(folder / "aligned.vtm")
     transform = _image_transform(args)
@@ -1034,8 +1034,8 @@ def _volume_line(made: dict) -> str:
 
 
 def _run_resample(args) -> int:
-    from .filters import volume
-    from .filters.reconstruction import is_series
+    from ..filters import volume
+    from ..filters.reconstruction import is_series
 
     source = args.transforms
     if not source.exists():
@@ -1065,7 +1065,7 @@ def _run_resample(args) -> int:
 
 
 def _resample(args, found, transforms, z, contours, out: _Output) -> int:
-    from .filters import volume
+    from ..filters import volume
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
