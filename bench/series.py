@@ -22,7 +22,13 @@ copy of each ``.jser`` in the older file-name-mapping layout, made here):
    unless the table's ``Frame`` says it kept the input's); ``refine`` is
    scored as it is (its frame is the series'). Reported:
    median rotation and translation change, the sections more than 10
-   degrees off and how many of them are not flagged.
+   degrees off and how many of them are not flagged. Beside ``auto``: the
+   same change for the least-squares similarity that maps each section's
+   traces straight onto their stored places in the reference section's frame
+   (:func:`similarity_floor`). Where the stored alignment is not a
+   similarity (it scales one axis, or shears), no similarity reproduces it,
+   and that one, the best a rigid part plus one scale can do section by
+   section, shows how far from it a similarity must be.
 4. The time of ``sectiontps reconstruct`` (pictures included) on a
    synthetic series of 200 sections and 10 structures written as a
    RECONSTRUCT series: wall-clock and CPU seconds (user + system of the
@@ -124,6 +130,40 @@ def changes(series, aligned, table, rereference: bool):
     return out
 
 
+def similarity_floor(series, table) -> tuple[float, float]:
+    """Largest change from stored (degrees, share of the size) of the best similarity per section.
+
+    The similarity fitted by least squares from a section's traces in its own
+    frame to their stored places in the reference section's frame (the
+    aligned frame of ``auto``), scored as :func:`changes` scores ours.
+    """
+    size = object_size(series)
+    rows = [str(f) for f in table["Flags"]]
+    k_ref = next((k for k, f in enumerate(rows) if "reference" in f), len(rows) // 2)
+    to_reference = np.linalg.inv(series.sections[k_ref].transform)
+    turns, shifts = [0.0], [0.0]
+    for section in series.sections:
+        traces = section.transformed_traces()
+        if not traces:
+            continue
+        stored = np.vstack([t.points for t in traces])
+        own = _apply(np.linalg.inv(section.transform), stored)
+        target = _apply(to_reference, stored)
+        a, b = own[:, 0] + 1j * own[:, 1], target[:, 0] + 1j * target[:, 1]
+        alpha = np.vdot(a - a.mean(), b - b.mean()) / np.vdot(a - a.mean(), a - a.mean())
+        t = b.mean() - alpha * a.mean()
+        fit = np.array([[alpha.real, -alpha.imag, t.real], [alpha.imag, alpha.real, t.imag], [0, 0, 1.0]])
+        change = series.sections[k_ref].transform @ fit @ np.linalg.inv(section.transform)
+        centre = np.mean([area_centroid(t.points) for t in traces], axis=0)
+        turns.append(abs(np.degrees(np.arctan2(change[1, 0] - change[0, 1], change[0, 0] + change[1, 1]))))
+        shifts.append(float(np.linalg.norm(change[:2, :2] @ centre + change[:2, 2] - centre)) / size)
+    return max(turns), max(shifts)
+
+
+def _apply(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return points @ matrix[:2, :2].T + matrix[:2, 2]
+
+
 def score(path: Path) -> list[str]:
     lines = []
     series = read_series(path)
@@ -173,6 +213,13 @@ def score(path: Path) -> list[str]:
             f"{100 * np.median(shifts):.2f} % of the size (max {100 * shifts.max():.1f} %); "
             f"{len(off)} sections > {TOLERANCE_DEG:g} deg off, {unflagged} unflagged; {took:.1f} s |"
         )
+        if alignment == "auto":
+            turn, shift = similarity_floor(series, table)
+            lines.append(
+                f"| {path.name} | best similarity | each section's least-squares similarity onto the "
+                f"stored alignment: max rotation change {turn:.1f} deg, max translation "
+                f"{100 * shift:.1f} % of the size |"
+            )
     return lines
 
 
