@@ -300,35 +300,9 @@ def _polydata(part: _Part):
     return mesh
 
 
-#: The 80-byte header of a binary STL, as VTK's ``vtkSTLWriter`` writes it (zeros after the text).
-_STL_HEADER = b"Visualization Toolkit generated SLA File".ljust(80, b"\0")
-#: One binary STL triangle: its normal, its three corners (float32) and a zero attribute word.
-_STL_TRIANGLE = np.dtype([("normal", "<f4", 3), ("corners", "<f4", (3, 3)), ("attribute", "<u2")])
-
-
 def _write_stl(path: Path, part: _Part) -> Path:
-    """Binary STL, the bytes ``vtkSTLWriter`` writes, made by numpy.
-
-    STL stores a normal per triangle, from its corners, as
-    ``vtkTriangle::ComputeNormal`` does it (``(c - b) x (a - b)``, in
-    float64, divided by its length unless 0), then rounded to float32.
-    """
-    corners = part.points[part.triangles]  # (t, 3, 3)
-    a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
-    u, v = c - b, a - b
-    normal = np.empty_like(u)
-    normal[:, 0] = u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1]
-    normal[:, 1] = u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2]
-    normal[:, 2] = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
-    length = np.sqrt(normal[:, 0] * normal[:, 0] + normal[:, 1] * normal[:, 1] + normal[:, 2] * normal[:, 2])
-    nonzero = length != 0
-    normal[nonzero] /= length[nonzero, None]
-    records = np.zeros(len(part.triangles), dtype=_STL_TRIANGLE)
-    records["normal"] = normal
-    records["corners"] = corners
-    with path.open("wb") as f:
-        f.write(_STL_HEADER + struct.pack("<I", len(records)))
-        f.write(records.tobytes())
+    # STL stores a normal per triangle, from its corners: point normals pyvista would recompute go unused.
+    _polydata(part).save(path, binary=True, recompute_normals=False)
     return path
 
 

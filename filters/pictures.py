@@ -576,8 +576,7 @@ def render_surface(surface, filename, *, units=None, window_size=(1500, 850)) ->
     width, height = window_size
     p = _plotter((int(width * 0.58), height - 50))
     drawn = []
-    for sid, name in enumerate(names):
-        part = _structure_part(surface, ids, sid)
+    for (sid, name), part in zip(enumerate(names), _structure_parts(surface, ids, len(names)), strict=True):
         if part.n_cells == 0:
             continue
         drawn.append(sid)
@@ -610,28 +609,41 @@ def render_surface(surface, filename, *, units=None, window_size=(1500, 850)) ->
     return Path(filename)
 
 
-def _structure_part(surface, ids, sid: int):
-    """The polygons of structure ``sid`` (all of them without ``ids``) as polydata of their own points.
+def _structure_parts(surface, ids, count: int):
+    """The polygons of each structure ``0 .. count-1`` (all of them without ``ids``) as polydata
+    of their own points.
 
-    Made with numpy from the triangles (``extract_cells`` then
-    ``extract_surface`` built the same shape through an unstructured grid,
-    at twice the cost); points keep their order, point data comes along.
+    A triangulated surface's parts are made with numpy from its connectivity
+    (``extract_cells`` then ``extract_surface`` built the same shapes through
+    an unstructured grid, at twice the cost); points keep their order, point
+    data comes along.
     """
     import pyvista as pv
+    from vtkmodules.util import numpy_support
 
-    if ids is None or not surface.n_cells:
-        return surface if isinstance(surface, pv.PolyData) else surface.extract_surface(algorithm=None)
-    if not surface.is_all_triangles or surface.n_lines or surface.n_verts:
-        return surface.extract_cells(np.flatnonzero(ids == sid)).extract_surface(algorithm=None)
-    triangles = surface.faces.reshape(-1, 4)[ids == sid, 1:]
+    if ids is None or not surface.n_cells:  # as before: the whole surface for every name
+        for _ in range(count):
+            yield surface.extract_surface(algorithm=None)
+        return
+    polys = surface.GetPolys()
+    offsets = numpy_support.vtk_to_numpy(polys.GetOffsetsArray())
+    if surface.n_lines or surface.n_verts or surface.n_strips or not np.all(np.diff(offsets) == 3):
+        for sid in range(count):
+            yield surface.extract_cells(np.flatnonzero(ids == sid)).extract_surface(algorithm=None)
+        return
+    triangles = numpy_support.vtk_to_numpy(polys.GetConnectivityArray()).reshape(-1, 3)
+    points = np.asarray(surface.points)
+    data = {key: np.asarray(values) for key, values in surface.point_data.items()}
     used = np.zeros(surface.n_points, dtype=bool)
-    used[triangles] = True
-    local = np.cumsum(used) - 1
-    part = pv.PolyData(np.asarray(surface.points)[used], faces=np.column_stack(
-        [np.full(len(triangles), 3), local[triangles]]).ravel())
-    for key, values in surface.point_data.items():
-        part.point_data[key] = np.asarray(values)[used]
-    return part
+    for sid in range(count):
+        mine = triangles[ids == sid]
+        used[:] = False
+        used[mine] = True
+        local = np.cumsum(used) - 1
+        part = pv.PolyData(points[used], faces=np.column_stack([np.full(len(mine), 3), local[mine]]).ravel())
+        for key, values in data.items():
+            part.point_data[key] = values[used]
+        yield part
 
 
 def _measurement_table(ax, surface, names, drawn, colours, unit) -> None:

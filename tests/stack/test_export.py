@@ -236,16 +236,14 @@ def test_bad_requests_name_the_problem(surface, tmp_path):
     assert FORMATS == ("stl", "obj", "ply", "glb")
 
 
-def test_stl_and_ply_are_the_bytes_vtks_writers_write(surface, written, tmp_path):
-    """The numpy writers pack what ``vtkSTLWriter`` and ``vtkPLYWriter`` (through pyvista) wrote before."""
+def test_ply_is_the_bytes_vtks_writer_writes(surface, written, tmp_path):
+    """The numpy PLY writer packs what ``vtkPLYWriter`` (pyvista's ``save``, normals recomputed) wrote."""
     from sectiontps.filters.export import _parts, _polydata
 
     _, paths = written
     for part in _parts(surface, None):
-        stl, ply = tmp_path / f"{part.token}.stl", tmp_path / f"{part.token}.ply"
-        _polydata(part).save(stl, binary=True, recompute_normals=False)
+        ply = tmp_path / f"{part.token}.ply"
         rgb = np.tile(np.round(np.asarray(part.colour) * 255).astype(np.uint8), (len(part.points), 1))
         _polydata(part).save(ply, binary=True, texture=rgb)
-        mine = {p.name: p.read_bytes() for p in paths if p.stem == f"surface_{part.token}"}
-        assert mine[f"surface_{part.token}.stl"] == stl.read_bytes(), part.name
-        assert mine[f"surface_{part.token}.ply"] == ply.read_bytes(), part.name
+        mine = next(p for p in paths if p.name == f"surface_{part.token}.ply")
+        assert mine.read_bytes() == ply.read_bytes(), part.name
