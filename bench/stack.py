@@ -324,11 +324,13 @@ def stack_errors(result, mounts) -> tuple[np.ndarray, np.ndarray]:
 def step_errors(result, mounts) -> tuple[np.ndarray, np.ndarray]:
     """Errors of each trusted pairwise registration (section onto its neighbour or block face).
 
-    Measured at the centroid of the fixed section's matched points.
+    Measured at the centroid of the fixed section's matched points. Trusted:
+    composed into the stack (a pair whose turn or shift the outlines do not
+    fix is kept at the prior, not composed, however it fits).
     """
     rot, shift = [], []
     for k, step in enumerate(result.steps):
-        if step is None or not step.ok:
+        if step is None or not step.composable:
             continue
         ideal = mounts[result.sections[k].index]
         if result.neighbours[k] >= 0:  # else onto its block face, in the truth's frame
@@ -383,6 +385,8 @@ def demo_accuracy() -> list[dict]:
                 {
                     "pair_median_rotation_error_deg": float(np.median(step_rot)),
                     "pair_median_translation_error_px": float(np.median(step_shift)),
+                    "pair_mean_translation_error_px": float(np.mean(step_shift)),
+                    "trusted_pairs": len(step_shift),
                     "stack": label,
                     "drift": drift,
                     "median_rotation_error_deg": float(np.median(rot)),
@@ -658,7 +662,8 @@ def main(argv=None) -> None:
             f" translation median {r['median_translation_error_px']:5.1f}"
             f" max {r['max_translation_error_px']:6.1f} px, flagged {r['flagged_sections']};"
             f" trusted pairs alone: median {r['pair_median_rotation_error_deg']:.2f} deg,"
-            f" {r['pair_median_translation_error_px']:.2f} px"
+            f" {r['pair_median_translation_error_px']:.2f} px (mean"
+            f" {r['pair_mean_translation_error_px']:.2f} px, {r['trusted_pairs']} pairs)"
         )
 
     report["floor"] = identifiability_floor()
