@@ -278,11 +278,13 @@ MAX_COUNT = 4096
 MAX_DENSE_SAMPLES = 1 << 22
 #: The most samples on a whole section, in units of ``count``: a section of many
 #: structures (ten dendrites, a field of cells) shares them in proportion to
-#: perimeter, so a pair costs what three or four large outlines cost (the fit is
-#: cubic in the samples). Neighbouring samples are then still closer than the
-#: outlines' own detail (at count 128, 512 samples: on the bundled demo, whose
-#: sections hold 160-405, nothing changes).
-SECTION_SAMPLES = 4
+#: perimeter, so a pair costs what three large outlines cost (the fit is cubic
+#: in the samples). Neighbouring samples are then still closer than the
+#: outlines' own detail (at count 128, 384 samples: of the bundled demo's
+#: sections, which hold 160-405, three of 396-404 lose a few and its stack
+#: figures do not change; the public series hold fewer; ten structures of a
+#: 200-section series match in a fifth less time than at 512).
+SECTION_SAMPLES = 3
 #: The codes of :attr:`Correspondence.failures`: a mirror image, a residual
 #: above ``max_residual``, a turn or shift the outlines do not fix, another
 #: turn that fits almost as well, no answer within ``max_rotation``, one
