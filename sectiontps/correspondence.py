@@ -40,6 +40,7 @@ from sectiontps.refinement import (
     _MIN_SAMPLES,
     _PLAIN_ITERATIONS,
     _along,
+    _Curves,
     _finished,
     _Pair,
     _piece_starts,
@@ -1226,11 +1227,12 @@ def _affine_if_sheared(pairs, best: dict, outcomes: list, reflected: bool, max_i
             if o is not best and _turn_gap_deg(o["rotation"], best["rotation"]) <= _DISTINCT_DEG]
     others = sorted(near, key=lambda o: o["robust"])
     chosen = best
+    curves = _Curves.of(pairs, reflected)
     for outcome in [best, *others[:_AFFINE_STARTS]]:
         u, linear, shift, _ = outcome["state"]
         # the reweighted phase from the start: the pairs are already about in place
         start = {**outcome, "state": (u, linear, shift, _PLAIN_ITERATIONS)}
-        affine = _finished(pairs, start, reflected, "affine", _PLAIN_ITERATIONS + max_iter)
+        affine = _finished(pairs, start, reflected, "affine", _PLAIN_ITERATIONS + max_iter, curves)
         if (_turn_gap_deg(affine["rotation"], best["rotation"]) <= _DISTINCT_DEG
                 and affine["residual"] <= AFFINE_GAIN * best["residual"]
                 and (chosen is best or affine["residual"] < chosen["residual"])):

@@ -407,9 +407,12 @@ def _refined(pairs, starts, reflected, model, refine, max_iter) -> list[dict]:
     return outcomes
 
 
-def _finished(pairs, outcome: dict, reflected, model, max_iter) -> dict:
-    """One refined answer refined on until it is stable (or ``max_iter``)."""
-    curves = _Curves.of(pairs, reflected)
+def _finished(pairs, outcome: dict, reflected, model, max_iter, curves: _Curves | None = None) -> dict:
+    """One refined answer refined on until it is stable (or ``max_iter``).
+
+    ``curves`` are ``_Curves.of(pairs, reflected)``, when the caller has them already.
+    """
+    curves = _Curves.of(pairs, reflected) if curves is None else curves
     f = np.concatenate([np.conj(p.a) if reflected else p.a for p in pairs])
     state, converged = _refine(
         curves, f, _sample_normals(f, curves.sizes), outcome["state"], model, max_iter, 1e-3
