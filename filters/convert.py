@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 from vtkmodules.util import numpy_support
-from vtkmodules.vtkCommonCore import VTK_DOUBLE, vtkDataArray, vtkPoints
+from vtkmodules.vtkCommonCore import VTK_DOUBLE, vtkDataArray, vtkPoints, vtkStringArray
 from vtkmodules.vtkCommonDataModel import vtkPointSet, vtkTable
 
 __all__ = [
@@ -135,6 +135,25 @@ def array_from_numpy(values, name: str) -> vtkDataArray:
             raise ValueError(msg)
     array = numpy_support.numpy_to_vtk(np.ascontiguousarray(values), deep=True)
     array.SetName(name)
+    return array
+
+
+def string_array(name: str, values) -> vtkStringArray:
+    """A ``vtkStringArray`` of ``values`` (any text: VTK keeps it as UTF-8).
+
+    pyvista refuses text beyond ASCII when it converts a numpy array (its
+    fonts cannot draw it), but a structure's name is the user's
+    (``Zellkern_ü``, ``线粒体``): names go to VTK this way.
+
+    Examples
+    --------
+    >>> string_array("StructureName", ["Zellkern_ü", "线粒体"]).GetValue(1)
+    '线粒体'
+    """
+    array = vtkStringArray()
+    array.SetName(name)
+    for value in values:
+        array.InsertNextValue(str(value))
     return array
 
 

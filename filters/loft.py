@@ -23,7 +23,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from vtkmodules.util import numpy_support
-from vtkmodules.vtkCommonCore import vtkStringArray
 from vtkmodules.vtkCommonDataModel import (
     vtkCellArray,
     vtkDataObject,
@@ -58,6 +57,7 @@ from .convert import (
     format_ids,
     points_from_numpy,
     points_to_numpy,
+    string_array,
 )
 from .plain import polydata_arrays, polydata_from_arrays
 
@@ -672,35 +672,27 @@ _NUMBERS = (
 _COUNTS = ("Sections", "Pieces", "Contours", "Triangles")
 
 
-def _strings(name, values) -> vtkStringArray:
-    array = vtkStringArray()
-    array.SetName(name)
-    for value in values:
-        array.InsertNextValue(value)
-    return array
-
-
 def _attach_field_data(output, rows, method, notes) -> None:
     field = output.GetFieldData()
-    field.AddArray(_strings("StructureName", [r["StructureName"] for r in rows]))
+    field.AddArray(string_array("StructureName", [r["StructureName"] for r in rows]))
     for key in _NUMBERS:
         field.AddArray(array_from_numpy(np.array([r[key] for r in rows], dtype=float), key))
     for key in ("Sections", "Pieces"):
         field.AddArray(array_from_numpy(np.array([r[key] for r in rows], dtype=np.int64), key))
-    field.AddArray(_strings("StructureFlags", [r["StructureFlags"] for r in rows]))
-    field.AddArray(_strings("Method", [method]))
-    field.AddArray(_strings("Warnings", notes))
+    field.AddArray(string_array("StructureFlags", [r["StructureFlags"] for r in rows]))
+    field.AddArray(string_array("Method", [method]))
+    field.AddArray(string_array("Warnings", notes))
 
 
 def _table(rows, method) -> vtkTable:
     table = vtkTable()
-    table.AddColumn(_strings("StructureName", [r["StructureName"] for r in rows]))
+    table.AddColumn(string_array("StructureName", [r["StructureName"] for r in rows]))
     for key in _NUMBERS:
         table.AddColumn(array_from_numpy(np.array([r[key] for r in rows], dtype=float), key))
     for key in _COUNTS:
         table.AddColumn(array_from_numpy(np.array([r[key] for r in rows], dtype=np.int64), key))
-    table.AddColumn(_strings("StructureFlags", [r["StructureFlags"] for r in rows]))
-    table.AddColumn(_strings("Method", [method] * len(rows)))
+    table.AddColumn(string_array("StructureFlags", [r["StructureFlags"] for r in rows]))
+    table.AddColumn(string_array("Method", [method] * len(rows)))
     return table
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .convert import string_array
 from .readers import read_multiblock_file, read_polydata_file
 
 __all__ = ["is_series", "read_polydata", "read_series", "read_stack", "run_reconstruction", "series_to_stack"]
@@ -155,7 +156,8 @@ def series_to_stack(series):
             start += m
         if points:
             poly = pv.PolyData(np.vstack(points), lines=np.concatenate(lines))
-            poly.cell_data["StructureName"] = np.asarray(names, dtype=str)
+            # by VTK itself: pyvista refuses names beyond ASCII (Zellkern_ü, 线粒体), VTK keeps UTF-8
+            poly.GetCellData().AddArray(string_array("StructureName", names))
             poly.cell_data["Closed"] = np.asarray(closed, dtype=np.uint8)
             poly.point_data["StoredPoints"] = np.vstack(stored)
         else:

@@ -155,6 +155,21 @@ def test_empty_sections_stay_in_the_aligned_stack_with_their_z():
     assert "no-contour" in table["Flags"][2].split(",")
 
 
+def test_structure_names_beyond_ascii_are_kept_through_the_stack_and_the_loft():
+    """Names a user traced (Zellkern_ü, 线粒体) reach the aligned sections and the surface unchanged."""
+    series = _series([_turn(0.0) for _ in range(4)], [np.eye(3)] * 4)
+    renamed = {"body": "Zellkern_ü", "organ": "线粒体"}
+    sections = tuple(
+        Section(s.index, s.z, s.thickness, tuple(Trace(renamed[t.name], t.points) for t in s.traces),
+                s.transform, s.source)
+        for s in series.sections
+    )
+    aligned, surface, _ = reconstruct(series_to_stack(Series("demo", sections, "demo.ser")),
+                                      alignment="stored")
+    assert list(aligned[0].cell_data["StructureName"]) == ["Zellkern_ü", "线粒体"]
+    assert sorted(str(n) for n in surface.field_data["StructureName"]) == sorted(renamed.values())
+
+
 @pytest.mark.skipif(not MYSTERY.exists(), reason=f"the shared datasets are not here ({MYSTERY})")
 @pytest.mark.parametrize("alignment", ["auto", "refine"])
 def test_the_aligned_mystery_object_is_not_damaged(alignment):
