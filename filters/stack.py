@@ -377,6 +377,13 @@ def _contours(data: vtkPolyData, points: np.ndarray, what: str):
         msg = f"{what} has vertex or strip cells; contours must be polyline or polygon cells"
         raise FilterError(msg)
     found = contour_cells(data)
+    if len(found) >= 3 and all(len(ids) == 2 for _, ids in found):
+        msg = (
+            f"{what} holds {len(found)} line cells of 2 points each and no contour: a contour is "
+            f"one polyline or polygon cell through all its points (pyvista's lines_from_points "
+            f"makes a cell per segment; join them with PolyData.strip() or vtkStripper)"
+        )
+        raise FilterError(msg)
     return [ids for _, ids in found], [cell for cell, _ in found]
 
 

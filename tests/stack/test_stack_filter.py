@@ -412,3 +412,19 @@ def test_bad_references_fail_cleanly_naming_the_sections(expect_vtk_error, expec
     assert algorithm.GetOutputDataObject(0).GetNumberOfBlocks() == 4
     with pytest.raises(TypeError, match=r"reference 1 must be a pyvista\.PolyData"):
         reconstruct(sections, references=[block_faces(1)[0], pv.ImageData()])
+
+
+def test_sections_made_of_two_point_segments_are_refused_with_the_way_to_join_them():
+    """lines_from_points(close=True) makes a cell per segment: refused, naming the fix, which works."""
+    sections = []
+    for z in (0.0, 1.0, 2.0):
+        points = np.column_stack([body(z), np.full(120, z)])
+        sections.append(pv.lines_from_points(points, close=True))
+    refused = r"section 0 .* holds 120 line cells of 2 points each .*PolyData\.strip\(\)"
+    with pytest.raises(FilterError, match=refused):
+        reconstruct(sections, loft=None)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        aligned, _, _ = reconstruct([s.strip() for s in sections], loft=None)
+    assert aligned.n_blocks == 3
+    assert all(aligned[k].n_cells == 1 for k in range(3))
