@@ -117,7 +117,9 @@ def _parser() -> argparse.ArgumentParser:
     rec.add_argument("--max-rotation", type=float, metavar="DEG",
                      help="the largest turn of a section against its neighbour that the "
                      "mounting allows, in (0, 180] degrees: answers turning further are not "
-                     "considered (default: any turn)")
+                     "considered. Sections each laid within +-M degrees of upright may turn "
+                     "by up to 2M against their neighbour (default: any turn; 10 with "
+                     "--alignment refine, a correction of the stored alignment)")
     rec.add_argument("--compression", type=float, metavar="FACTOR",
                      help="measured microtome compression, section height / block face height "
                      "in (0, 1] (1: no correction), undone along --cutting-direction in the "
@@ -712,8 +714,26 @@ def _run_reconstruct(args) -> int:
     options["references"] = args.references
     options["alignment"], options["alignment_name"] = _alignment(args, stack)
     images, notes = _stack_images(args, stack, demo)
+    if options["alignment"] == "stored":
+        unused = _registration_flags_given(args)
+        if unused:
+            notes = [*notes, (f"with the stored alignment nothing is registered: {', '.join(unused)} "
+                              "had no effect (--alignment auto or refine registers the sections)")]
     return _with_output(args, lambda out: _reconstruct(args, stack, reference, options, demo, out,
                                                        images, notes))
+
+
+def _registration_flags_given(args) -> list[str]:
+    """The registration flags on the command line that differ from their defaults."""
+    given = [f"--max-rotation {args.max_rotation:g}"] if args.max_rotation is not None else []
+    if args.method != "default":
+        given.append(f"--method {args.method}")
+    for flag in ("linear", "smoothing", "anchor", "rigid"):
+        if getattr(args, flag) is not None:
+            given.append(f"--{flag} {getattr(args, flag)}")
+    if args.robust is not None:
+        given.append("--robust" if args.robust else "--no-robust")
+    return given
 
 
 def _max_rotation(args) -> float | None:

@@ -108,3 +108,35 @@ def test_an_output_folder_inside_the_series_folder_is_refused(tmp_path):
     assert done.returncode == 2
     assert "inside the series' folder" in done.stderr
     assert sorted(p.name for p in series_dir.iterdir()) == before
+
+
+def _small_series(folder: Path, sections: int = 4) -> Path:
+    """A RECONSTRUCT series of two structures, stored aligned (identity transforms)."""
+    folder.mkdir(parents=True)
+    (folder / "small.ser").write_text('<?xml version="1.0"?>\n<Series index="0"/>\n')
+    t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    for k in range(1, sections + 1):
+        traces = []
+        for name, (cx, r) in {"cell": (0.0, 2.0), "nucleus": (0.6, 0.5)}.items():
+            pts = np.column_stack([cx + r * np.cos(t) * (1 + 0.1 * np.cos(2 * t)), r * np.sin(t)])
+            text = ", ".join(f"{x:.5f} {y:.5f}" for x, y in pts)
+            traces.append(f'<Contour name="{name}" closed="true" points="{text},"/>')
+        (folder / f"small.{k}").write_text(
+            f'<?xml version="1.0"?>\n<Section index="{k}" thickness="0.05">\n'
+            '<Transform dim="0" xcoef="0 1 0 0 0 0" ycoef="0 0 1 0 0 0">\n'
+            + "\n".join(traces) + "\n</Transform></Section>\n"
+        )
+    return folder / "small.ser"
+
+
+def test_registration_flags_with_the_stored_alignment_are_said_to_have_no_effect(tmp_path):
+    """Nothing is registered under the stored alignment: flags that would change a registration are named."""
+    series = _small_series(tmp_path / "series")
+    done = run(series, "-o", tmp_path / "out", "--max-rotation", "20", "--method", "paper")
+    assert done.returncode == 0, done.stderr
+    log = (tmp_path / "out" / "log.txt").read_text()
+    assert ("with the stored alignment nothing is registered: --max-rotation 20, --method paper had no "
+            "effect") in log
+    plain = run(series, "-o", tmp_path / "plain")
+    assert plain.returncode == 0, plain.stderr
+    assert "nothing is registered" not in (tmp_path / "plain" / "log.txt").read_text()
