@@ -351,7 +351,8 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
             data = iterator.GetCurrentDataObject()
             if data is not None:
                 frame = self._frames.get(position)
-                aligned.SetDataSet(iterator, _moved(data, result, by_input[position], frame))
+                aligned.SetDataSet(iterator, _moved(data, result, by_input[position], frame,
+                                                    spaced=self._spacing > 0))
             position += 1
             iterator.GoToNextItem()
 
@@ -423,11 +424,13 @@ def _stored_matrix(data) -> np.ndarray | None:
     return matrix
 
 
-def _moved(data, result, k: int, frame=None):
+def _moved(data, result, k: int, frame=None, spaced: bool = False):
     """A copy of a section with its points aligned (z kept) and the transform as field data.
 
     ``frame``: the section's points in the frame it was registered in (the
     series' aligned frame for ``Alignment`` stored and refine), None for its own.
+    ``spaced``: the section's z is its position times ``Spacing``, not its
+    points': the aligned points are put at that z (so that a loft sees it).
     """
     out = data.NewInstance()
     out.DeepCopy(data)
@@ -436,6 +439,8 @@ def _moved(data, result, k: int, frame=None):
         points = frame if frame is not None else points_to_numpy(data, result.sections[k].name)
         corrected = points.copy()
         corrected[:, :2] = result.decompressed(k, points[:, :2])
+        if spaced:
+            corrected[:, 2] = result.sections[k].z
         out.SetPoints(points_from_numpy(transform(corrected)))
     else:  # one point keeps the section's z: VTK's .vtm writer drops a block with none
         marker = np.array([[*transform(np.zeros((1, 2)))[0], result.sections[k].z]])

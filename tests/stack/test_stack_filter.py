@@ -428,3 +428,20 @@ def test_sections_made_of_two_point_segments_are_refused_with_the_way_to_join_th
         aligned, _, _ = reconstruct([s.strip() for s in sections], loft=None)
     assert aligned.n_blocks == 3
     assert all(aligned[k].n_cells == 1 for k in range(3))
+
+
+def test_spacing_places_the_aligned_sections_at_their_z_so_that_they_loft():
+    """Sections whose points all lie at z = 0, with spacing: aligned at k * spacing, and lofted between."""
+    sections = []
+    for k in range(5):
+        outline = body(float(k))
+        points = np.column_stack([outline, np.zeros(len(outline))])
+        sections.append(pv.PolyData(points, lines=np.r_[len(outline) + 1, np.arange(len(outline)), 0]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        aligned, surface, table = reconstruct(sections, spacing=2.0)
+    for k in range(5):
+        assert np.all(aligned[k].points[:, 2] == pytest.approx(2.0 * k))
+    np.testing.assert_allclose(np.asarray(table["Z"], float), 2.0 * np.arange(5))
+    assert surface.n_cells > 0
+    assert surface.bounds[5] - surface.bounds[4] >= 8.0
