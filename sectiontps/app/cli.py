@@ -958,16 +958,21 @@ def _stack_images(args, stack: Path, demo: bool):
     if args.images is None and series:
         from ..io.images import read_series_images
 
-        try:
-            if all(image is None for image in read_series_images(stack, pixel_size=args.pixel_size)):
-                return None, ()  # a series without images: no volume, nothing to say
-            found = volume.series_images(stack, pixel_size=args.pixel_size)
-        except ValueError as exc:  # the series' images are optional here: say why there is no volume
-            return None, (f"no volume.nrrd: {exc}; give the images with --images DIR",)
+        # what reading the images has to say is said with the run's other warnings, once
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                if all(image is None for image in read_series_images(stack, pixel_size=args.pixel_size)):
+                    return None, ()  # a series without images: no volume, nothing to say
+                found = volume.series_images(stack, pixel_size=args.pixel_size)
+            except ValueError as exc:  # the series' images are optional here: say why there is no volume
+                return None, (f"no volume.nrrd: {exc}; give the images with --images DIR",)
+        said = tuple(dict.fromkeys(str(w.message) for w in caught))
         names, z = _section_names(stack)
-    else:
-        names, z = _section_names(stack)
-        found = _folder_images(args, names, demo)
+        _check_volume(args, found, [np.eye(3)] * len(names), z, "as acquired")
+        return found, said
+    names, z = _section_names(stack)
+    found = _folder_images(args, names, demo)
     _check_volume(args, found, [np.eye(3)] * len(names), z, "as acquired")
     return found, ()
 
