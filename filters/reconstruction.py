@@ -564,12 +564,12 @@ def _plane(values) -> np.ndarray:
 
 _DONE = {
     "stored": "placed by the series' stored alignment, nothing registered",
-    "refine": "the series' stored alignment, corrected where the traces determine it",
+    "refine": "aligned as the series stores them, corrected where the traces determine it",
     "auto": "registered from their traces",
 }
 _FRAMES = {
     "reference": "each onto its neighbour, towards the reference section",
-    "input": "corrected against where they were (they came in aligned)",
+    "input": "each against where it came in (they came in aligned)",
     "references": "onto their block faces",
 }
 
@@ -579,7 +579,8 @@ def format_summary(summary: dict) -> str:
     alignment = str(summary.get("alignment") or "auto")
     done = _DONE.get(alignment.split(" ")[0], alignment)
     frame = _FRAMES.get(summary.get("frame") or "", "")
-    how = done if alignment.startswith("stored") or not frame else f"{done}, {frame}"
+    plain = alignment.startswith(("stored", "refine")) or not frame  # refine: against the stored places
+    how = done if plain else f"{done}, {frame}"
     lines = [
         f"{summary['sections']} sections {how} (alignment {alignment}); "
         f"{summary['failed_sections']} flagged as failed, not composed into their neighbours "
