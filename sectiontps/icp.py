@@ -126,7 +126,6 @@ class _Table:
         return cls(origin, cell, nx, ny, owner[jy, jx].ravel())
 
 
-
 @dataclass(frozen=True)
 class Outline:
     """One section's paired structures: sparse points to map, a dense outline to look up.
@@ -219,7 +218,7 @@ class Outline:
         boundaries fall.
         """
         out = self._looked_up(points, owner).ravel()
-        flat = np.broadcast_to(points, out.reshape(points.shape).shape).ravel()
+        flat = np.ravel(points)
         best = np.abs(self.dense[out] - flat)
         # a point that moves on neither side stays where it is: only those that moved climb on
         active = np.arange(out.size)
