@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 from vtkmodules.util import numpy_support
-from vtkmodules.vtkCommonCore import VTK_STRING, vtkStringArray
+from vtkmodules.vtkCommonCore import VTK_STRING
 from vtkmodules.vtkCommonDataModel import (
     vtkCellArray,
     vtkDataObject,
@@ -51,6 +51,7 @@ from .convert import (
     contour_cells,
     points_from_numpy,
     points_to_numpy,
+    string_array,
     table_from_dict,
 )
 
@@ -462,10 +463,7 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
             field.RemoveArray(name)
             field.AddArray(array_from_numpy(np.asarray(value, dtype=float), name))
         field.RemoveArray("Pairing")
-        text = vtkStringArray()
-        text.SetName("Pairing")
-        text.InsertNextValue(pairing)
-        field.AddArray(text)
+        field.AddArray(string_array("Pairing", [pairing]))
         return aligned
 
     def _glyphs(self, fixed, fixed_points, pairs, registration):

@@ -15,7 +15,6 @@ import warnings
 
 import numpy as np
 from vtkmodules.util.numpy_support import vtk_to_numpy
-from vtkmodules.vtkCommonCore import vtkStringArray
 from vtkmodules.vtkCommonDataModel import (
     vtkCompositeDataSet,
     vtkDataObject,
@@ -53,6 +52,7 @@ from .convert import (
     contour_cells,
     points_from_numpy,
     points_to_numpy,
+    string_array,
 )
 from .registration import RegistrationOptions
 from .resample import deformation_fields
@@ -462,10 +462,7 @@ def _moved(data, result, k: int, frame=None, spaced: bool = False):
     fields.AddArray(array_from_numpy(-transform.translation.reshape(1, 2), "Translation"))
     compression = np.array([result.compression or (1.0, 0.0)])
     fields.AddArray(array_from_numpy(compression, "Compression"))
-    flags = vtkStringArray()
-    flags.SetName("StackFlags")
-    flags.InsertNextValue(",".join(result.flags[k]))
-    fields.AddArray(flags)
+    fields.AddArray(string_array("StackFlags", [",".join(result.flags[k])]))
     for array in deformation_fields(result, k):  # the pair's spline, for ResampleSections' deformation
         fields.AddArray(array)
     return out
@@ -476,10 +473,7 @@ def _table(columns: dict) -> vtkTable:
     for name, values in columns.items():
         values = np.asarray(values)
         if values.dtype.kind in "US":
-            column = vtkStringArray()
-            column.SetName(name)
-            for v in values:
-                column.InsertNextValue(str(v))
+            column = string_array(name, values)
         else:
             column = array_from_numpy(
                 values.astype(np.int64 if values.dtype == bool else values.dtype), name
