@@ -632,6 +632,7 @@ def _check_landmarks(fixed, moving, name: str, named: bool) -> None:
 def _landmark_sections(fixed_path: Path, moving_path: Path):
     import pyvista as pv
 
+    from ..filters.convert import string_array
     from ..io import pair_landmarks, read_landmarks
 
     labels, fixed, moving = pair_landmarks(*read_landmarks(fixed_path), *read_landmarks(moving_path))
@@ -639,7 +640,7 @@ def _landmark_sections(fixed_path: Path, moving_path: Path):
     for pts in (fixed, moving):
         poly = pv.PolyData(np.asarray(pts, dtype=float))
         poly.point_data["LandmarkId"] = np.arange(len(pts), dtype=np.int32)
-        poly.point_data["Label"] = np.asarray(labels, dtype=str)
+        poly.GetPointData().AddArray(string_array("Label", labels))  # any text (pyvista: ASCII only)
         sections.append(poly)
     return sections[0], sections[1], True
 

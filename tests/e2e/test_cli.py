@@ -108,7 +108,9 @@ def test_the_itk_rigid_transform_maps_fixed_landmarks_as_ours(tmp_path):
         np.testing.assert_allclose(transform.TransformPoint((float(x), float(y))), expected, atol=1e-6)
 
 
-def test_register_slicer_landmark_lists_matched_by_label(tmp_path):
+@pytest.mark.parametrize("prefix", ["L", "Punkt_ü"])
+def test_register_slicer_landmark_lists_matched_by_label(tmp_path, prefix):
+    """Lists in any order, labels in any script (Punkt_ü: pyvista refused it), give the direct answer."""
     from sectiontps.io import write_landmarks
 
     fixed, moving = pv.read(SAMPLE_FIXED), pv.read(SAMPLE_MOVING)
@@ -119,7 +121,7 @@ def test_register_slicer_landmark_lists_matched_by_label(tmp_path):
         rows = np.flatnonzero(ids >= 0)
         rows = rows[rng.permutation(len(rows))]  # order must not matter, labels do
         path = tmp_path / f"{name}.mrk.json"
-        write_landmarks(path, [f"L{i}" for i in ids[rows]], np.asarray(section.points)[rows])
+        write_landmarks(path, [f"{prefix}{i}" for i in ids[rows]], np.asarray(section.points)[rows])
         lists.append(path)
     out = tmp_path / "landmarks"
     done = run("register", *lists, "-o", out, "--no-png")
