@@ -4,7 +4,8 @@ The dense fit of :mod:`sectiontps.tps` solves a ``2n + 4`` system with an
 ``n x n`` kernel: at n = 10,000 that is minutes of CPU and GBs of memory, at
 50,000 an 18.6 GiB matrix. Here the same spline model is restricted to ``m``
 centres ``c_j``, a subset of the fixed landmarks chosen by farthest-point
-sampling, in the normalised coordinates of the dense fit (MATH.md section 2):
+sampling, in the normalised coordinates of the dense fit (``docs/method.md``,
+"Normalisation"):
 
 .. math::
 

@@ -27,8 +27,8 @@ results are rounded to the nearest integer.
 The deformation path (``transform="deformation"`` with a registered stack,
 :func:`stack_transforms`): each section is also pulled through the pairwise
 splines beyond their rigid steps, composed towards the reference
-(:class:`StackDeformation`, fixed -> moving as MATH.md section 1 defines the
-direction: the reference frame's point goes through every spline of the
+(:class:`StackDeformation`, fixed -> moving as ``docs/method.md`` ("Names and
+directions") defines the direction: the reference frame's point goes through every spline of the
 chain to the section's own frame), so that its bending is undone too. The
 composed map is evaluated exactly on a lattice every :data:`WARP_STEP`
 output pixels, bilinearly between its nodes, and every spline once per
@@ -957,8 +957,8 @@ class StackDeformation:
 
     Per section ``i`` with neighbour ``n(i)`` (the section it was registered
     onto), rigid step ``T_i`` and spline ``f_i`` (both fixed -> moving, the
-    neighbour's frame to this section's, MATH.md section 1), the deformation
-    of section ``i`` in its own frame is
+    neighbour's frame to this section's, ``docs/method.md``, "Names and
+    directions"), the deformation of section ``i`` in its own frame is
 
         E_i = f_i o E_n(i) o T_i^-1,      E_n(i) = identity without a neighbour
 
