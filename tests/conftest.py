@@ -17,8 +17,10 @@ the core's tests run, and prove the core imports no VTK, without it.
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 import sys
+from dataclasses import dataclass
 
 import pytest
 
@@ -172,3 +174,68 @@ def expect_vtk_error(request, _fail_on_vtk_messages):
 def expect_vtk_warning(request, _fail_on_vtk_messages):
     """``with expect_vtk_warning("pattern", ...):`` the block must emit such VTK warnings."""
     return _expecting(request, "WarningEvent")
+
+
+# ---- the command line in this process ----------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CliRun:
+    """One run of the command line: its arguments, exit code and what it printed.
+
+    The fields ``subprocess.CompletedProcess`` has, so a test reads either alike.
+    """
+
+    args: list[str]
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+@contextlib.contextmanager
+def _working_directory(folder):
+    previous = os.getcwd()
+    os.chdir(folder)
+    try:
+        yield
+    finally:
+        os.chdir(previous)
+
+
+def run_cli_in_process(*args, cwd=None) -> CliRun:
+    """Run ``sectiontps ARGS`` as the console script does, in this process.
+
+    The console script is ``sys.exit(sectiontps.app.cli.main())``: the exit
+    code is what ``main`` returns (or what argparse exits with), stdout and
+    stderr are what it prints. Unlike a new process it does not import VTK
+    again (seconds each run); an exception ``main`` does not turn into an exit
+    code fails the test with its traceback, and a VTK error or warning fails it
+    through ``_fail_on_vtk_messages``. What only a real process shows (the
+    installed script, signals, another run holding the folder) is tested
+    with ``subprocess``.
+    """
+    from sectiontps.app.cli import main
+
+    argv = [str(a) for a in args]
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with contextlib.ExitStack() as stack:
+        if cwd is not None:
+            stack.enter_context(_working_directory(cwd))
+        stack.enter_context(contextlib.redirect_stdout(stdout))
+        stack.enter_context(contextlib.redirect_stderr(stderr))
+        try:
+            code = main(argv)
+        except SystemExit as exc:  # argparse: --help, usage errors
+            code = 0 if exc.code is None else exc.code
+    return CliRun(argv, code, stdout.getvalue(), stderr.getvalue())
+
+
+@pytest.fixture(scope="session")
+def sectiontps_cli():
+    """``sectiontps_cli("register", fixed, moving, "-o", out)``: the command line run in this process.
+
+    Returns a :class:`CliRun` (``returncode``, ``stdout``, ``stderr``); see
+    :func:`run_cli_in_process`. Session-scoped so that module-scoped fixtures
+    can share one run between the tests that read its outputs.
+    """
+    return run_cli_in_process

@@ -1,10 +1,15 @@
 """Every bad input tried on the command line: what it gets and its exit code.
 
 One row of docs/errors.md per case, and one case per row (a test checks
-that the two lists agree). Each case is a real run of the installed
-``sectiontps`` command; none may print a traceback, raw VTK error blocks,
-a pyvista warning or terminal escape codes, and none may leave an output
-folder or a staging folder behind.
+that the two lists agree). Each case runs the command line's ``main`` in
+this process, as the console script does (``sectiontps_cli``: the exit code
+is what ``main`` returns); a few cases of each kind run again as the
+installed ``sectiontps`` command in a new process, where VTK and Python
+print straight to its stderr. None may print a traceback, raw VTK error
+blocks, a pyvista warning or terminal escape codes (in this process an
+uncaught exception or a VTK message fails the test), and none may leave an
+output folder or a staging folder behind. Stopping a run and a second run
+on a folder another process holds are real processes too.
 """
 
 from __future__ import annotations
@@ -251,8 +256,36 @@ def _fill(text: str, files: dict) -> str:
     return re.sub(r"\{([\w.]+)\}", lambda m: str(files[m.group(1)]), text)
 
 
+#: Cases run again as the installed command in a new process: a usage error of
+#: argparse, of our checks and of the output folder (exit 2), and unreadable
+#: files whose VTK readers would print to the process's stderr (exit 1).
+REAL_PROCESS = (
+    "an unknown option",
+    "register: --smoothing -1",
+    "-o is a folder that is not empty",
+    "register: a garbage .vtp",
+    "register: a truncated legacy .vtk",
+    "reconstruct: a .vtm with a truncated block file",
+)
+
+
 @pytest.mark.parametrize("case", CASES, ids=[c.tried for c in CASES])
-def test_a_bad_input_gets_its_message_and_exit_code(case, files, tmp_path):
+def test_a_bad_input_gets_its_message_and_exit_code(case, files, tmp_path, sectiontps_cli):
+    _check(case, files, tmp_path, sectiontps_cli)
+
+
+@pytest.mark.parametrize("case", [c for c in CASES if c.tried in REAL_PROCESS],
+                         ids=[c.tried for c in CASES if c.tried in REAL_PROCESS])
+def test_the_installed_command_gives_a_bad_input_the_same_message_and_exit_code(case, files, tmp_path):
+    _check(case, files, tmp_path, run)
+
+
+def test_the_real_process_cases_are_cases():
+    assert set(REAL_PROCESS) <= {c.tried for c in CASES}
+
+
+def _check(case: Case, files: dict, tmp_path: Path, runner) -> None:
+    """Run `case` with `runner` (in this process or the installed command); check its answer."""
     for needed in ("cube", "shapes"):
         if "{" + needed + "}" in case.args and not files[needed].exists():
             pytest.skip(f"public dataset {files[needed]} not found")
@@ -262,7 +295,7 @@ def test_a_bad_input_gets_its_message_and_exit_code(case, files, tmp_path):
         args += ["-o", str(out), "--no-png"]
     args = [a for a in args if a != "--no-out"]
     before = {p: sorted(p.iterdir()) for p in (files["full"], files["inputs_inside"])}
-    done = run(*args)
+    done = runner(*args)
     assert done.returncode == case.code, done.stderr
     assert _fill(case.says, files) in done.stderr + done.stdout
     for noise in NOISE:
