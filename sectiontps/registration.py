@@ -9,7 +9,7 @@ the least-squares baseline that RECONSTRUCT, PyReconstruct and TrakEM2 fit.
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,6 +17,7 @@ import numpy as np
 from .errors import RegistrationError
 from .landmarks import checked_pairs
 from .lowrank import LowRankFit, fit_with_choice, plan_centres
+from .options import OPTIONS, PAIR_METHODS, refuse_renamed
 from .rigid import (
     LinearFit,
     RigidTransform,
@@ -35,14 +36,12 @@ from .tps import (
     ThinPlateSpline,
     _blas_threads,
     _fit,
-    check_linear,
-    check_smoothing,
     landmark_units,
     leave_one_out_drop,
     spline_in_units,
 )
 from .tps import normalise as _normalise
-from .validation import as_real_array, check_callable, check_flag, scaled_rms
+from .validation import ArgumentTypeError, as_real_array, check_callable, check_flag, scaled_rms
 
 __all__ = [
     "ANISOTROPY_WARNING",
@@ -74,7 +73,7 @@ METHODS: dict[str, dict] = {
         "linear": "similarity",
         "smoothing": 0.0,
         "anchor": "similarity",
-        "robust": False,
+        "drop_suspects": False,
         "rigid": "spline",
     },
     # Earned in bench/accuracy.py (real frog outlines, 13 deformation kinds,
@@ -87,12 +86,15 @@ METHODS: dict[str, dict] = {
         "linear": "auto",
         "smoothing": "auto",
         "anchor": "similarity",
-        "robust": False,
+        "drop_suspects": False,
         "rigid": "robust",
     },
 }
-ANCHORS = ("similarity", "spline")
-RIGID_SOURCES = ("spline", "robust")
+#: The choices of ``anchor`` and ``rigid`` (:data:`sectiontps.options.OPTIONS`).
+ANCHORS = OPTIONS["anchor"].choices
+RIGID_SOURCES = OPTIONS["rigid"].choices
+#: The options :func:`register` takes from ``method`` when left at None.
+PRESET_OPTIONS = ("linear", "smoothing", "anchor", "rigid", "drop_suspects")
 
 
 @dataclass(frozen=True)
@@ -123,10 +125,10 @@ class Registration:
         Leave-one-out energy drop of every landmark (paper section 6).
     suspects : tuple of int
         Indices of landmarks whose drop is an outlier (robust z-score above
-        ``SUSPECT_Z``); under ``robust=True`` these are the ones left after
-        the drops.
+        ``SUSPECT_Z``); under ``drop_suspects=True`` these are the ones left
+        after the drops.
     dropped : tuple of int
-        Indices the robust mode removed before the final fit.
+        Indices ``drop_suspects`` removed before the final fit.
     warnings : tuple of str
     options : dict
         The options the fit used (``method`` resolved).
@@ -230,11 +232,12 @@ def register(
     linear: str | None = None,
     smoothing=None,
     anchor: str | None = None,
-    robust: bool | None = None,
+    drop_suspects: bool | None = None,
     rigid: str | None = None,
     labels=None,
     progress: Callable[[float], object] | None = None,
     centres="auto",
+    **renamed,
 ) -> Registration:
     """Register a moving section onto a fixed one from corresponding landmarks.
 
@@ -254,16 +257,21 @@ def register(
     linear : {"similarity", "affine", "auto"}, optional
         The spline's linear part. ``"affine"`` is the plain Bookstein TPS with
         the rotation of the polar decomposition of its linear part; ``"auto"``
-        uses the affine part where it is warranted: with ``rigid="robust"``
-        when the robust affine fit's non-similarity part is significant
-        (chi-squared above ``ANISOTROPY_CHI2``), with ``rigid="spline"`` when
-        the anisotropy exceeds ``ANISOTROPY_AFFINE``.
+        uses the affine part where it is warranted, decided once, before the
+        spline is fitted, and used for both the spline and the rigid part
+        (``options["linear_used"]``): with ``rigid="robust"`` when the robust
+        affine fit's non-similarity part is significant (chi-squared above
+        ``ANISOTROPY_CHI2``), with ``rigid="spline"`` when the anisotropy
+        exceeds ``ANISOTROPY_AFFINE``.
     smoothing : float >= 0 or "auto", optional
         ``lambda`` in normalised coordinates; ``"auto"`` chooses it by
         generalised cross-validation.
     anchor : {"similarity", "spline"}, optional
         Where the centre goes: ``S(C)``, the linear part's image (the paper),
-        or ``f(C)``, the full spline's.
+        or ``f(C)``, the full spline's. ``"spline"`` is refused with
+        ``rigid="robust"``: it brings the spline's local deformation back
+        into the translation the robust fit keeps out of it (bench/accuracy.py:
+        3x worse than least squares at the 95th percentile on bumps).
     rigid : {"spline", "robust"}, optional
         Where the rigid part comes from: ``"spline"``, the fitted spline's
         linear part (the paper), or ``"robust"``, a Tukey-biweight IRLS fit
@@ -271,9 +279,11 @@ def register(
         limit of the smoothing spline, with robust weights), with the linear
         part chosen by a significance test under ``linear="auto"``. The
         spline (``.tps``, ``.warp``, ``.deformation``) is fitted either way.
-    robust : bool, optional
+    drop_suspects : bool, optional
         Drop landmarks flagged by the leave-one-out energy test, one at a
-        time, refitting after each, while at least ``max(4, n // 2)`` remain.
+        time, refitting after each, while at least ``max(4, n // 2)`` remain
+        (was ``robust``, which now means only the Tukey-biweight fit:
+        :data:`sectiontps.options.RENAMED`).
     labels : sequence, optional
         A name or id per landmark row, used in warnings (e.g. the contour's
         ``LandmarkId`` values); default: the row indices.
@@ -294,7 +304,10 @@ def register(
     Raises
     ------
     ValueError
-        Malformed input or an unknown option value.
+        Malformed input or an unknown option value
+        (:data:`sectiontps.options.OPTIONS` words the message).
+    TypeError
+        An unknown keyword, or an old spelling (``robust=``) naming the new one.
     RegistrationError
         Duplicate, collinear or mirrored landmarks, or a singular system.
 
@@ -333,7 +346,9 @@ def register(
     ...
     sectiontps.errors.RegistrationError: the moving landmarks are a mirror image ...
     """
-    options = _resolve(method, linear=linear, smoothing=smoothing, anchor=anchor, robust=robust, rigid=rigid)
+    _refuse_keywords("register", renamed)
+    options = _resolve(method, linear=linear, smoothing=smoothing, anchor=anchor,
+                       drop_suspects=drop_suspects, rigid=rigid)
     fixed, moving, *scales = checked_pairs(fixed, moving)
     options["centres"] = plan_centres(len(fixed), centres)  # the memory budget, before any work
     names = _check_labels(labels, len(fixed))
@@ -355,13 +370,19 @@ def _register_in_units(caller_fixed, caller_moving, units, c, options, names, re
     unit_f, unit_m = units
     fixed, moving = caller_fixed / unit_f, caller_moving / unit_m
     report(0.0)
+    decided, linear_asked = None, options["linear"]
+    if options["rigid"] == "robust" and options["linear"] == "auto":
+        # linear="auto" decided once, by the robust fit's test, for the spline and the rigid part
+        decided = robust_linear_fit(fixed, moving, "auto")
+        options = {**options, "linear": decided.model}
     with _blas_group(len(fixed), options):
         keep, dropped, fit, aniso, kind, drops, flagged = _fit_dropping(fixed, moving, options, report)
     spline = fit.spline
     notes: list[str] = []
     weights = None
     if options["rigid"] == "robust":
-        linear_fit = robust_linear_fit(fixed[keep], moving[keep], options["linear"])
+        every = decided is not None and len(keep) == len(fixed)  # (nothing dropped: the fit made)
+        linear_fit = decided if every else robust_linear_fit(fixed[keep], moving[keep], kind)
         kind, lin, off = linear_fit.model, linear_fit.linear, linear_fit.offset
         weights = np.zeros(len(fixed))
         weights[keep] = linear_fit.weights
@@ -380,14 +401,14 @@ def _register_in_units(caller_fixed, caller_moving, units, c, options, names, re
     influence[keep] = drops
     if dropped:
         notes.append(
-            f"robust mode dropped landmarks {', '.join(names[i] for i in dropped)} "
+            f"drop_suspects dropped landmarks {', '.join(names[i] for i in dropped)} "
             "(outliers of the leave-one-out energy test) and refitted"
         )
     suspects = tuple(int(keep[i]) for i in flagged)
-    if suspects and not options["robust"]:
+    if suspects and not options["drop_suspects"]:
         notes.append(
             f"suspect landmarks (an outlying share of the bending energy in the leave-one-out "
-            f"test): {', '.join(names[i] for i in suspects)}; check them, or use robust=True"
+            f"test): {', '.join(names[i] for i in suspects)}; check them, or use drop_suspects=True"
         )
     if aniso > ANISOTROPY_WARNING and kind == "similarity":
         notes.append(
@@ -396,14 +417,7 @@ def _register_in_units(caller_fixed, caller_moving, units, c, options, names, re
             "assumption does not hold and the rigid estimate may be biased; "
             "consider linear='affine' or 'auto'"
         )
-    if options["rigid"] == "robust" and options["anchor"] == "spline":
-        notes.append(
-            "anchor='spline' sends the centre where the spline does, which brings local "
-            "deformation back into the translation (bench/accuracy.py: 3x worse than least "
-            "squares at the 95th percentile on bumps); anchor='similarity' is the one to use "
-            "with rigid='robust'"
-        )
-    options = {**options, "linear_used": kind, "smoothing_used": spline.smoothing}
+    options = {**options, "linear": linear_asked, "linear_used": kind, "smoothing_used": spline.smoothing}
     report(1.0)
     # Back in the caller's units: lengths of the fixed frame times unit_f, of
     # the moving frame times unit_m; the map's scale and its spline's
@@ -456,15 +470,15 @@ def _blas_group(n: int, options):
 
 
 def _fit_dropping(fixed, moving, options, report):
-    """Fit; in robust mode drop the worst suspect landmark and refit, while enough remain."""
+    """Fit; with ``drop_suspects`` drop the worst suspect landmark and refit, while enough remain."""
     keep = np.arange(len(fixed))
     dropped: list[int] = []
     while True:
         fit, aniso, kind = _fit_with_choice(fixed[keep], moving[keep], options)
         drops = fit.drops if isinstance(fit, LowRankFit) else leave_one_out_drop(fit)
         flagged = _suspects(drops)
-        report(0.5 if not options["robust"] else min(0.9, 0.5 + 0.1 * len(dropped)))
-        if not (options["robust"] and flagged.size and len(keep) - 1 >= max(4, len(fixed) // 2)):
+        report(0.5 if not options["drop_suspects"] else min(0.9, 0.5 + 0.1 * len(dropped)))
+        if not (options["drop_suspects"] and flagged.size and len(keep) - 1 >= max(4, len(fixed) // 2)):
             return keep, dropped, fit, aniso, kind, drops, flagged
         worst = flagged[np.argmax(drops[flagged])]
         dropped.append(int(keep[worst]))
@@ -497,22 +511,107 @@ def _similarity_angle(linear) -> float:
 
 
 def _resolve(method, **explicit) -> dict:
-    if not isinstance(method, str) or method not in METHODS:
-        msg = f"method must be one of {', '.join(map(repr, METHODS))}, got {method!r}"
-        raise ValueError(msg)
+    """The options of one pair's fit: ``method``'s preset, overridden by the explicit ones (not None).
+
+    Every value is checked by :data:`sectiontps.options.OPTIONS` (one wording
+    for every layer); ``anchor="spline"`` with ``rigid="robust"`` is refused.
+    """
+    method = OPTIONS["method"].check(method, choices=PAIR_METHODS)
     options = {"method": method, **METHODS[method]}
-    options.update({k: v for k, v in explicit.items() if v is not None})
-    if options["linear"] != "auto":
-        check_linear(options["linear"])
-    check_smoothing(options["smoothing"])
-    if options["anchor"] not in ANCHORS:
-        msg = f"anchor must be one of {', '.join(map(repr, ANCHORS))}, got {options['anchor']!r}"
+    options.update({k: OPTIONS[k].check(v) for k, v in explicit.items() if v is not None})
+    if options["rigid"] == "robust" and options["anchor"] == "spline":
+        msg = (
+            "anchor='spline' with rigid='robust' is refused: the spline's image of the centre "
+            "brings the local deformation the robust fit keeps out back into the translation "
+            "(bench/accuracy.py: 3x worse than least squares at the 95th percentile on bumps); "
+            "use anchor='similarity' with rigid='robust', or rigid='spline' with anchor='spline'"
+        )
         raise ValueError(msg)
-    if options["rigid"] not in RIGID_SOURCES:
-        msg = f"rigid must be one of {', '.join(map(repr, RIGID_SOURCES))}, got {options['rigid']!r}"
-        raise ValueError(msg)
-    options["robust"] = check_flag(options["robust"], "robust")
     return options
+
+
+#: The keywords :func:`register_procrustes` takes besides the landmarks and ``center``.
+PROCRUSTES_OPTIONS = ("scaling", "robust")
+
+
+def check_pair_options(method: str, options: Mapping, methods=None) -> dict:
+    """The keyword arguments a stack hands to every pair's fit, checked once, where they enter.
+
+    Parameters
+    ----------
+    method : str
+        ``"default"`` or ``"paper"`` (:func:`register`), or ``"procrustes"``
+        (:func:`register_procrustes`); checked against ``methods`` (default
+        the three).
+    options : mapping
+        The keywords: :data:`PRESET_OPTIONS` and ``centres`` for
+        :func:`register`, :data:`PROCRUSTES_OPTIONS` for Procrustes.
+
+    Returns
+    -------
+    dict
+        The options with their values checked (:data:`sectiontps.options.OPTIONS`).
+
+    Raises
+    ------
+    ValueError
+        A value outside the allowed ones, an option of the other kind of fit
+        (``linear`` with ``"procrustes"``), or ``center`` (the stack sets each
+        pair's centre: the matched contours' centroid).
+    TypeError
+        An old spelling (``robust=`` for the spline methods) naming the new
+        one, or an unknown keyword.
+
+    Examples
+    --------
+    >>> check_pair_options("default", {"smoothing": 0.5})
+    {'smoothing': 0.5}
+    >>> check_pair_options("procrustes", {"linear": "affine"})  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    ValueError: linear does not apply to method='procrustes' (a least-squares rigid fit, no ...
+    """
+    method = OPTIONS["method"].check(method, choices=methods)
+    options = dict(options)
+    if "center" in options:
+        msg = ("center cannot be given to a stack: each pair is fitted about its matched "
+               "contours' centroid, which the stack computes")
+        raise ValueError(msg)
+    procrustes = method == "procrustes"
+    takes = PROCRUSTES_OPTIONS if procrustes else (*PRESET_OPTIONS, "centres")
+    for name in options:
+        if name in takes:
+            continue
+        if procrustes and name in PRESET_OPTIONS:
+            msg = (f"{name} does not apply to method='procrustes' (a least-squares rigid fit, no "
+                   f"spline); it takes {', '.join(PROCRUSTES_OPTIONS)}")
+            raise ValueError(msg)
+        if not procrustes and name == "scaling":
+            msg = f"scaling applies only to method='procrustes', not to method={method!r}"
+            raise ValueError(msg)
+        refuse_renamed([name])
+        msg = (f"unknown registration option {name!r} for method={method!r}; "
+               f"known: {', '.join(takes)}")
+        raise ArgumentTypeError(msg)
+    out = {}
+    for name, value in options.items():
+        if name == "centres":
+            out[name] = value  # (checked by plan_centres, with the landmark count)
+        elif name == "scaling":
+            out[name] = check_flag(value, "scaling")
+        else:
+            out[name] = OPTIONS[name].check(value)
+    if not procrustes:
+        _resolve(method, **{k: v for k, v in out.items() if k in PRESET_OPTIONS})
+    return out
+
+
+def _refuse_keywords(function: str, given: dict) -> None:
+    """An old spelling among ``given`` named with the new one; any other keyword is unknown."""
+    refuse_renamed(given)
+    if given:
+        msg = f"{function}() got an unexpected keyword argument {next(iter(given))!r}"
+        raise TypeError(msg)
 
 
 class _RowNames:

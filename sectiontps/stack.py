@@ -36,7 +36,8 @@ from .correspondence import (
 from .errors import RegistrationError
 from .flags import Flag
 from .landmarks import distinct_mask
-from .registration import Registration, register, register_procrustes
+from .options import check_option
+from .registration import Registration, check_pair_options, register, register_procrustes
 from .rigid import RigidTransform
 from .units import stack_in_unit, stack_result_in_units
 from .validation import ArgumentTypeError, as_real_array, power_of_two_scale
@@ -919,6 +920,8 @@ def register_stack(
     references=None,
     alignment: str = "auto",
     input_aligned: bool | None = None,
+    samples: int | None = None,
+    max_rotation: float | None = None,
     **register_options,
 ) -> StackResult:
     """Register every section of a stack to its neighbour and compose towards a reference.
@@ -957,7 +960,9 @@ def register_stack(
     progress : callable, optional
         Called with the fraction of pairs done.
     match_options : mapping, optional
-        Keyword arguments of :func:`sectiontps.correspondence.match_sections`.
+        Keyword arguments of :func:`sectiontps.correspondence.match_sections`
+        (``samples`` and ``max_rotation`` are its ``count`` and
+        ``max_rotation``, under the names every layer uses).
     compression : (float, float), optional
         ``(factor, cutting_direction_deg)``: the microtome compression
         measured by the user (section height / block face height, in
@@ -1017,9 +1022,21 @@ def register_stack(
         does) instead of chained. None (default): decided from the pairs
         (:data:`ALIGNED_TURN_DEG`, :data:`ALIGNED_SHIFT`), with a warning
         when they did; True or False says so.
+    samples : int, optional
+        Matching: samples on the longest structure of a section, in
+        [8, 4096]; default 128 (``match_options`` ``count``).
+    max_rotation : float, optional
+        Matching: the largest turn, in degrees in (0, 180], of a section
+        against its neighbour that the mounting allows; default any turn
+        (``REFINE_MAX_ROTATION`` with ``alignment="refine"``).
     **register_options
-        Passed to :func:`sectiontps.register` (``linear``, ``smoothing``,
-        ``anchor``, ``robust``) or :func:`sectiontps.register_procrustes`.
+        Passed to every pair's :func:`sectiontps.register` (``linear``,
+        ``smoothing``, ``anchor``, ``rigid``, ``drop_suspects``) or, with
+        ``method="procrustes"``, :func:`sectiontps.register_procrustes`
+        (``scaling``, ``robust``): checked here, before any work
+        (:func:`sectiontps.registration.check_pair_options`), so an option of
+        the other kind of fit or ``center`` (the stack sets each pair's) is
+        refused by name.
 
     Returns
     -------
@@ -1100,10 +1117,13 @@ def register_stack(
     >>> [round(t.angle_deg, 3) for t in result.transforms]
     [-4.0, 3.0, 0.0, -2.5, 1.5]
     """
-    _check_choice("drift", drift, DRIFT_MODES)
-    _check_choice("method", method, STACK_METHODS)
-    _check_choice("alignment", alignment, ALIGNMENTS)
-    compression = check_compression(compression)
+    # every option checked by the options model (sectiontps.options), before any work
+    drift = check_option("drift", drift)
+    method = check_option("method", method, choices=STACK_METHODS)
+    alignment = check_option("alignment", alignment)
+    reference = check_option("reference", reference)
+    compression = check_option("compression", compression)
+    register_options = check_pair_options(method, register_options, STACK_METHODS)
     if alignment != "auto":
         given = [
             name
@@ -1121,15 +1141,15 @@ def register_stack(
     if executor is not None and not isinstance(executor, Executor):
         msg = f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}"
         raise ArgumentTypeError(msg)
-    if drift_sigma is not None and (
-        isinstance(drift_sigma, bool | np.bool_)
-        or not isinstance(drift_sigma, int | float | np.integer | np.floating)
-        or not np.isfinite(drift_sigma)
-        or drift_sigma <= 0
-    ):
-        msg = f"drift_sigma must be a positive number, got {drift_sigma!r}"
-        raise ValueError(msg)
+    drift_sigma = check_option("drift_sigma", drift_sigma)
     match_options = dict(check_match_options(match_options) or {})
+    for name, key, value in (("samples", "count", samples), ("max_rotation", "max_rotation", max_rotation)):
+        if value is None:
+            continue
+        if match_options.get(key) is not None:
+            msg = f"{name} and match_options[{key!r}] say the same thing: give one of them"
+            raise ValueError(msg)
+        match_options[key] = check_option(name, value)
     if references is not None and drift != "none":
         msg = (
             f"drift={drift!r} needs drift='none' with references: they fix the stack's "

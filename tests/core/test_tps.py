@@ -247,7 +247,7 @@ def test_one_displaced_landmark_among_40_is_flagged_and_robust_mode_recovers():
     assert register(p, q).suspects == ()
     for method in ("paper", "default"):
         assert np.argmax(register(p, q_bad, method=method).influence) == 17
-        robust = register(p, q_bad, method=method, robust=True)
+        robust = register(p, q_bad, method=method, drop_suspects=True)
         assert robust.dropped == (17,)
         assert robust.suspects == ()
         keep = np.arange(40) != 17

@@ -46,7 +46,7 @@ def _quiet(call, *args, **kwargs):
         return call(*args, **kwargs)
 
 
-@pytest.mark.parametrize("options", [{}, {"method": "paper"}, {"robust": True}, {"linear": "affine"},
+@pytest.mark.parametrize("options", [{}, {"method": "paper"}, {"drop_suspects": True}, {"linear": "affine"},
                                      {"rigid": "spline", "smoothing": "auto"}])
 @SETTINGS
 @given(k=EXPONENTS)
