@@ -40,8 +40,10 @@ setup(
                  "pynrrd>=1.0", "tifffile>=2023.1"],
         # section images: TIFF, PNG/JPEG fallback reader, NIfTI/MetaImage volumes
         "images": ["tifffile>=2023.1", "imageio>=2.30", "SimpleITK>=2.2"],
-        # the API reference: python -m sphinx -W -b html docs/api build/apidocs
-        "docs": ["sphinx>=7", "numpydoc>=1.6"],
+        # the API reference and its gallery (examples/, run offscreen with pyvista):
+        # python -m sphinx -W -b html docs/api build/apidocs
+        "docs": ["sphinx>=7", "numpydoc>=1.6", "sphinx-gallery>=0.16", "vtk>=9.2", "pyvista>=0.42",
+                 "matplotlib>=3.6"],
     },
     entry_points={"console_scripts": ["sectiontps=sectiontps.app.cli:main"]},
 )

@@ -7,7 +7,12 @@ Build (warnings are errors, as in CI)::
 
 The pages document the installed (or, run from the repository root, the
 source) package: :mod:`sectiontps`, :mod:`sectiontps.io` and
-:mod:`sectiontps.filters` (which needs VTK), from their numpydoc docstrings.
+:mod:`sectiontps.filters` (which needs VTK), from their numpydoc docstrings,
+and a gallery: sphinx-gallery runs every script of the repository's
+``examples/`` folder offscreen and puts its output and its pyvista (and
+matplotlib) pictures in ``auto_examples/``. Set ``SECTIONTPS_GALLERY=0`` to
+build the pages without running the examples (the gallery then shows their
+code only).
 """
 
 from __future__ import annotations
@@ -22,7 +27,14 @@ sys.path.insert(0, str(ROOT))  # the source tree, as `python -m pytest` from the
 if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
     os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
+import pyvista  # noqa: E402
+from pyvista.plotting.utilities.sphinx_gallery import Scraper  # noqa: E402
+
 import sectiontps  # noqa: E402
+
+# The examples render offscreen, and pyvista hands its plotters to the scraper.
+pyvista.OFF_SCREEN = True
+pyvista.BUILDING_GALLERY = True
 
 project = "sectiontps"
 author = "the sectiontps developers"
@@ -34,7 +46,26 @@ extensions = [
     "sphinx.ext.mathjax",
     "sphinx.ext.viewcode",
     "numpydoc",
+    "sphinx_gallery.gen_gallery",
 ]
+
+# The gallery: each ``examples/plot_*.py`` runs at build time (in the repository
+# root's source tree, as above); pyvista's static scraper saves every open
+# plotter as a PNG, matplotlib's every open figure. An example that raises fails
+# the build (abort_on_example_error), as a warning would under -W.
+sphinx_gallery_conf = {
+    "examples_dirs": str(ROOT / "examples"),
+    "gallery_dirs": "auto_examples",
+    "filename_pattern": r"/plot_",
+    "image_scrapers": (Scraper(), "matplotlib"),
+    "plot_gallery": os.environ.get("SECTIONTPS_GALLERY", "1") != "0",
+    "abort_on_example_error": True,
+    "download_all_examples": False,
+    "remove_config_comments": True,
+    "within_subsection_order": "FileNameSortKey",
+    "min_reported_time": 1,
+    "reset_modules": ("matplotlib",),
+}
 
 # Every public name once, where its package exports it (``__all__``), in source order.
 autodoc_default_options = {"members": True, "member-order": "bysource", "show-inheritance": False}
@@ -48,7 +79,7 @@ numpydoc_xref_param_type = False
 numpydoc_attributes_as_param_list = True
 
 templates_path: list[str] = []
-exclude_patterns = ["_build"]
+exclude_patterns = ["_build", "auto_examples/*.ipynb", "auto_examples/*.py", "auto_examples/*.zip"]
 html_theme = "alabaster"
 html_static_path: list[str] = []
 html_title = f"sectiontps {release}"
