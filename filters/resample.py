@@ -171,14 +171,26 @@ class ResampleSections(SectionAlgorithm):
         return self._interpolation
 
     def SetTransform(self, value):
-        """``rigid`` (default), ``stored`` or ``deformation`` (see the class docstring)."""
+        """What each image is pulled through (see the class docstring).
+
+        Parameters
+        ----------
+        value : {"rigid", "stored", "deformation"}
+            Default ``"rigid"``.
+        """
         self.set_property("_transform", check_choice("Transform", value, TRANSFORM_CHOICES))
 
     def GetTransform(self):
         return self._transform
 
     def SetLabels(self, value):
-        """On: the images are label maps, resampled nearest (never blended)."""
+        """Whether the images are label maps.
+
+        Parameters
+        ----------
+        value : bool
+            On: resampled nearest, labels never blended.
+        """
         self.set_property("_labels", check_bool("Labels", value))
 
     def GetLabels(self):
@@ -203,7 +215,14 @@ class ResampleSections(SectionAlgorithm):
         return self._section_spacing
 
     def SetBox(self, *values):
-        """The aligned-frame region to cover: xmin, xmax, ymin, ymax, zmin, zmax (all 0: the sections)."""
+        """The aligned-frame region to cover.
+
+        Parameters
+        ----------
+        *values : float or sequence of 6 floats
+            xmin, xmax, ymin, ymax, zmin, zmax (six numbers, or one sequence
+            of them); all 0: cover the sections.
+        """
         values = tuple(np.ravel(values[0] if len(values) == 1 else values).tolist())
         if len(values) != 6:
             msg = f"Box must have 6 values (xmin, xmax, ymin, ymax, zmin, zmax), got {len(values)}"

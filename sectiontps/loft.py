@@ -250,10 +250,24 @@ def _points_in_polygon(points, polygon) -> np.ndarray:
 
 @dataclass(frozen=True)
 class TriangleMesh:
-    """A triangle surface: ``points`` ``(p, 3)`` and ``triangles`` ``(t, 3)`` indices.
+    """A triangle surface.
 
     Triangles run counter-clockwise seen from outside (right-hand normals
     point outwards) when the surface is closed and consistently oriented.
+
+    Parameters
+    ----------
+    points : (p, 3) ndarray
+        The vertices.
+    triangles : (t, 3) ndarray of int
+        Vertex indices, one row per triangle.
+
+    Examples
+    --------
+    >>> tetra = TriangleMesh(np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]),
+    ...                      np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]))
+    >>> round(tetra.volume, 12), tetra.edge_counts()
+    (0.166666666667, (0, 0))
     """
 
     points: np.ndarray
@@ -283,9 +297,15 @@ class TriangleMesh:
         return float(0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1).sum())
 
     def edge_counts(self) -> tuple[int, int]:
-        """``(boundary, non_manifold)``: edges used by one triangle, and by more than two.
+        """Count the edges that keep the surface from being closed and manifold.
 
-        A closed (watertight) manifold surface has ``(0, 0)``.
+        Returns
+        -------
+        boundary : int
+            Edges used by one triangle only.
+        non_manifold : int
+            Edges used by more than two triangles.
+            A closed (watertight) manifold surface has ``(0, 0)``.
         """
         if len(self.triangles) == 0:
             return 0, 0

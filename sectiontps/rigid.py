@@ -172,6 +172,15 @@ class RigidTransform:
 class SimilarityTransform:
     """``S(x) = scale * R(angle) x + translation``: the TPS's linear part.
 
+    Parameters
+    ----------
+    scale : float, default: 1.0
+        The isotropic scale.
+    angle_deg : float, default: 0.0
+        The rotation, in degrees, counter-clockwise.
+    translation : (2,) array_like, default: (0, 0)
+        Added after the scaled rotation (read-only once built).
+
     Examples
     --------
     >>> SimilarityTransform(2.0, 90.0, (1, 0))([[1.0, 0.0]]).round(12)
@@ -191,10 +200,12 @@ class SimilarityTransform:
 
     @property
     def linear(self) -> np.ndarray:
+        """The 2x2 matrix ``scale * R(angle)``."""
         return self.scale * _rotation(self.angle_deg)
 
     @property
     def matrix(self) -> np.ndarray:
+        """The 3x3 homogeneous matrix."""
         m = np.eye(3)
         m[:2, :2] = self.linear
         m[:2, 2] = self.translation

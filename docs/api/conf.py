@@ -78,6 +78,27 @@ numpydoc_class_members_toctree = False
 numpydoc_xref_param_type = False
 numpydoc_attributes_as_param_list = True
 
+# Validation (warnings, so errors under -W) of every docstring the reference shows:
+# no public object without a docstring (GL08), every parameter documented and none
+# that does not exist (PR01, PR02), a Returns or Yields section for what returns or
+# yields (RT01, YD01). The codes are numpydoc's (numpydoc.validate.ERROR_MSGS).
+numpydoc_validation_checks = {"GL08", "PR01", "PR02", "RT01", "YD01"}
+# A class that documents its fields as Attributes (a result: built by the package,
+# read by the user) is not asked for a Parameters section of its constructor.
+numpydoc_validation_overrides = {"PR01": [r"(?m)^\s*Attributes\n\s*-{10}"]}
+# Objects not validated yet, each with the module it lives in: issue 14 (item 6)
+# lists what their docstrings lack; other work is rewriting those modules now.
+numpydoc_validation_exclude = {
+    r"^sectiontps\.Registration$",  # sectiontps/registration.py
+    r"^sectiontps\.stack\.",  # sectiontps/stack.py
+    r"^sectiontps\.correspondence\.",  # sectiontps/correspondence.py
+    r"^sectiontps\.flags\.Flag$",  # an Enum: its constructor is Enum's
+    r"^sectiontps\.filters\.SectionAlgorithm\.",  # filters/base.py
+    r"^sectiontps\.filters\.SectionRegistration\.",  # filters/registration.py
+    r"^sectiontps\.filters\.StackRegistration\.",  # filters/stack.py
+    r"^sectiontps\.filters\.LoftSections\.",  # filters/loft.py
+}
+
 templates_path: list[str] = []
 exclude_patterns = ["_build", "auto_examples/*.ipynb", "auto_examples/*.py", "auto_examples/*.zip"]
 html_theme = "alabaster"

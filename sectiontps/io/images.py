@@ -98,7 +98,19 @@ class ImageFile:
     pixel_size_source: str = "given"
 
     def load(self) -> SectionImage:
-        """Read the pixels (a :class:`SectionImage`); a ``ValueError`` names the file if it changed."""
+        """Read the pixels.
+
+        Returns
+        -------
+        SectionImage
+            The pixels, with this file's pixel size and origin.
+
+        Raises
+        ------
+        ValueError
+            The file cannot be read, or no longer matches the header read
+            when it was listed (naming the file).
+        """
         try:
             pixels = _read_pixels(self.path)
         except (OSError, ValueError, SyntaxError) as exc:  # Pillow: a truncated or damaged file
@@ -565,7 +577,14 @@ class NrrdSlabWriter:
         self._compressor = None
 
     def header(self) -> bytes:
-        """The NRRD header (text, ending with the blank line)."""
+        """The NRRD header.
+
+        Returns
+        -------
+        bytes
+            ASCII text ending with the blank line that separates it from the
+            data.
+        """
         (ox, oy, oz), (sx, sy, sz), (nz, ny, nx) = self.grid.origin, self.grid.spacing, self.grid.shape
         sizes, kinds, directions = f"{nx} {ny} {nz}", "domain domain domain", \
             f"({sx!r},0,0) (0,{sy!r},0) (0,0,{sz!r})"

@@ -152,7 +152,25 @@ class PolynomialTransform:
         return np.stack([basis @ self.xcoef, basis @ self.ycoef], axis=1)
 
     def jacobian(self, points) -> np.ndarray:
-        """``(m, 2, 2)`` Jacobians of the forward map."""
+        """The Jacobians of the forward map.
+
+        Parameters
+        ----------
+        points : (m, 2) array_like
+            Where to evaluate them.
+
+        Returns
+        -------
+        (m, 2, 2) ndarray
+            ``out[k, i, j]``: the derivative of output ``i`` by input ``j`` at
+            point ``k``.
+
+        Examples
+        --------
+        >>> shear = PolynomialTransform([0, 1, 0, 0, 0, 0], [0, 0, 1, 1, 0, 0])  # y' = y + x y
+        >>> shear.jacobian([[2.0, 3.0]]).tolist()
+        [[[1.0, 0.0], [3.0, 3.0]]]
+        """
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         x, y = pts[:, 0], pts[:, 1]
         out = np.empty((len(pts), 2, 2))
@@ -177,8 +195,34 @@ class PolynomialTransform:
     def inverse(self, points, *, tol: float = 1e-12, max_iter: int = 50) -> np.ndarray:
         """Points ``x`` with ``self(x) = points``, by Newton's method.
 
-        Starts from the inverse of the affine part. Raises ``ValueError`` if
-        a point does not converge (a fold of the polynomial).
+        Starts from the inverse of the affine part.
+
+        Parameters
+        ----------
+        points : (m, 2) array_like
+            Points in the output frame of the map.
+        tol : float, default: 1e-12
+            Convergence: the largest residual, relative to the points' largest
+            coordinate (at least 1).
+        max_iter : int, default: 50
+            Newton steps at most.
+
+        Returns
+        -------
+        (m, 2) ndarray
+            The points that the map sends to ``points``.
+
+        Raises
+        ------
+        ValueError
+            A point that does not converge (a fold of the polynomial).
+
+        Examples
+        --------
+        >>> bend = PolynomialTransform([0, 1, 0, 0, 0.01, 0], [0, 0, 1, 0, 0, 0])  # x' = x + 0.01 x^2
+        >>> x = bend.inverse([[11.0, 5.0]])
+        >>> x.round(9).tolist(), bend(x).round(9).tolist()
+        ([[10.0, 5.0]], [[11.0, 5.0]])
         """
         target = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         x = _apply(np.linalg.inv(self.affine), target)
@@ -334,6 +378,17 @@ class Section:
         ``"no-alignment"`` (PyReconstruct's built-in identity, never stored)
         is the identity unless the file stores an alignment of that name.
 
+        Parameters
+        ----------
+        name : str
+            One of :attr:`alignments`, or ``"no-alignment"``.
+
+        Returns
+        -------
+        Section
+            A copy (traces shared); a RECONSTRUCT polynomial is dropped, the
+            named alignment being affine.
+
         Raises
         ------
         ValueError
@@ -358,25 +413,75 @@ class Section:
         return replace(self, transform=matrix)
 
     def to_section(self, points) -> np.ndarray:
-        """Map ``(m, 2)`` image-frame points into the section frame (exact)."""
+        """Map image-frame points into the section (aligned) frame, exactly.
+
+        Parameters
+        ----------
+        points : (m, 2) array_like
+            Points in the frame of the section's image (its traces' frame).
+
+        Returns
+        -------
+        (m, 2) ndarray
+            The same points placed by the stored alignment (a RECONSTRUCT
+            polynomial included).
+
+        Examples
+        --------
+        >>> shift = np.array([[1.0, 0.0, 5.0], [0.0, 1.0, -2.0], [0.0, 0.0, 1.0]])
+        >>> section = Section(0, 0.0, 1.0, (), shift, "example")
+        >>> section.to_section([[1.0, 1.0]]).tolist(), section.to_image([[6.0, -1.0]]).tolist()
+        ([[6.0, -1.0]], [[1.0, 1.0]])
+        """
         pts = _points(points, f"section {self.index}")
         if self.polynomial is not None:
             return self.polynomial.inverse(pts)
         return _apply(self.transform, pts)
 
     def to_image(self, points) -> np.ndarray:
-        """Map ``(m, 2)`` section-frame points into the image frame (exact)."""
+        """Map section-frame (aligned) points into the image frame, exactly.
+
+        The inverse of :meth:`to_section`.
+
+        Parameters
+        ----------
+        points : (m, 2) array_like
+            Points in the section's aligned frame.
+
+        Returns
+        -------
+        (m, 2) ndarray
+            The same points in the frame of the section's image.
+        """
         pts = _points(points, f"section {self.index}")
         if self.polynomial is not None:
             return self.polynomial(pts)
         return _apply(np.linalg.inv(self.transform), pts)
 
     def transformed_traces(self) -> tuple[Trace, ...]:
-        """The traces in the section (aligned) frame."""
+        """The traces in the section (aligned) frame.
+
+        Returns
+        -------
+        tuple of Trace
+            Each trace with its points mapped by :meth:`to_section`, names and
+            ``closed`` kept.
+        """
         return tuple(Trace(t.name, self.to_section(t.points), t.closed) for t in self.traces)
 
     def traces_named(self, name: str) -> tuple[Trace, ...]:
-        """The traces called ``name`` (image frame)."""
+        """The traces called ``name`` (image frame).
+
+        Parameters
+        ----------
+        name : str
+            A trace (contour) name, as stored.
+
+        Returns
+        -------
+        tuple of Trace
+            Those traces, in the order of the file (empty if there is none).
+        """
         return tuple(t for t in self.traces if t.name == name)
 
 
@@ -429,7 +534,14 @@ class Series:
             raise ValueError(msg)
 
     def alignment_names(self) -> list[str]:
-        """Sorted names of the alignments stored in any section (empty for RECONSTRUCT)."""
+        """The names of the alignments stored in any section.
+
+        Returns
+        -------
+        list of str
+            Sorted; empty for a RECONSTRUCT series, which stores one
+            alignment and no names.
+        """
         return sorted({name for s in self.sections for name in s.alignments})
 
     def with_alignment(self, name: str) -> Series:
@@ -476,7 +588,22 @@ class Series:
         return iter(self.sections)
 
     def section(self, index: int) -> Section:
-        """The section with number ``index`` (``KeyError`` naming it if absent)."""
+        """The section with number ``index``.
+
+        Parameters
+        ----------
+        index : int
+            The section's number in the series (not its position).
+
+        Returns
+        -------
+        Section
+
+        Raises
+        ------
+        KeyError
+            No section has that number (naming it).
+        """
         for s in self.sections:
             if s.index == index:
                 return s
@@ -484,5 +611,11 @@ class Series:
         raise KeyError(msg)
 
     def trace_names(self) -> list[str]:
-        """Sorted names of all traces in the series."""
+        """The names of all traces in the series.
+
+        Returns
+        -------
+        list of str
+            Sorted, each name once.
+        """
         return sorted({t.name for s in self.sections for t in s.traces})
