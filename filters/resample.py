@@ -644,6 +644,30 @@ def resample_images(images, transforms, *, interpolation: str = "linear", labels
     -----
     ResampleSectionsWarning
         Sections without an image, images that do not cover their contours.
+
+    Examples
+    --------
+    Two images of a bar, the second taken 3 pixels further right, placed by a
+    table that says so:
+
+    >>> import pyvista as pv
+    >>> from vtkmodules.vtkCommonDataModel import vtkTable
+    >>> from sectiontps.filters.convert import array_from_numpy
+    >>> bar = np.zeros((20, 30), np.uint8)
+    >>> bar[8:12, 5:25] = 200
+    >>> images = []
+    >>> for shift in (0, 3):
+    ...     image = pv.ImageData(dimensions=(30, 20, 1))
+    ...     image.point_data["Stain"] = np.roll(bar, shift, axis=1).ravel()
+    ...     images.append(image)
+    >>> table = vtkTable()
+    >>> for name, values in (("Z", [0.0, 1.0]), ("RotationDeg", [0.0, 0.0]),
+    ...                      ("TranslationX", [0.0, 3.0]), ("TranslationY", [0.0, 0.0])):
+    ...     table.AddColumn(array_from_numpy(np.array(values), name))
+    >>> volume = resample_images(images, table)
+    >>> stain = np.asarray(volume.point_data["Stain"]).reshape(volume.dimensions[::-1])
+    >>> volume.dimensions[2], bool((stain[0] == stain[1]).all())  # the bar lines up
+    (2, True)
     """
     import pyvista as pv
 

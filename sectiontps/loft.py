@@ -306,6 +306,13 @@ class TriangleMesh:
         non_manifold : int
             Edges used by more than two triangles.
             A closed (watertight) manifold surface has ``(0, 0)``.
+
+        Examples
+        --------
+        >>> square = TriangleMesh(np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]),
+        ...                       np.array([[0, 1, 2], [0, 2, 3]]))
+        >>> square.edge_counts()  # an open sheet: its 4 sides are boundary edges
+        (4, 0)
         """
         if len(self.triangles) == 0:
             return 0, 0
@@ -441,6 +448,17 @@ class RuledLoft:
     warnings : tuple of str
         Splits and merges met (use the implicit method there), skipped
         contours; when no contour has a partner the mesh is empty and says so here.
+
+    Examples
+    --------
+    Two sections of a circle and one of a lone small one, which no
+    neighbour continues:
+
+    >>> t = np.linspace(0, 2 * np.pi, 32, endpoint=False)
+    >>> circle = np.column_stack([np.cos(t), np.sin(t)])
+    >>> loft = loft_ruled([[circle], [circle, 0.1 * circle + 5]], [0.0, 1.0])
+    >>> loft.chains, loft.skipped
+    ((((0, 0), (1, 0)),), ((1, 1),))
     """
 
     mesh: TriangleMesh
@@ -657,6 +675,14 @@ class SignedDistanceStack:
     notes : tuple of str
         What the caller should know about the grid: coarsened to fit the
         memory budget, fewer z planes than the shape change asks for.
+
+    Examples
+    --------
+    >>> t = np.linspace(0, 2 * np.pi, 64, endpoint=False)
+    >>> circle = np.column_stack([np.cos(t), np.sin(t)])
+    >>> grid = signed_distance_stack([[circle], [circle]], [0.0, 1.0], spacing=0.25)
+    >>> grid.spacing.tolist(), grid.z_steps, bool(grid.values.min() < 0 < grid.values.max())
+    ([0.25, 0.25, 1.0], 1, True)
     """
 
     values: np.ndarray

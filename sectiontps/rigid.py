@@ -110,6 +110,13 @@ class RigidTransform:
         ------
         ValueError
             When the matrix is not a proper rotation plus translation (to 1e-9).
+
+        Examples
+        --------
+        >>> quarter = [[0.0, -1.0, 2.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]  # 90 degrees, then (2, 0)
+        >>> t = RigidTransform.from_matrix(quarter, center=(1.0, 1.0))
+        >>> round(t.angle_deg, 9), t([[1.0, 1.0]]).round(12).tolist()
+        (90.0, [[1.0, 1.0]])
         """
         m = np.asarray(matrix, dtype=float)
         if m.shape != (3, 3):
@@ -157,6 +164,13 @@ class RigidTransform:
         -------
         RigidTransform
             ``T^-1``: ``T.inverse()(T(x)) == x``.
+
+        Examples
+        --------
+        >>> t = RigidTransform(30.0, (4.0, -1.0), (2.0, 2.0))
+        >>> x = np.array([[0.5, 3.0]])
+        >>> bool(np.allclose(t.inverse()(t(x)), x)), round(t.inverse().angle_deg, 9)
+        (True, -30.0)
         """
         moved = self.center + self.translation
         return RigidTransform(-self.angle_deg, self.center - moved, moved)

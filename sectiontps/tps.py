@@ -110,6 +110,16 @@ class ThinPlateSpline:
         ``"similarity"`` or ``"affine"``.
     origin, radius
         The normalisation: fixed landmarks' centroid and RMS radius.
+
+    Examples
+    --------
+    >>> t = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    >>> fixed = np.column_stack([np.cos(t), np.sin(t)])
+    >>> moving = 2.0 * fixed + (3.0, 0.0)
+    >>> moving[0] += (0.2, 0.0)  # one landmark pulled aside
+    >>> spline = fit_tps(fixed, moving)
+    >>> bool(np.allclose(spline(fixed), moving)), spline.linear_kind, spline.smoothing
+    (True, 'similarity', 0.0)
     """
 
     landmarks: np.ndarray
@@ -154,6 +164,14 @@ class ThinPlateSpline:
         Returns
         -------
         ndarray, shape (m, 2)
+
+        Examples
+        --------
+        >>> t = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+        >>> fixed = np.column_stack([np.cos(t), np.sin(t)])
+        >>> spline = fit_tps(fixed, 2.0 * fixed + (3.0, 0.0))  # a pure similarity: no bending
+        >>> spline.linear_map([[1.0, 1.0]]).round(9).tolist()
+        [[5.0, 2.0]]
         """
         p = np.atleast_2d(np.asarray(points, dtype=float))
         return p[:, :2] @ self.linear.T + self.offset

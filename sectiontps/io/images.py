@@ -87,6 +87,16 @@ class ImageFile:
     pixel_size_source : str
         Where the pixel size came from: ``"given"``, ``"file"``, ``"series"``
         or ``"none"`` (1 per pixel).
+
+    Examples
+    --------
+    The bundled demo's stain images, listed with their headers only:
+
+    >>> from sectiontps.data import DEMO_STACK
+    >>> files = read_image_folder(Path(DEMO_STACK).parent / "demo_images" / "stain")
+    >>> first = files[0]
+    >>> first.path.name, first.spacing, first.origin, first.pixel_size_source
+    ('section_026.png', (2.0, 2.0), (-39.5, -39.5), 'given')
     """
 
     path: Path
@@ -110,6 +120,14 @@ class ImageFile:
         ValueError
             The file cannot be read, or no longer matches the header read
             when it was listed (naming the file).
+
+        Examples
+        --------
+        >>> from sectiontps.data import DEMO_STACK
+        >>> first = read_image_folder(Path(DEMO_STACK).parent / "demo_images" / "stain")[0]
+        >>> image = first.load()
+        >>> image.shape == first.shape, image.pixels.dtype
+        (True, dtype('uint8'))
         """
         try:
             pixels = _read_pixels(self.path)
@@ -584,6 +602,14 @@ class NrrdSlabWriter:
         bytes
             ASCII text ending with the blank line that separates it from the
             data.
+
+        Examples
+        --------
+        >>> import tempfile
+        >>> grid = VolumeGrid((0, 0, 0), (0.5, 0.5, 2.0), (2, 3, 4))
+        >>> writer = NrrdSlabWriter(Path(tempfile.mkdtemp()) / "v.nrrd", grid, np.uint8)
+        >>> [line for line in writer.header().decode().splitlines() if line.startswith("sizes")]
+        ['sizes: 4 3 2']
         """
         (ox, oy, oz), (sx, sy, sz), (nz, ny, nx) = self.grid.origin, self.grid.spacing, self.grid.shape
         sizes, kinds, directions = f"{nx} {ny} {nz}", "domain domain domain", \

@@ -682,6 +682,20 @@ def write_registration(
     ``DisplacementFieldTransform`` maps them exactly as ``warp`` does and
     interpolates linearly in between; the ITK centre of the rigid transform
     is the centre of ``bounds``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> import sectiontps
+    >>> t = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    >>> fixed = np.column_stack([10 * np.cos(t), 7 * np.sin(t)])
+    >>> reg = sectiontps.register(fixed, fixed + (3.0, -1.0))  # a pure shift
+    >>> files = write_registration(tempfile.mkdtemp(), reg, (-10, 10, -7, 7), 2.0)
+    >>> sorted(p.name for p in files.values())
+    ['displacement.mha', 'rigid.tfm']
+    >>> field, origin, spacing = read_displacement_field(files["displacement"])
+    >>> field.shape, bool(np.allclose(field, (3.0, -1.0)))
+    ((8, 11, 2), True)
     """
     out = Path(out_dir)
     try:

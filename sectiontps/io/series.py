@@ -394,6 +394,14 @@ class Section:
         ValueError
             ``name`` is not a string, or the section has no such alignment
             (naming the ones it has).
+
+        Examples
+        --------
+        >>> square = Trace("cell", np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]))
+        >>> shift = np.array([[1.0, 0.0, 5.0], [0.0, 1.0, -2.0], [0.0, 0.0, 1.0]])
+        >>> section = Section(0, 0.0, 1.0, (square,), shift, "example", alignments={"default": shift})
+        >>> section.with_alignment("no-alignment").transformed_traces()[0].points[1].tolist()
+        [1.0, 0.0]
         """
         if not isinstance(name, str):
             msg = f"section {self.index} ({self.source}): an alignment name must be a string, got {name!r}"
@@ -452,6 +460,12 @@ class Section:
         -------
         (m, 2) ndarray
             The same points in the frame of the section's image.
+
+        Examples
+        --------
+        >>> turn = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # 90 degrees
+        >>> Section(0, 0.0, 1.0, (), turn, "example").to_image([[0.0, 1.0]]).round(12).tolist()
+        [[1.0, 0.0]]
         """
         pts = _points(points, f"section {self.index}")
         if self.polynomial is not None:
@@ -466,6 +480,14 @@ class Section:
         tuple of Trace
             Each trace with its points mapped by :meth:`to_section`, names and
             ``closed`` kept.
+
+        Examples
+        --------
+        >>> square = Trace("cell", np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]))
+        >>> shift = np.array([[1.0, 0.0, 5.0], [0.0, 1.0, -2.0], [0.0, 0.0, 1.0]])
+        >>> section = Section(0, 0.0, 1.0, (square,), shift, "example", alignments={"default": shift})
+        >>> [(t.name, t.points[2].tolist()) for t in section.transformed_traces()]
+        [('cell', [6.0, -1.0])]
         """
         return tuple(Trace(t.name, self.to_section(t.points), t.closed) for t in self.traces)
 
@@ -481,6 +503,14 @@ class Section:
         -------
         tuple of Trace
             Those traces, in the order of the file (empty if there is none).
+
+        Examples
+        --------
+        >>> square = Trace("cell", np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]))
+        >>> shift = np.array([[1.0, 0.0, 5.0], [0.0, 1.0, -2.0], [0.0, 0.0, 1.0]])
+        >>> section = Section(0, 0.0, 1.0, (square,), shift, "example", alignments={"default": shift})
+        >>> len(section.traces_named("cell")), len(section.traces_named("axon"))
+        (1, 0)
         """
         return tuple(t for t in self.traces if t.name == name)
 
@@ -541,6 +571,17 @@ class Series:
         list of str
             Sorted; empty for a RECONSTRUCT series, which stores one
             alignment and no names.
+
+        Examples
+        --------
+        >>> square = Trace("cell", np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]))
+        >>> shift = np.array([[1.0, 0.0, 5.0], [0.0, 1.0, -2.0], [0.0, 0.0, 1.0]])
+        >>> sections = tuple(Section(k, float(k), 1.0, (square, Trace("axon", square.points + 0.5)), shift,
+        ...                          "example", alignments={"default": shift, "manual": np.eye(3)})
+        ...                  for k in (1, 2))
+        >>> series = Series("example", sections, "example", alignment="default")
+        >>> series.alignment_names()
+        ['default', 'manual']
         """
         return sorted({name for s in self.sections for name in s.alignments})
 
@@ -563,6 +604,18 @@ class Series:
         ValueError
             ``name`` is not a string; no section has it (naming the
             alignments there are); some sections lack it (naming them).
+
+        Examples
+        --------
+        >>> square = Trace("cell", np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]))
+        >>> shift = np.array([[1.0, 0.0, 5.0], [0.0, 1.0, -2.0], [0.0, 0.0, 1.0]])
+        >>> sections = tuple(Section(k, float(k), 1.0, (square, Trace("axon", square.points + 0.5)), shift,
+        ...                          "example", alignments={"default": shift, "manual": np.eye(3)})
+        ...                  for k in (1, 2))
+        >>> series = Series("example", sections, "example", alignment="default")
+        >>> manual = series.with_alignment("manual")
+        >>> manual.alignment, manual.sections[0].transformed_traces()[0].points[2].tolist()
+        ('manual', [1.0, 1.0])
         """
         where = f"series {self.name!r} ({self.source})"
         if not isinstance(name, str):
@@ -603,6 +656,17 @@ class Series:
         ------
         KeyError
             No section has that number (naming it).
+
+        Examples
+        --------
+        >>> square = Trace("cell", np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]))
+        >>> shift = np.array([[1.0, 0.0, 5.0], [0.0, 1.0, -2.0], [0.0, 0.0, 1.0]])
+        >>> sections = tuple(Section(k, float(k), 1.0, (square, Trace("axon", square.points + 0.5)), shift,
+        ...                          "example", alignments={"default": shift, "manual": np.eye(3)})
+        ...                  for k in (1, 2))
+        >>> series = Series("example", sections, "example", alignment="default")
+        >>> series.section(2).z
+        2.0
         """
         for s in self.sections:
             if s.index == index:
@@ -617,5 +681,16 @@ class Series:
         -------
         list of str
             Sorted, each name once.
+
+        Examples
+        --------
+        >>> square = Trace("cell", np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]))
+        >>> shift = np.array([[1.0, 0.0, 5.0], [0.0, 1.0, -2.0], [0.0, 0.0, 1.0]])
+        >>> sections = tuple(Section(k, float(k), 1.0, (square, Trace("axon", square.points + 0.5)), shift,
+        ...                          "example", alignments={"default": shift, "manual": np.eye(3)})
+        ...                  for k in (1, 2))
+        >>> series = Series("example", sections, "example", alignment="default")
+        >>> series.trace_names()
+        ['axon', 'cell']
         """
         return sorted({t.name for s in self.sections for t in s.traces})
