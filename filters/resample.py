@@ -626,10 +626,13 @@ def resample_images(images, transforms, *, interpolation: str = "linear", labels
     transforms : pyvista.MultiBlock or vtkTable
         The aligned stack of :func:`sectiontps.filters.reconstruct` (or
         ``StackRegistration`` output 0), or a table (see :class:`ResampleSections`).
-    interpolation, labels, background, pixel_size, section_spacing, box, memory_budget, transform
+    interpolation, labels, background, pixel_size, section_spacing, box, memory_budget
         The properties of :class:`ResampleSections` (0: automatic).
     array : str, optional
         The point array to resample (default: the active scalars).
+    transform : {"rigid", "stored", "deformation"}, default: "rigid"
+        What each image is pulled through (the ``Transform`` property of
+        :class:`ResampleSections`).
 
     Returns
     -------

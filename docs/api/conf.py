@@ -17,7 +17,9 @@ code only).
 
 from __future__ import annotations
 
+import inspect
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -29,8 +31,11 @@ if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
 
 import pyvista  # noqa: E402
 from pyvista.plotting.utilities.sphinx_gallery import Scraper  # noqa: E402
+from sphinx.util import logging  # noqa: E402
 
 import sectiontps  # noqa: E402
+
+_LOGGER = logging.getLogger("sectiontps.docs")
 
 # The examples render offscreen, and pyvista hands its plotters to the scraper.
 pyvista.OFF_SCREEN = True
@@ -81,8 +86,10 @@ numpydoc_attributes_as_param_list = True
 # Validation (warnings, so errors under -W) of every docstring the reference shows:
 # no public object without a docstring (GL08), every parameter documented and none
 # that does not exist (PR01, PR02), a Returns or Yields section for what returns or
-# yields (RT01, YD01). The codes are numpydoc's (numpydoc.validate.ERROR_MSGS).
-numpydoc_validation_checks = {"GL08", "PR01", "PR02", "RT01", "YD01"}
+# yields (RT01, YD01), known sections in numpydoc's order (GL06, GL07), "name : type"
+# spaced (PR10). The codes are numpydoc's (numpydoc.validate.ERROR_MSGS). Not yet:
+# PR03 (parameters in signature order), which sectiontps.register fails.
+numpydoc_validation_checks = {"GL06", "GL07", "GL08", "PR01", "PR02", "PR10", "RT01", "YD01"}
 # A class that documents its fields as Attributes (a result: built by the package,
 # read by the user) is not asked for a Parameters section of its constructor.
 numpydoc_validation_overrides = {"PR01": [r"(?m)^\s*Attributes\n\s*-{10}"]}
@@ -105,3 +112,35 @@ html_theme = "alabaster"
 html_static_path: list[str] = []
 html_title = f"sectiontps {release}"
 nitpicky = False
+
+
+# ---- every function, class and method shown has an Examples section ------------------------
+# numpydoc's EX01 would also ask it of properties, constants, exceptions and enum members;
+# this asks it of what a user calls. The examples run as doctests (pytest
+# --doctest-modules). VTK property accessors (SetX/GetX) are shown by their class's
+# example; the objects excluded from validation above are excluded here too, and the
+# methods of sectiontps.Registration (sectiontps/registration.py, being rewritten).
+_EXAMPLES_HEADING = re.compile(r"(?m)^\s*Examples\n\s*-{8}")
+_VTK_ACCESSOR = re.compile(r"\.(Set|Get)[A-Z]\w*$")
+_NO_EXAMPLES_YET = re.compile("|".join([*numpydoc_validation_exclude, r"^sectiontps\.Registration\."]))
+
+
+def _require_examples(app, what, name, obj, options, lines):
+    """Warn (an error under -W) about a public callable without an Examples section."""
+    if what not in ("function", "class", "method") or name.split(".")[-1].startswith("_"):
+        return
+    if inspect.isclass(obj) and issubclass(obj, BaseException):
+        return
+    if _VTK_ACCESSOR.search(name) or _NO_EXAMPLES_YET.search(name):
+        return
+    if not _EXAMPLES_HEADING.search(inspect.getdoc(obj) or ""):
+        try:
+            where = inspect.getsourcefile(obj)
+        except TypeError:
+            where = None
+        _LOGGER.warning("%s %s has no Examples section", what, name, location=where)
+
+
+def setup(app):
+    """Register the Examples check before numpydoc rewrites the docstrings."""
+    app.connect("autodoc-process-docstring", _require_examples, priority=100)

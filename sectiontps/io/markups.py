@@ -302,8 +302,14 @@ def pair_landmarks(fixed_labels, fixed_pts, moving_labels, moving_pts):
 
     Parameters
     ----------
-    fixed_labels, moving_labels : sequence of str
-    fixed_pts, moving_pts : (n, 3) or (n, 2) array_like of float
+    fixed_labels : sequence of str
+        The fixed section's landmark labels.
+    fixed_pts : (n, 3) or (n, 2) array_like of float
+        Its points, one row per label.
+    moving_labels : sequence of str
+        The moving section's labels.
+    moving_pts : (m, 3) or (m, 2) array_like of float
+        Its points, one row per label.
 
     Returns
     -------
