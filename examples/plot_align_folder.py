@@ -38,10 +38,11 @@ print(f"{len(files)} sections from {files[0].name} to {files[-1].name}")
 aligned, _, table = reconstruct(sections, loft=None)
 
 # %%
-# The table: each section's misalignment as found (rotation and shift) and
-# the flags that say where the registration was unsure. The demo knows the
-# truth, in each section's ``TrueRotationDeg``; it is the turn relative to the
-# reference section that registration can recover.
+# The table: each section's misalignment as found, and its flags
+# (``reference``: the section the others are aligned to; ``unmatched``: a
+# structure without a partner on the neighbouring section, as organs begin and
+# end). The demo knows the truth, in each section's ``TrueRotationDeg``; what
+# registration can recover is the turn relative to the reference section.
 
 reference = int(np.flatnonzero(table["Flags"] == "reference")[0])
 true_turn = np.array([s.field_data["TrueRotationDeg"][0] for s in sections])
