@@ -1097,7 +1097,8 @@ def _match_once(
         samples = sample_sections([fs[i][1] for i, _ in pairing], [ms[j][1] for _, j in pairing])
         hypotheses = rigid_search(samples, max_rotation=limit)
         starts = starts + (_icp_starts(hypotheses) if refine else [])
-    outcomes = _refined(pairs, starts, mirrored, model, refine, max_iter)
+    curves = _Curves.of(pairs, mirrored)  # the moving contours' search structure, built once
+    outcomes = _refined(pairs, starts, mirrored, model, refine, max_iter, curves)
     best, ambiguity = _chosen(outcomes, samples, hypotheses if samples else None, pairs, mirrored, limit)
     # under a limit, a low ambiguity may only mean that the twins are beyond it
     clean = (
@@ -1111,7 +1112,7 @@ def _match_once(
         else []
     )
     if pieces:
-        outcomes += _refined(pairs, pieces, mirrored, model, refine, max_iter)
+        outcomes += _refined(pairs, pieces, mirrored, model, refine, max_iter, curves)
         best, ambiguity = _chosen(outcomes, samples, hypotheses if samples else None, pairs, mirrored, limit)
     determinacy = (1.0, 1.0)
     if samples is not None:
@@ -1119,10 +1120,10 @@ def _match_once(
         if determinacy[0] < ROTATION_DETERMINED:
             best = _least_turning(_allowed(outcomes, limit), best, samples)
         if refine and not best["converged"]:
-            best = _finished(pairs, best, mirrored, model, max_iter)
+            best = _finished(pairs, best, mirrored, model, max_iter, curves)
             best["cost"] = float(trimmed_cost(samples, *_placement(best))[0])
     if refine and model == "similarity" and len(pairs) >= AFFINE_MIN_STRUCTURES:
-        best = _affine_if_sheared(pairs, best, _allowed(outcomes, limit), mirrored, max_iter)
+        best = _affine_if_sheared(pairs, best, _allowed(outcomes, limit), mirrored, max_iter, curves)
     residual, rotation, linear, shift = (
         best[k] for k in ("residual", "rotation", "linear", "shift")
     )
@@ -1213,7 +1214,8 @@ def _match_once(
     )
 
 
-def _affine_if_sheared(pairs, best: dict, outcomes: list, reflected: bool, max_iter: int) -> dict:
+def _affine_if_sheared(pairs, best: dict, outcomes: list, reflected: bool, max_iter: int,
+                       curves: _Curves) -> dict:
     """``best`` or another good answer refined on as an affine map, where that leaves at most
     ``AFFINE_GAIN`` of the best one's residual.
 
@@ -1221,13 +1223,13 @@ def _affine_if_sheared(pairs, best: dict, outcomes: list, reflected: bool, max_i
     others that turn within ``_DISTINCT_DEG`` of it: under a shear the
     similarity's best may have settled where the affine map cannot follow
     (pairs slid along the outline). An affine answer turning further from the
-    best is not taken (a symmetric outline's twin is not a shear).
+    best is not taken (a symmetric outline's twin is not a shear). ``curves`` are
+    ``_Curves.of(pairs, reflected)``.
     """
     near = [o for o in outcomes
             if o is not best and _turn_gap_deg(o["rotation"], best["rotation"]) <= _DISTINCT_DEG]
     others = sorted(near, key=lambda o: o["robust"])
     chosen = best
-    curves = _Curves.of(pairs, reflected)
     for outcome in [best, *others[:_AFFINE_STARTS]]:
         u, linear, shift, _ = outcome["state"]
         # the reweighted phase from the start: the pairs are already about in place

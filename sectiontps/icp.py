@@ -315,11 +315,29 @@ def sample_sections(fixed, moving, *, count: int = SEARCH_SAMPLES) -> SectionSam
         if not sum(arc_length(c) for c in group) > 0:
             msg = f"the {side} contours have all their points at one place; they cannot be matched"
             raise ValueError(msg)
-    f = Outline.of(contours["fixed"], int(count))
-    m = Outline.of(contours["moving"], int(count))
+    f = _outline(contours["fixed"], int(count))
+    m = _outline(contours["moving"], int(count))
     radius = float(np.sqrt(np.mean(np.abs(f.points - f.points.mean()) ** 2)))
     spacing = float(np.mean(np.abs(f.dense[f.neighbours[1]] - f.dense)))
     return SectionSamples(fixed=f, moving=m, radius=radius, resolution=0.5 * spacing / radius)
+
+
+#: Outlines kept for the next pair: along a stack each section is the moving one of one
+#: pair and the fixed one of the next (the same contours, the same count).
+_OUTLINES_KEPT = 2
+_outlines: dict[tuple, Outline] = {}
+
+
+def _outline(contours: list[np.ndarray], count: int) -> Outline:
+    """``Outline.of(contours, count)``, the same object again for the same contours and count."""
+    key = (count, *((c.shape, c.tobytes()) for c in contours))
+    found = _outlines.pop(key, None)
+    if found is None:
+        found = Outline.of(contours, count)
+    _outlines[key] = found  # the most recent last
+    while len(_outlines) > _OUTLINES_KEPT:
+        del _outlines[next(iter(_outlines))]
+    return found
 
 
 def _kept(distance: np.ndarray) -> np.ndarray:

@@ -369,9 +369,12 @@ def _score(curves: _Curves, f, state, model, converged) -> dict:
     }
 
 
-def _refined(pairs, starts, reflected, model, refine, max_iter) -> list[dict]:
-    """Refine every start a little, then the best of them until it is stable."""
-    curves = _Curves.of(pairs, reflected)
+def _refined(pairs, starts, reflected, model, refine, max_iter, curves: _Curves | None = None) -> list[dict]:
+    """Refine every start a little, then the best of them until it is stable.
+
+    ``curves`` are ``_Curves.of(pairs, reflected)``, when the caller has them already.
+    """
+    curves = _Curves.of(pairs, reflected) if curves is None else curves
     f = np.concatenate([np.conj(p.a) if reflected else p.a for p in pairs])
     outcomes = []
     normals = _sample_normals(f, curves.sizes)

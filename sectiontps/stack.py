@@ -1570,18 +1570,38 @@ def _rematch(ordered, neighbours, steps, batch, kwargs, executor) -> None:
             steps[i] = replace(first, error=problem, flags=(*first.flags, Flag.REMATCHED))
 
 
+#: Pairs sent to an executor's worker at once, at most: neighbouring pairs share a section,
+#: whose sampled outline the worker then reuses (:func:`sectiontps.icp.sample_sections`),
+#: and one message carries that section once ...
+PAIRS_PER_TASK = 8
+#: ... while a batch still makes at least this many tasks (or one per pair), so that
+#: the workers share out a few pairs, and the last tasks, evenly.
+MIN_TASKS = 16
+
+
+def _register_pairs(pairs: list, kwargs) -> list:
+    """``[(position, PairResult)]`` of ``[(position, fixed, moving)]``, in order (one worker's task)."""
+    return [(i, register_pair(fixed, moving, **kwargs)) for i, fixed, moving in pairs]
+
+
 def _run_pairs(pairs: Mapping, kwargs, executor):
-    """Yield ``(position, PairResult)`` as the registrations of ``{position: (fixed, moving)}`` finish."""
+    """Yield ``(position, PairResult)`` as the registrations of ``{position: (fixed, moving)}`` finish.
+
+    With an executor, runs of up to ``PAIRS_PER_TASK`` neighbouring pairs go
+    to a worker together (the results are those of one pair at a time).
+    """
     if executor is None:
         for i, (fixed, moving) in pairs.items():
             yield i, register_pair(fixed, moving, **kwargs)
         return
-    futures = {
-        executor.submit(register_pair, fixed, moving, **kwargs): i
-        for i, (fixed, moving) in pairs.items()
-    }
+    items = [(i, *pairs[i]) for i in sorted(pairs)]
+    size = max(1, min(PAIRS_PER_TASK, len(items) // MIN_TASKS))
+    futures = [
+        executor.submit(_register_pairs, items[k : k + size], kwargs)
+        for k in range(0, len(items), size)
+    ]
     for future in as_completed(futures):
-        yield futures[future], future.result()
+        yield from future.result()
 
 
 def _reference_outlines(ordered, references) -> tuple[list[StackSection | None], list[str]]:
