@@ -1,4 +1,11 @@
-"""The command line as a user runs it: real files in, real files out, exit codes."""
+"""The command line as a user runs it: real files in, real files out, exit codes.
+
+Most runs call the command line's ``main`` in this process (the
+``sectiontps_cli`` fixture: what the console script runs, without a new
+Python and VTK import each time); the bundled pair and a mirrored section
+run the installed ``sectiontps`` console script in a new process, for its
+outputs and its exit code.
+"""
 
 from __future__ import annotations
 
@@ -47,10 +54,15 @@ def _png_is_a_picture(path: Path) -> None:
     assert (pixels < 200).any(axis=2).mean() > 0.01  # something drawn on the white page
 
 
-@pytest.mark.slow
-def test_register_the_bundled_pair_writes_every_output(tmp_path):
-    out = tmp_path / "pair"
-    done = run("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out)
+@pytest.fixture(scope="module")
+def bundled_pair(tmp_path_factory):
+    """One run of the installed console script on the bundled pair: its result and output folder."""
+    out = tmp_path_factory.mktemp("bundled") / "pair"
+    return run("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out), out
+
+
+def test_register_the_bundled_pair_writes_every_output(bundled_pair):
+    done, out = bundled_pair
     assert done.returncode == 0, done.stderr
     assert "rotation 60." in done.stdout
     names = {p.name for p in out.iterdir()}
@@ -70,20 +82,20 @@ def test_register_the_bundled_pair_writes_every_output(tmp_path):
 
 
 @pytest.mark.slow
-def test_contours_without_landmark_ids_are_matched_not_paired_by_order(tmp_path):
+def test_contours_without_landmark_ids_are_matched_not_paired_by_order(tmp_path, sectiontps_cli):
     bare = []
     for path in (SAMPLE_FIXED, SAMPLE_MOVING):
         section = pv.read(path)
         section.point_data.remove("LandmarkId")
         bare.append(tmp_path / Path(path).name)
         section.save(bare[-1])
-    done = run("register", *bare, "-o", tmp_path / "matched", "--no-png")
+    done = sectiontps_cli("register", *bare, "-o", tmp_path / "matched", "--no-png")
     assert done.returncode == 0, done.stderr
     assert "pairs, found by matching the contours" in done.stdout
     params = json.loads((tmp_path / "matched" / "parameters.json").read_text())
     assert params["Pairing"] == "contours"
     assert params["RotationDeg"] == pytest.approx(60, abs=2)
-    done = run("register", *bare, "-o", tmp_path / "ordered", "--no-png", "--pair-by-order")
+    done = sectiontps_cli("register", *bare, "-o", tmp_path / "ordered", "--no-png", "--pair-by-order")
     assert done.returncode == 0, done.stderr
     assert "248 pairs, paired by point order" in done.stdout
     params = json.loads((tmp_path / "ordered" / "parameters.json").read_text())
@@ -91,11 +103,10 @@ def test_contours_without_landmark_ids_are_matched_not_paired_by_order(tmp_path)
     assert abs(params["RotationDeg"] - 60) > 30  # why it is never done unasked
 
 
-@pytest.mark.slow
-def test_the_itk_rigid_transform_maps_fixed_landmarks_as_ours(tmp_path):
+def test_the_itk_rigid_transform_maps_fixed_landmarks_as_ours(bundled_pair):
     sitk = pytest.importorskip("SimpleITK")
-    out = tmp_path / "pair"
-    assert run("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out).returncode == 0
+    done, out = bundled_pair
+    assert done.returncode == 0, done.stderr
     params = json.loads((out / "parameters.json").read_text())
     # ITK's transform maps fixed -> moving points, as T(x) = R (x - C) + C + t does.
     a = np.deg2rad(params["RotationDeg"])
@@ -109,7 +120,7 @@ def test_the_itk_rigid_transform_maps_fixed_landmarks_as_ours(tmp_path):
 
 
 @pytest.mark.parametrize("prefix", ["L", "Punkt_ü"])
-def test_register_slicer_landmark_lists_matched_by_label(tmp_path, prefix):
+def test_register_slicer_landmark_lists_matched_by_label(tmp_path, prefix, sectiontps_cli):
     """Lists in any order, labels in any script (Punkt_ü: pyvista refused it), give the direct answer."""
     from sectiontps.io import write_landmarks
 
@@ -124,7 +135,7 @@ def test_register_slicer_landmark_lists_matched_by_label(tmp_path, prefix):
         write_landmarks(path, [f"{prefix}{i}" for i in ids[rows]], np.asarray(section.points)[rows])
         lists.append(path)
     out = tmp_path / "landmarks"
-    done = run("register", *lists, "-o", out, "--no-png")
+    done = sectiontps_cli("register", *lists, "-o", out, "--no-png")
     assert done.returncode == 0, done.stderr
     params = json.loads((out / "parameters.json").read_text())
     _, _, direct = __import__("sectiontps.filters", fromlist=["register_sections"]).register_sections(
@@ -146,18 +157,18 @@ def test_register_slicer_landmark_lists_matched_by_label(tmp_path, prefix):
          "--references needs --drift none"),
     ],
 )
-def test_usage_mistakes_exit_2_and_write_nothing(tmp_path, args, code, words):
+def test_usage_mistakes_exit_2_and_write_nothing(tmp_path, args, code, words, sectiontps_cli):
     out = tmp_path / "out"
-    done = run(*args, "-o", out)
+    done = sectiontps_cli(*args, "-o", out)
     assert done.returncode == code
     assert words in done.stderr
     assert not out.exists() or not any(out.iterdir())
 
 
-def test_an_unwritable_output_folder_is_refused_before_any_work(tmp_path):
+def test_an_unwritable_output_folder_is_refused_before_any_work(tmp_path, sectiontps_cli):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
-    done = run("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", blocker / "out")
+    done = sectiontps_cli("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", blocker / "out")
     assert done.returncode == 2
     assert "cannot be written" in done.stderr
 
@@ -175,9 +186,9 @@ def test_a_mirrored_section_fails_with_exit_1_and_leaves_nothing_half_written(tm
 
 
 @pytest.mark.slow
-def test_reconstruct_the_bundled_demo(tmp_path):
+def test_reconstruct_the_bundled_demo(tmp_path, sectiontps_cli):
     out = tmp_path / "demo"
-    done = run("reconstruct", "-o", out)
+    done = sectiontps_cli("reconstruct", "-o", out)
     assert done.returncode == 0, done.stderr[-3000:]
     for name in (
         "aligned.vtm",
@@ -220,10 +231,10 @@ def demo_block_faces(path: Path) -> Path:
 
 
 @pytest.mark.slow
-def test_reconstruct_the_demo_onto_its_block_faces(tmp_path):
+def test_reconstruct_the_demo_onto_its_block_faces(tmp_path, sectiontps_cli):
     faces = demo_block_faces(tmp_path / "faces.vtm")
     out = tmp_path / "out"
-    done = run("reconstruct", "--references", faces, "-o", out, "--no-png")
+    done = sectiontps_cli("reconstruct", "--references", faces, "-o", out, "--no-png")
     assert done.returncode == 0, done.stderr[-3000:]
     assert "cutting direction 58.72 deg (the block's)" in done.stdout
     summary = json.loads((out / "summary.json").read_text())
@@ -239,12 +250,12 @@ def test_reconstruct_the_demo_onto_its_block_faces(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_missing_block_face_is_bridged_and_references_elsewhere_fail_with_exit_1(tmp_path):
+def test_a_missing_block_face_is_bridged_and_references_elsewhere_fail_with_exit_1(tmp_path, sectiontps_cli):
     faces = pv.read(demo_block_faces(tmp_path / "faces.vtm"))
     del faces[5]
     faces.save(tmp_path / "some.vtm")
     out = tmp_path / "out"
-    done = run("reconstruct", "--references", tmp_path / "some.vtm", "-o", out, "--no-png")
+    done = sectiontps_cli("reconstruct", "--references", tmp_path / "some.vtm", "-o", out, "--no-png")
     assert done.returncode == 0, done.stderr[-3000:]
     assert "1 of 49 sections with contours have no reference outline at their z" in done.stdout
     truth = json.loads((out / "summary.json").read_text())["ground_truth"]
@@ -253,33 +264,33 @@ def test_a_missing_block_face_is_bridged_and_references_elsewhere_fail_with_exit
         face.points[:, 2] += 1.0  # between the sections' planes
     faces.save(tmp_path / "elsewhere.vtm")
     out = tmp_path / "out2"
-    done = run("reconstruct", "--references", tmp_path / "elsewhere.vtm", "-o", out, "--no-png")
+    done = sectiontps_cli("reconstruct", "--references", tmp_path / "elsewhere.vtm", "-o", out, "--no-png")
     assert done.returncode == 1
     assert "no section with contours has a reference outline at its z" in done.stderr
     assert not out.exists()
 
 
 @pytest.mark.slow
-def test_reconstruct_a_folder_of_vtp_sections(tmp_path):
+def test_reconstruct_a_folder_of_vtp_sections(tmp_path, sectiontps_cli):
     blocks = pv.read(Path(SAMPLE_FIXED).parent / "demo_stack.vtm")
     folder = tmp_path / "sections"
     folder.mkdir()
     for i in range(0, 12):
         blocks[i].save(folder / f"section_{i}.vtp")
     out = tmp_path / "out"
-    done = run("reconstruct", folder, "-o", out, "--no-png")
+    done = sectiontps_cli("reconstruct", folder, "-o", out, "--no-png")
     assert done.returncode == 0, done.stderr[-3000:]
     assert json.loads((out / "summary.json").read_text())["sections"] == 12
 
 
-def test_reconstruct_a_reconstruct_series_and_a_pyreconstruct_file(tmp_path):
+def test_reconstruct_a_reconstruct_series_and_a_pyreconstruct_file(tmp_path, sectiontps_cli):
     cube = DATASETS / "reconstruct-cube" / "Cube_Ideal.ser"
     shapes = DATASETS / "pyreconstruct" / "shapes1.jser"
     if not cube.exists() or not shapes.exists():
         pytest.skip(f"public datasets not found under {DATASETS}")
     for source in (cube, shapes):
         out = tmp_path / source.stem
-        done = run("reconstruct", source, "-o", out, "--no-png")
+        done = sectiontps_cli("reconstruct", source, "-o", out, "--no-png")
         assert done.returncode == 0, done.stderr[-3000:]
         summary = json.loads((out / "summary.json").read_text())
         assert summary["sections"] >= 5
@@ -287,7 +298,7 @@ def test_reconstruct_a_reconstruct_series_and_a_pyreconstruct_file(tmp_path):
 
 
 @pytest.mark.slow
-def test_max_rotation_settles_the_cubes_quarter_turns(tmp_path):
+def test_max_rotation_settles_the_cubes_quarter_turns(tmp_path, sectiontps_cli):
     """The RECONSTRUCT cube's square sections fit themselves a quarter turn round: without a
     limit their turns are undetermined and kept as stored (the cube is aligned: nothing turns);
     told that neighbours turn by at most 30 degrees, the outlines fix them."""
@@ -298,7 +309,8 @@ def test_max_rotation_settles_the_cubes_quarter_turns(tmp_path):
     for limit in (None, "30"):
         out = tmp_path / f"cube_{limit}"
         extra = ["--max-rotation", limit] if limit else []
-        done = run("reconstruct", cube, "-o", out, "--no-png", "--quiet", "--alignment", "auto", *extra)
+        done = sectiontps_cli("reconstruct", cube, "-o", out, "--no-png", "--quiet", "--alignment", "auto",
+                              *extra)
         assert done.returncode == 0, done.stderr[-3000:]
         rows[limit] = list(csv.DictReader((out / "sections.csv").read_text().splitlines()))
     open_turn = [r for r in rows[None] if "rotation-undetermined" in r["Flags"]]
@@ -309,18 +321,18 @@ def test_max_rotation_settles_the_cubes_quarter_turns(tmp_path):
     assert "scale" in rows[None][8]["Flags"]
 
 
-def test_a_corrupted_series_names_the_file(tmp_path):
+def test_a_corrupted_series_names_the_file(tmp_path, sectiontps_cli):
     (tmp_path / "series").mkdir()
     ser = tmp_path / "series" / "broken.ser"
     ser.write_text("<?xml version='1.0'?><Series index='1' ")
-    done = run("reconstruct", ser, "-o", tmp_path / "out")
+    done = sectiontps_cli("reconstruct", ser, "-o", tmp_path / "out")
     assert done.returncode == 1
     assert "broken.ser" in done.stderr
 
 
-def test_registration_options_reach_the_filter(tmp_path):
+def test_registration_options_reach_the_filter(tmp_path, sectiontps_cli):
     out = tmp_path / "options"
-    done = run("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out, "--no-png", "--method", "paper",
+    done = sectiontps_cli("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out, "--no-png", "--method", "paper",
                "--rigid", "robust", "--smoothing", "0.5", "--anchor", "spline", "--linear", "affine")
     assert done.returncode == 0, done.stderr
     params = json.loads((out / "parameters.json").read_text())
@@ -333,44 +345,44 @@ def test_registration_options_reach_the_filter(tmp_path):
 
 
 @pytest.mark.slow
-def test_an_existing_output_folder_is_refused_unless_overwrite_replaces_it_whole(tmp_path):
+def test_an_existing_output_folder_is_refused_unless_overwrite_replaces_it_whole(tmp_path, sectiontps_cli):
     out = tmp_path / "pair"
-    assert run("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out, "--no-png").returncode == 0
+    assert sectiontps_cli("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out, "--no-png").returncode == 0
     (out / "notes.txt").write_text("from an earlier run")
-    done = run("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out, "--no-png")
+    done = sectiontps_cli("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out, "--no-png")
     assert done.returncode == 2
     assert "is not empty (6 entries: aligned.vtp" in done.stderr
     assert "--overwrite" in done.stderr
-    done = run("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out, "--no-png", "--overwrite")
+    done = sectiontps_cli("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out, "--no-png", "--overwrite")
     assert done.returncode == 0, done.stderr
     assert not (out / "notes.txt").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["pair"]  # no lock, no staging
 
 
-def test_overwrite_never_deletes_an_input(tmp_path):
+def test_overwrite_never_deletes_an_input(tmp_path, sectiontps_cli):
     out = tmp_path / "work"
     out.mkdir()
     fixed = out / "fixed.vtp"
     shutil.copy(SAMPLE_FIXED, fixed)
-    done = run("register", fixed, SAMPLE_MOVING, "-o", out, "--overwrite")
+    done = sectiontps_cli("register", fixed, SAMPLE_MOVING, "-o", out, "--overwrite")
     assert done.returncode == 2
     assert "--overwrite would delete" in done.stderr
     assert fixed.exists()
 
 
-def test_a_failed_run_leaves_no_folder_behind(tmp_path):
+def test_a_failed_run_leaves_no_folder_behind(tmp_path, sectiontps_cli):
     garbage = tmp_path / "garbage.vtp"
     garbage.write_bytes(b"\x00 not a section")
-    done = run("register", garbage, SAMPLE_MOVING, "-o", tmp_path / "new" / "out")
+    done = sectiontps_cli("register", garbage, SAMPLE_MOVING, "-o", tmp_path / "new" / "out")
     assert done.returncode == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["garbage.vtp"]
 
 
-def test_the_folder_a_shell_is_in_is_filled_in_place(tmp_path):
+def test_the_folder_a_shell_is_in_is_filled_in_place(tmp_path, sectiontps_cli):
     here = tmp_path / "here"
     here.mkdir()
     inode = here.stat().st_ino
-    done = run("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", ".", "--no-png", cwd=here)
+    done = sectiontps_cli("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", ".", "--no-png", cwd=here)
     assert done.returncode == 0, done.stderr
     assert here.stat().st_ino == inode  # not replaced by another folder under the shell's feet
     assert (here / "parameters.json").exists()

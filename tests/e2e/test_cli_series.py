@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -20,9 +19,10 @@ MYSTERY = DATASETS / "mystery-object" / "mystery2.ser"
 needs_data = pytest.mark.skipif(not SHAPES.exists(), reason=f"the shared datasets are not here ({DATASETS})")
 
 
-def run(*args, cwd=None) -> subprocess.CompletedProcess:
-    return subprocess.run(["sectiontps", "reconstruct", *map(str, args), "--quiet", "--no-png"],
-                          capture_output=True, text=True, check=False, cwd=cwd)
+@pytest.fixture
+def reconstruct(sectiontps_cli):
+    """``reconstruct(*args)``: ``sectiontps reconstruct ARGS --quiet --no-png``, run in this process."""
+    return lambda *args: sectiontps_cli("reconstruct", *args, "--quiet", "--no-png")
 
 
 def _matrices(aligned_path: Path) -> dict[int, np.ndarray]:
@@ -37,8 +37,8 @@ def _matrices(aligned_path: Path) -> dict[int, np.ndarray]:
 
 
 @needs_data
-def test_a_series_is_lofted_as_its_authors_aligned_it_by_default(tmp_path):
-    done = run(SHAPES, "-o", tmp_path / "out")
+def test_a_series_is_lofted_as_its_authors_aligned_it_by_default(tmp_path, reconstruct):
+    done = reconstruct(SHAPES, "-o", tmp_path / "out")
     assert done.returncode == 0, done.stderr
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["alignment"] == "stored"
@@ -49,8 +49,8 @@ def test_a_series_is_lofted_as_its_authors_aligned_it_by_default(tmp_path):
 
 
 @needs_data
-def test_refine_writes_the_series_back_with_a_new_alignment_and_leaves_the_stored_ones(tmp_path):
-    done = run(SHAPES, "-o", tmp_path / "out", "--alignment", "refine")
+def test_refine_writes_the_series_back_with_a_new_alignment_and_leaves_the_stored_ones(tmp_path, reconstruct):
+    done = reconstruct(SHAPES, "-o", tmp_path / "out", "--alignment", "refine")
     assert done.returncode == 0, done.stderr
     copy = tmp_path / "out" / SHAPES.name
     written = read_pyreconstruct(copy, alignment="sectiontps")
@@ -64,10 +64,10 @@ def test_refine_writes_the_series_back_with_a_new_alignment_and_leaves_the_store
 
 @needs_data
 @pytest.mark.skipif(not MYSTERY.exists(), reason=f"{MYSTERY} is not here")
-def test_auto_writes_a_reconstruct_copy_that_reads_back_equal(tmp_path):
+def test_auto_writes_a_reconstruct_copy_that_reads_back_equal(tmp_path, reconstruct):
     series_dir = tmp_path / "series"
     shutil.copytree(MYSTERY.parent, series_dir)
-    done = run(series_dir / MYSTERY.name, "-o", tmp_path / "out", "--alignment", "auto")
+    done = reconstruct(series_dir / MYSTERY.name, "-o", tmp_path / "out", "--alignment", "auto")
     assert done.returncode == 0, done.stderr
     with pytest.warns(UserWarning, match="fewer than 3 points"):  # one trace of 2 points, dropped
         copy = read_reconstruct_series(tmp_path / "out" / "series" / MYSTERY.name)
@@ -84,27 +84,27 @@ def test_auto_writes_a_reconstruct_copy_that_reads_back_equal(tmp_path):
         (["--alignment", "refine", "--drift", "trend"], "takes no --drift trend"),
     ],
 )
-def test_wrong_alignment_options_on_a_series_are_usage_errors(tmp_path, extra, message):
-    done = run(SHAPES, "-o", tmp_path / "out", *extra)
+def test_wrong_alignment_options_on_a_series_are_usage_errors(tmp_path, extra, message, reconstruct):
+    done = reconstruct(SHAPES, "-o", tmp_path / "out", *extra)
     assert done.returncode == 2, done.stderr
     assert message in done.stderr
     assert not (tmp_path / "out").exists()
 
 
-def test_refine_on_a_stack_without_stored_alignments_is_a_usage_error(tmp_path):
+def test_refine_on_a_stack_without_stored_alignments_is_a_usage_error(tmp_path, reconstruct):
     from sectiontps.data import DEMO_STACK
 
-    done = run(DEMO_STACK, "-o", tmp_path / "out", "--alignment", "refine")
+    done = reconstruct(DEMO_STACK, "-o", tmp_path / "out", "--alignment", "refine")
     assert done.returncode == 2
     assert "needs a series with stored alignments" in done.stderr
 
 
 @needs_data
-def test_an_output_folder_inside_the_series_folder_is_refused(tmp_path):
+def test_an_output_folder_inside_the_series_folder_is_refused(tmp_path, reconstruct):
     series_dir = tmp_path / "series"
     shutil.copytree(SHAPES.parent, series_dir)
     before = sorted(p.name for p in series_dir.iterdir())
-    done = run(series_dir / SHAPES.name, "-o", series_dir / "out", "--alignment", "auto")
+    done = reconstruct(series_dir / SHAPES.name, "-o", series_dir / "out", "--alignment", "auto")
     assert done.returncode == 2
     assert "inside the series' folder" in done.stderr
     assert sorted(p.name for p in series_dir.iterdir()) == before
@@ -129,14 +129,14 @@ def _small_series(folder: Path, sections: int = 4) -> Path:
     return folder / "small.ser"
 
 
-def test_registration_flags_with_the_stored_alignment_are_said_to_have_no_effect(tmp_path):
+def test_registration_flags_with_the_stored_alignment_are_said_to_have_no_effect(tmp_path, reconstruct):
     """Nothing is registered under the stored alignment: flags that would change a registration are named."""
     series = _small_series(tmp_path / "series")
-    done = run(series, "-o", tmp_path / "out", "--max-rotation", "20", "--method", "paper")
+    done = reconstruct(series, "-o", tmp_path / "out", "--max-rotation", "20", "--method", "paper")
     assert done.returncode == 0, done.stderr
     log = (tmp_path / "out" / "log.txt").read_text()
     assert ("with the stored alignment nothing is registered: --max-rotation 20, --method paper had no "
             "effect") in log
-    plain = run(series, "-o", tmp_path / "plain")
+    plain = reconstruct(series, "-o", tmp_path / "plain")
     assert plain.returncode == 0, plain.stderr
     assert "nothing is registered" not in (tmp_path / "plain" / "log.txt").read_text()

@@ -1,12 +1,13 @@
-"""sectiontps resample / reconstruct --images: real command-line runs on small generated section images."""
+"""sectiontps resample / reconstruct --images: command-line runs on small generated section images.
+
+Each runs the command line's ``main`` in this process (the ``sectiontps_cli``
+fixture), on real files in and out.
+"""
 
 from __future__ import annotations
 
 import csv
 import json
-import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,16 +20,10 @@ from .sections import rigid, texture
 Image = pytest.importorskip("PIL.Image", reason="Pillow writes the PNG files of these tests")
 pytest.importorskip("pyvista", reason="the command line runs the VTK layer")
 
-SECTIONTPS = shutil.which("sectiontps", path=str(Path(sys.executable).parent)) or "sectiontps"
 CENTRE = (60.0, 50.0)
 #: (turn in degrees, shift) of each section's mounting: aligned frame -> slide
 MOUNTINGS = ((0.0, (0.0, 0.0)), (8.0, (6.0, -4.0)), (-5.0, (-7.0, 5.0)))
 ROWS, COLS = 100, 120
-
-
-def run(*args):
-    return subprocess.run([SECTIONTPS, *map(str, args)], capture_output=True, text=True, check=False,
-                          timeout=300)
 
 
 def tissue() -> np.ndarray:
@@ -70,11 +65,12 @@ def _picture_is_not_blank(path: Path) -> None:
     assert (pixels < 100).mean() > 0.02
 
 
-def test_resample_with_a_table_puts_every_section_back_and_writes_a_volume_slicer_reads(tmp_path):
+def test_resample_with_a_table_puts_every_section_back_and_writes_a_volume_slicer_reads(tmp_path,
+                                                                                       sectiontps_cli):
     nrrd = pytest.importorskip("nrrd", reason="pynrrd reads the NRRD back")
     images, table = mounted_stack(tmp_path)
     out = tmp_path / "out"
-    done = run("resample", table, "--images", images, "-o", out)
+    done = sectiontps_cli("resample", table, "--images", images, "-o", out)
     assert done.returncode == 0, done.stderr
     assert "volume: volume.nrrd" in done.stdout
     summary = json.loads((out / "summary.json").read_text())["volume"]
@@ -98,11 +94,11 @@ def test_resample_with_a_table_puts_every_section_back_and_writes_a_volume_slice
     _picture_is_not_blank(out / "volume.png")
 
 
-def test_simpleitk_reads_the_volume_with_its_spacing_origin_and_direction(tmp_path):
+def test_simpleitk_reads_the_volume_with_its_spacing_origin_and_direction(tmp_path, sectiontps_cli):
     sitk = pytest.importorskip("SimpleITK", reason="SimpleITK reads the NRRD back as Slicer does")
     images, table = mounted_stack(tmp_path, size=0.5)
     out = tmp_path / "out"
-    done = run("resample", table, "--images", images, "-o", out, "--no-png")
+    done = sectiontps_cli("resample", table, "--images", images, "-o", out, "--no-png")
     assert done.returncode == 0, done.stderr
     summary = json.loads((out / "summary.json").read_text())["volume"]
     image = sitk.ReadImage(str(out / "volume.nrrd"))
@@ -113,7 +109,7 @@ def test_simpleitk_reads_the_volume_with_its_spacing_origin_and_direction(tmp_pa
     assert not (out / "volume.png").exists()
 
 
-def test_label_images_are_detected_and_resampled_nearest(tmp_path):
+def test_label_images_are_detected_and_resampled_nearest(tmp_path, sectiontps_cli):
     labels = tmp_path / "labels"
     labels.mkdir()
     _, table = mounted_stack(tmp_path)
@@ -122,7 +118,7 @@ def test_label_images_are_detected_and_resampled_nearest(tmp_path):
         plane[40:60, 50:70] = 3
         Image.fromarray(plane).save(labels / f"section_{k}.png")
     out = tmp_path / "out"
-    done = run("resample", table, "--images", labels, "-o", out)
+    done = sectiontps_cli("resample", table, "--images", labels, "-o", out)
     assert done.returncode == 0, done.stderr
     summary = json.loads((out / "summary.json").read_text())["volume"]
     assert summary["labels"] is True
@@ -132,47 +128,48 @@ def test_label_images_are_detected_and_resampled_nearest(tmp_path):
     assert set(values.tolist()) <= {0, 3, 7}  # never a blend of 3 and 7
 
 
-def test_a_missing_image_is_named_with_the_section_and_the_file_expected(tmp_path):
+def test_a_missing_image_is_named_with_the_section_and_the_file_expected(tmp_path, sectiontps_cli):
     images, table = mounted_stack(tmp_path)
     (images / "section_1.png").unlink()
-    done = run("resample", table, "--images", images, "-o", tmp_path / "out")
+    done = sectiontps_cli("resample", table, "--images", images, "-o", tmp_path / "out")
     assert done.returncode == 2
     expected = images / "section_1.png"
     assert f"section 1 (section_1) has no image in {images}: expected {expected}" in done.stderr
     assert not (tmp_path / "out").exists()
 
 
-def test_images_of_different_pixel_sizes_need_pixel_size(tmp_path):
+def test_images_of_different_pixel_sizes_need_pixel_size(tmp_path, sectiontps_cli):
     images, table = mounted_stack(tmp_path)
     (images / "images.json").unlink()
     for k, dpi in enumerate((2540, 2540, 1270)):
         with Image.open(images / f"section_{k}.png") as picture:
             picture.load()
             picture.save(images / f"section_{k}.png", dpi=(dpi, dpi))
-    done = run("resample", table, "--images", images, "-o", tmp_path / "out")
+    done = sectiontps_cli("resample", table, "--images", images, "-o", tmp_path / "out")
     assert done.returncode == 2
     assert "different pixel sizes (10: section_0.png, section_1.png; 20: section_2.png)" in done.stderr
     assert "--pixel-size" in done.stderr
-    done = run("resample", table, "--images", images, "-o", tmp_path / "out", "--pixel-size", "1", "--no-png")
+    done = sectiontps_cli("resample", table, "--images", images, "-o", tmp_path / "out", "--pixel-size", "1",
+                          "--no-png")
     assert done.returncode == 0, done.stderr
 
 
-def test_grey_and_rgb_images_mixed_are_refused(tmp_path):
+def test_grey_and_rgb_images_mixed_are_refused(tmp_path, sectiontps_cli):
     images, table = mounted_stack(tmp_path)
     with Image.open(images / "section_2.png") as picture:
         picture.convert("RGB").save(images / "section_2.png")
-    done = run("resample", table, "--images", images, "-o", tmp_path / "out")
+    done = sectiontps_cli("resample", table, "--images", images, "-o", tmp_path / "out")
     assert done.returncode == 2
     assert "grey and colour (RGB) images are mixed: sections 0, 1 are grey, sections 2 colour" in done.stderr
 
 
-def test_a_volume_over_the_memory_budget_is_refused_with_its_size(tmp_path):
+def test_a_volume_over_the_memory_budget_is_refused_with_its_size(tmp_path, sectiontps_cli):
     _, table = mounted_stack(tmp_path)
     large = tmp_path / "large"
     large.mkdir()
     for k in range(3):
         Image.fromarray(np.tile(tissue(), (8, 7))).save(large / f"section_{k}.png")  # 800 x 840
-    done = run("resample", table, "--images", large, "-o", tmp_path / "out",
+    done = sectiontps_cli("resample", table, "--images", large, "-o", tmp_path / "out",
                "--max-memory", "1M")
     assert done.returncode == 2
     assert "the volume (aligned) would be 3 x " in done.stderr
@@ -181,29 +178,29 @@ def test_a_volume_over_the_memory_budget_is_refused_with_its_size(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-def test_resample_needs_images_and_transforms_that_exist(tmp_path):
+def test_resample_needs_images_and_transforms_that_exist(tmp_path, sectiontps_cli):
     images, table = mounted_stack(tmp_path)
-    done = run("resample", table, "-o", tmp_path / "out")
+    done = sectiontps_cli("resample", table, "-o", tmp_path / "out")
     assert done.returncode == 2
     assert "give the folder of the section images with --images DIR" in done.stderr
-    done = run("resample", table, "--images", tmp_path / "nowhere", "-o", tmp_path / "out")
+    done = sectiontps_cli("resample", table, "--images", tmp_path / "nowhere", "-o", tmp_path / "out")
     assert done.returncode == 2
     assert f"images folder {tmp_path / 'nowhere'} does not exist" in done.stderr
-    done = run("resample", tmp_path / "none.csv", "--images", images, "-o", tmp_path / "out")
+    done = sectiontps_cli("resample", tmp_path / "none.csv", "--images", images, "-o", tmp_path / "out")
     assert done.returncode == 2
     assert "does not exist" in done.stderr
 
 
-def test_a_folder_of_as_many_images_as_sections_is_matched_in_order(tmp_path):
+def test_a_folder_of_as_many_images_as_sections_is_matched_in_order(tmp_path, sectiontps_cli):
     images, table = mounted_stack(tmp_path)
     for k, name in enumerate(("slide1", "slide2", "slide10")):  # not the sections' names
         (images / f"section_{k}.png").rename(images / f"{name}.png")
     out = tmp_path / "out"
-    done = run("resample", table, "--images", images, "-o", out, "--no-png")
+    done = sectiontps_cli("resample", table, "--images", images, "-o", out, "--no-png")
     assert done.returncode == 0, done.stderr
     assert json.loads((out / "summary.json").read_text())["volume"]["shape"][0] == 3
     (images / "slide10.png").unlink()
-    done = run("resample", table, "--images", images, "-o", tmp_path / "out2")
+    done = sectiontps_cli("resample", table, "--images", images, "-o", tmp_path / "out2")
     assert done.returncode == 2
     assert "has 2 images for 3 sections" in done.stderr
 
@@ -230,11 +227,11 @@ def pyreconstruct_series(folder: Path) -> Path:
     return series
 
 
-def test_resample_a_series_uses_its_own_images_and_stored_alignment(tmp_path):
+def test_resample_a_series_uses_its_own_images_and_stored_alignment(tmp_path, sectiontps_cli):
     sitk = pytest.importorskip("SimpleITK", reason="SimpleITK reads the NRRD back")
     series = pyreconstruct_series(tmp_path)
     out = tmp_path / "out"
-    done = run("resample", series, "-o", out)
+    done = sectiontps_cli("resample", series, "-o", out)
     if done.returncode != 0 and "tforms" in done.stderr:
         pytest.skip(f"the hand-made .jser layout is not one the reader takes: {done.stderr}")
     assert done.returncode == 0, done.stderr
@@ -280,11 +277,11 @@ def lobed_stack(folder: Path) -> tuple[Path, Path]:
 
 
 @pytest.mark.slow
-def test_reconstruct_with_images_writes_the_aligned_volume_beside_the_surfaces(tmp_path):
+def test_reconstruct_with_images_writes_the_aligned_volume_beside_the_surfaces(tmp_path, sectiontps_cli):
     sitk = pytest.importorskip("SimpleITK", reason="SimpleITK reads the NRRD back")
     stack, images = lobed_stack(tmp_path)
     out = tmp_path / "out"
-    done = run("reconstruct", stack, "--images", images, "-o", out, "--jobs", "1")
+    done = sectiontps_cli("reconstruct", stack, "--images", images, "-o", out, "--jobs", "1")
     assert done.returncode == 0, done.stderr[-3000:]
     assert "volume: volume.nrrd" in done.stdout
     for name in ("surface.vtp", "aligned.vtm", "volume.nrrd", "volume.png"):
@@ -300,29 +297,30 @@ def test_reconstruct_with_images_writes_the_aligned_volume_beside_the_surfaces(t
     _picture_is_not_blank(out / "volume.png")
 
 
-def test_reconstruct_refuses_bad_images_before_any_work(tmp_path):
+def test_reconstruct_refuses_bad_images_before_any_work(tmp_path, sectiontps_cli):
     stack, images = lobed_stack(tmp_path)
     (images / "section_2.png").unlink()
-    done = run("reconstruct", stack, "--images", images, "-o", tmp_path / "out", "--jobs", "1")
+    done = sectiontps_cli("reconstruct", stack, "--images", images, "-o", tmp_path / "out", "--jobs", "1")
     assert done.returncode == 2
     assert "section 2 (section_2) has no image in" in done.stderr
     assert "registering" not in done.stderr  # refused before the registration started
     assert not (tmp_path / "out").exists()
-    done = run("reconstruct", stack, "--labels", "-o", tmp_path / "out", "--jobs", "1")
+    done = sectiontps_cli("reconstruct", stack, "--labels", "-o", tmp_path / "out", "--jobs", "1")
     assert done.returncode == 2
     assert "--labels applies to section images: give them with --images DIR" in done.stderr
 
 
 @pytest.mark.slow
-def test_reconstruct_a_series_resamples_its_own_images_and_says_why_when_they_are_missing(tmp_path):
+def test_reconstruct_a_series_resamples_its_own_images_and_says_why_when_they_are_missing(tmp_path,
+                                                                                          sectiontps_cli):
     series = pyreconstruct_series(tmp_path)
     out = tmp_path / "out"
-    done = run("reconstruct", series, "-o", out, "--jobs", "1")
+    done = sectiontps_cli("reconstruct", series, "-o", out, "--jobs", "1")
     assert done.returncode == 0, done.stderr[-3000:]
     assert (out / "volume.nrrd").exists()
     assert "the images of" in json.loads((out / "summary.json").read_text())["volume"]["source"]
     (series.parent / "section_1.png").unlink()
-    done = run("reconstruct", series, "-o", tmp_path / "out2", "--jobs", "1")
+    done = sectiontps_cli("reconstruct", series, "-o", tmp_path / "out2", "--jobs", "1")
     assert done.returncode == 0, done.stderr[-3000:]
     assert "no volume.nrrd:" in done.stdout
     log = (tmp_path / "out2" / "log.txt").read_text()  # the warning in full
@@ -330,7 +328,7 @@ def test_reconstruct_a_series_resamples_its_own_images_and_says_why_when_they_ar
     assert not (tmp_path / "out2" / "volume.nrrd").exists()
 
 
-def test_an_image_that_does_not_cover_its_contours_is_reported_with_the_section(tmp_path):
+def test_an_image_that_does_not_cover_its_contours_is_reported_with_the_section(tmp_path, sectiontps_cli):
     """Section 1's image cropped to its top-left corner: the volume is written, and the summary and
     the run's output say which section's image misses its contours."""
     stack, images = lobed_stack(tmp_path)
@@ -338,7 +336,7 @@ def test_an_image_that_does_not_cover_its_contours_is_reported_with_the_section(
         cropped = np.asarray(picture)[: ROWS // 3, : COLS // 3].copy()
     Image.fromarray(cropped).save(images / "section_1.png")
     out = tmp_path / "out"
-    done = run("reconstruct", stack, "--images", images, "-o", out, "--jobs", "1", "--no-png")
+    done = sectiontps_cli("reconstruct", stack, "--images", images, "-o", out, "--jobs", "1", "--no-png")
     assert done.returncode == 0, done.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())["volume"]
     assert any("do not cover their contours" in w and "1" in w for w in summary["warnings"]), summary

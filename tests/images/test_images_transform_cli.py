@@ -1,11 +1,13 @@
-"""``--image-transform`` of ``sectiontps reconstruct`` and ``resample``: real runs on a bent stack."""
+"""``--image-transform`` of ``sectiontps reconstruct`` and ``resample``: runs on a bent stack.
+
+The command line's ``main`` runs in this process (the ``sectiontps_cli``
+fixture), on real files in and out.
+"""
 
 from __future__ import annotations
 
 import json
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,14 +19,8 @@ Image = pytest.importorskip("PIL.Image", reason="Pillow writes the PNG files of 
 pytest.importorskip("pyvista", reason="the command line runs the VTK layer")
 nrrd = pytest.importorskip("nrrd", reason="pynrrd reads the volume back")
 
-SECTIONTPS = shutil.which("sectiontps", path=str(Path(sys.executable).parent)) or "sectiontps"
 #: Exit code of a usage error.
 USAGE = 2
-
-
-def run(*args):
-    return subprocess.run([SECTIONTPS, *map(str, args)], capture_output=True, text=True, check=False,
-                          timeout=300)
 
 
 @pytest.fixture(scope="module")
@@ -43,13 +39,13 @@ def bent_files(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def reconstructed(bent_files, tmp_path_factory):
+def reconstructed(bent_files, tmp_path_factory, sectiontps_cli):
     """``reconstruct --images`` run with each ``--image-transform``: {transform: output folder}."""
     stack, images, _ = bent_files
     outputs = {}
     for transform in ("rigid", "deformation"):
         out = tmp_path_factory.mktemp(transform) / "out"
-        done = run("reconstruct", stack, "--images", images, "-o", out, "--jobs", "1", "--no-png",
+        done = sectiontps_cli("reconstruct", stack, "--images", images, "-o", out, "--jobs", "1", "--no-png",
                    "--image-transform", transform)
         assert done.returncode == 0, done.stderr[-3000:]
         assert "volume: volume.nrrd" in done.stdout
@@ -100,11 +96,11 @@ def test_the_choice_is_recorded_in_the_summary_and_the_log(reconstructed):
 
 @pytest.mark.slow
 def test_resample_from_the_aligned_stack_gives_the_volume_reconstruct_gives(bent_files, reconstructed,
-                                                                           tmp_path):
+                                                                           tmp_path, sectiontps_cli):
     _, images, _ = bent_files
     made = reconstructed["deformation"]
     out = tmp_path / "resampled"
-    done = run("resample", made / "aligned.vtm", "--images", images, "-o", out, "--no-png",
+    done = sectiontps_cli("resample", made / "aligned.vtm", "--images", images, "-o", out, "--no-png",
                "--image-transform", "deformation")
     assert done.returncode == 0, done.stderr[-3000:]
     assert json.loads((out / "summary.json").read_text())["volume"]["transform"] == "deformation"
@@ -115,24 +111,26 @@ def test_resample_from_the_aligned_stack_gives_the_volume_reconstruct_gives(bent
 
 @pytest.mark.slow
 def test_deformation_from_a_table_alone_is_a_usage_error_that_asks_for_the_aligned_stack(
-        bent_files, reconstructed, tmp_path):
+        bent_files, reconstructed, tmp_path, sectiontps_cli):
     _, images, _ = bent_files
     table = tmp_path / "sections.csv"  # no aligned.vtm beside it: the rigid alignment only
     shutil.copy(reconstructed["rigid"] / "sections.csv", table)
     out = tmp_path / "out"
-    done = run("resample", table, "--images", images, "-o", out, "--image-transform", "deformation")
+    done = sectiontps_cli("resample", table, "--images", images, "-o", out, "--image-transform",
+                          "deformation")
     assert done.returncode == USAGE, done.stderr
     assert "--image-transform deformation" in done.stderr
     assert "aligned.vtm" in done.stderr
     assert not out.exists()
-    rigid = run("resample", table, "--images", images, "-o", out, "--no-png")  # the table is fine for rigid
+    # the table is fine for rigid
+    rigid = sectiontps_cli("resample", table, "--images", images, "-o", out, "--no-png")
     assert rigid.returncode == 0, rigid.stderr[-3000:]
     assert json.loads((out / "summary.json").read_text())["volume"]["transform"] == "rigid"
 
 
-def test_image_transform_without_images_is_a_usage_error(bent_files, tmp_path):
+def test_image_transform_without_images_is_a_usage_error(bent_files, tmp_path, sectiontps_cli):
     stack, _, _ = bent_files
-    done = run("reconstruct", stack, "-o", tmp_path / "out", "--image-transform", "deformation")
+    done = sectiontps_cli("reconstruct", stack, "-o", tmp_path / "out", "--image-transform", "deformation")
     assert done.returncode == USAGE
     assert "--image-transform applies to section images" in done.stderr
     assert not (tmp_path / "out").exists()
