@@ -67,6 +67,8 @@ def test_core_tests_pass_under_debians_python_with_numpy_1_24_and_scipy_1_10():
             "-p",
             "no:cacheprovider",
             "-x",
+            "-m",
+            "slow or not slow",  # every core test, not only the default's fast ones
             "-c",
             str(ROOT / "pyproject.toml"),
             "--rootdir",

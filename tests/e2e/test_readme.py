@@ -31,12 +31,15 @@ def _run(code: str, where: Path, monkeypatch) -> str:
 
 
 def test_the_two_set_up_commands_are_there_and_ci_runs_both_as_written():
+    """Both commands in the README, CI running them as written, then the slow tests the second leaves out."""
     assert f"```bash\n{INSTALL}\n```" in README
     assert f"```bash\n{TEST}\n```" in README
     ci = (ROOT / ".ci" / "run").read_text().strip().splitlines()
     assert any(f"( {INSTALL} )" in line for line in ci), "CI runs the README's first command as written"
     first = next(i for i, line in enumerate(ci) if f"( {INSTALL} )" in line)
     assert TEST in ci[first:], "CI runs the README's second command as written, after the first"
+    second = ci.index(TEST, first)
+    assert f"{TEST} -m slow" in ci[second:], "CI runs the slow tests the default leaves out, after it"
 
 
 def test_the_core_example_runs_and_recovers_the_rotation(tmp_path, monkeypatch):
