@@ -89,6 +89,18 @@ class RigidTransform:
 
     @classmethod
     def identity(cls) -> RigidTransform:
+        """The transform that leaves every point where it is.
+
+        Returns
+        -------
+        RigidTransform
+            Angle 0, translation (0, 0), about the origin.
+
+        Examples
+        --------
+        >>> RigidTransform.identity()([[3.0, 4.0]]).tolist()
+        [[3.0, 4.0]]
+        """
         return cls()
 
     @classmethod

@@ -141,6 +141,24 @@ def _require_examples(app, what, name, obj, options, lines):
         _LOGGER.warning("%s %s has no Examples section", what, name, location=where)
 
 
+# ---- no public callable left out for want of a docstring ---------------------------------
+# autodoc shows documented members only, so numpydoc's GL08 never sees a public function,
+# class or method without a docstring: it would just be missing from the reference. VTK's
+# pipeline overrides (RequestData, FillInputPortInformation, ...) and property accessors
+# (SetX/GetX/XOn/XOff, described in their class's docstring) are VTK's interface.
+_VTK_INTERFACE = re.compile(r"^(Set|Get|Request|Fill|Process)[A-Z]\w*$|^[A-Z]\w*(On|Off)$")
+
+
+def _require_docstring(app, what, name, obj, skip, options):
+    """Warn about a public callable that autodoc skips because it has no docstring."""
+    public = not name.startswith("_") and not _VTK_INTERFACE.match(name)
+    callable_kind = inspect.isfunction(obj) or inspect.isclass(obj) or inspect.ismethod(obj)
+    if skip and public and callable_kind and not (getattr(obj, "__doc__", None) or "").strip():
+        _LOGGER.warning("%s, a member of a %s, has no docstring (so it is not in the reference)",
+                        name, what, location=getattr(obj, "__module__", None))
+
+
 def setup(app):
-    """Register the Examples check before numpydoc rewrites the docstrings."""
+    """Register the Examples and docstring checks before numpydoc rewrites the docstrings."""
     app.connect("autodoc-process-docstring", _require_examples, priority=100)
+    app.connect("autodoc-skip-member", _require_docstring)
