@@ -16,6 +16,9 @@ from sectiontps.io import read_pyreconstruct, read_reconstruct_series  # noqa: E
 DATASETS = Path(__file__).resolve().parents[3] / "shared" / "datasets"
 SHAPES = DATASETS / "pyreconstruct" / "shapes1.jser"
 MYSTERY = DATASETS / "mystery-object" / "mystery2.ser"
+#: The sections of MYSTERY that the auto-alignment test copies: enough neighbours to
+#: register, and section 19, whose trace of 2 points the reader drops with a warning.
+MYSTERY_SUBSET = range(17, 22)
 needs_data = pytest.mark.skipif(not SHAPES.exists(), reason=f"the shared datasets are not here ({DATASETS})")
 
 
@@ -65,13 +68,21 @@ def test_refine_writes_the_series_back_with_a_new_alignment_and_leaves_the_store
 @needs_data
 @pytest.mark.skipif(not MYSTERY.exists(), reason=f"{MYSTERY} is not here")
 def test_auto_writes_a_reconstruct_copy_that_reads_back_equal(tmp_path, reconstruct):
+    """``--alignment auto`` writes a RECONSTRUCT copy whose transforms read back as the aligned stack's.
+
+    On five of the series' 41 sections (MYSTERY_SUBSET), which the claim does not depend on.
+    """
     series_dir = tmp_path / "series"
-    shutil.copytree(MYSTERY.parent, series_dir)
+    series_dir.mkdir()
+    shutil.copy(MYSTERY, series_dir)
+    for index in MYSTERY_SUBSET:
+        shutil.copy(MYSTERY.with_suffix(f".{index}"), series_dir)
     done = reconstruct(series_dir / MYSTERY.name, "-o", tmp_path / "out", "--alignment", "auto")
     assert done.returncode == 0, done.stderr
     with pytest.warns(UserWarning, match="fewer than 3 points"):  # one trace of 2 points, dropped
         copy = read_reconstruct_series(tmp_path / "out" / "series" / MYSTERY.name)
     matrices = _matrices(tmp_path / "out" / "aligned.vtm")
+    assert [section.index for section in copy.sections] == list(MYSTERY_SUBSET)
     for section in copy.sections:
         np.testing.assert_allclose(section.transform, matrices[section.index], atol=1e-9)
 
