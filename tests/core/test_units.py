@@ -40,6 +40,16 @@ def _close(scaled, plain, factor, size=SIZE):
     np.testing.assert_allclose(np.asarray(scaled) / factor, plain, rtol=0, atol=RELATIVE * size)
 
 
+_PLAIN: dict = {}
+
+
+def _at_unit_scale(key, call, *args, **kwargs):
+    """``call(*args, **kwargs)`` at scale 1, computed once per `key` (it does not depend on ``k``)."""
+    if key not in _PLAIN:
+        _PLAIN[key] = call(*args, **kwargs)
+    return _PLAIN[key]
+
+
 def _quiet(call, *args, **kwargs):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -52,7 +62,7 @@ def _quiet(call, *args, **kwargs):
 @given(k=EXPONENTS)
 def test_register_is_the_same_in_any_units(options, k):
     s = 10.0**k
-    plain = register(FIXED, MOVING, **options)
+    plain = _at_unit_scale(("register", repr(options)), register, FIXED, MOVING, **options)
     scaled = register(FIXED * s, MOVING * s, **options)
     assert scaled.rotation_deg == pytest.approx(plain.rotation_deg, abs=DEGREES)
     assert scaled.scale == pytest.approx(plain.scale, rel=RELATIVE)
@@ -73,7 +83,8 @@ def test_register_is_the_same_in_any_units(options, k):
 @given(k=EXPONENTS)
 def test_fit_tps_is_the_same_in_any_units(linear, smoothing, k):
     s = 10.0**k
-    plain = fit_tps(FIXED, MOVING, linear=linear, smoothing=smoothing)
+    plain = _at_unit_scale(("fit_tps", linear, smoothing), fit_tps, FIXED, MOVING, linear=linear,
+                           smoothing=smoothing)
     scaled = fit_tps(FIXED * s, MOVING * s, linear=linear, smoothing=smoothing)
     probe = np.vstack([FIXED, FIXED[:5] * 1.3 - 7])
     _close(scaled(probe * s), plain(probe), s)
@@ -87,7 +98,7 @@ def test_fit_tps_is_the_same_in_any_units(linear, smoothing, k):
 @given(k=EXPONENTS)
 def test_register_procrustes_is_the_same_in_any_units(options, k):
     s = 10.0**k
-    plain = register_procrustes(FIXED, MOVING, **options)
+    plain = _at_unit_scale(("procrustes", repr(options)), register_procrustes, FIXED, MOVING, **options)
     scaled = register_procrustes(FIXED * s, MOVING * s, **options)
     assert scaled.rotation_deg == pytest.approx(plain.rotation_deg, abs=DEGREES)
     assert scaled.scale == pytest.approx(plain.scale, rel=RELATIVE)
@@ -104,7 +115,7 @@ def test_match_sections_is_the_same_in_any_units(k):
     # not an exact similarity: with a perfect fit sectiontps.icp.trimmed_cost can take the square
     # root of a rounding error below 0 (a RuntimeWarning at any scale; reported to its owner)
     moving = rotate(fixed * 1.02, -35, (12, 20)) + 0.3 * np.sin(fixed[:, ::-1] / 7)
-    plain = match_sections(fixed, moving, count=48)
+    plain = _at_unit_scale("match_sections", match_sections, fixed, moving, count=48)
     scaled = match_sections(fixed * s, moving * s, count=48)
     assert scaled.rotation_deg == pytest.approx(plain.rotation_deg, abs=1e-6)
     assert scaled.failed == plain.failed
@@ -125,7 +136,8 @@ def _stack(s):
 @given(k=EXPONENTS)
 def test_register_stack_is_the_same_in_any_units(method, k):
     s = 10.0**k
-    plain = _quiet(register_stack, _stack(1.0), method=method, match_options={"count": 32})
+    plain = _at_unit_scale(("register_stack", method), _quiet, register_stack, _stack(1.0), method=method,
+                           match_options={"count": 32})
     scaled = _quiet(register_stack, _stack(s), method=method, match_options={"count": 32})
     a, b = plain.table(), scaled.table()
     np.testing.assert_allclose(b["RotationDeg"], a["RotationDeg"], rtol=0, atol=1e-6)
