@@ -127,6 +127,16 @@ def memory_budget() -> int:
     Under ``RLIMIT_AS`` (a batch system, the fuzz harness) the headroom
     between the limit and what the process maps already is the budget when
     smaller.
+
+    Returns
+    -------
+    int
+        Bytes.
+
+    Examples
+    --------
+    >>> memory_budget() > 0
+    True
     """
     try:
         budget = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") // 2
@@ -146,12 +156,48 @@ def memory_budget() -> int:
 
 
 def dense_need(n: int) -> tuple[float, float]:
-    """Peak bytes and rough CPU seconds of the dense fit of ``n`` landmarks."""
+    """The peak memory and rough CPU time of the dense fit of ``n`` landmarks.
+
+    Parameters
+    ----------
+    n : int
+        Landmark count.
+
+    Returns
+    -------
+    bytes : float
+        Peak memory, :data:`DENSE_BYTES_PER_PAIR` per landmark pair.
+    seconds : float
+        CPU time, growing as ``n^3`` from :data:`DENSE_SECONDS_AT_10000`.
+
+    Examples
+    --------
+    >>> dense_need(10_000)  # 4 GB and four minutes
+    (4000000000.0, 234.0)
+    """
     return DENSE_BYTES_PER_PAIR * float(n) ** 2, DENSE_SECONDS_AT_10000 * (n / 1e4) ** 3
 
 
 def lowrank_need(n: int, m: int) -> float:
-    """Peak bytes of the low-rank fit of ``n`` landmarks on ``m`` centres."""
+    """The peak memory of the low-rank fit of ``n`` landmarks on ``m`` centres.
+
+    Parameters
+    ----------
+    n : int
+        Landmark count.
+    m : int
+        Centre count.
+
+    Returns
+    -------
+    float
+        Bytes.
+
+    Examples
+    --------
+    >>> lowrank_need(50_000, 1000) < dense_need(50_000)[0] / 100
+    True
+    """
     return 8.0 * (_SQUARES * float(m) ** 2 + _BLOCKS * m * min(n, BLOCK_ROWS) + _PER_LANDMARK * n)
 
 
@@ -170,6 +216,13 @@ def plan_centres(n: int, centres="auto", *, budget: int | None = None) -> int | 
         :data:`DEFAULT_CENTRES` centres above. ``"all"``: the dense fit
         whatever ``n``. An int ``m``: the low-rank path on ``m`` centres
         (the dense fit when ``m >= n``).
+    budget : int, optional
+        Bytes the fit may use (default: :func:`memory_budget`).
+
+    Returns
+    -------
+    int or None
+        The centre count, or None for the dense fit.
 
     Raises
     ------
@@ -261,6 +314,18 @@ def farthest_point_centres(points, m: int) -> np.ndarray:
     farthest from those chosen (ties: the lowest index), so the choice is
     deterministic and covers the landmarks evenly, outliers included.
     ``O(n m)`` time, ``O(n)`` memory.
+
+    Parameters
+    ----------
+    points : (n, 2) array_like
+        The fixed landmarks.
+    m : int
+        Centres wanted (all ``n`` when ``m >= n``).
+
+    Returns
+    -------
+    ndarray of int
+        ``min(m, n)`` row indices, in the order chosen.
 
     Examples
     --------
@@ -451,6 +516,14 @@ class LowRankFit:
         ``q_i - f(p_i)``, caller's units.
     centre_index : ndarray of int, shape (m,)
         Rows of the fixed landmarks that are centres.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> fixed = rng.uniform(0, 100, (400, 2))
+    >>> fit = fit_lowrank(fixed, fixed + (2.0, 1.0), "similarity", 0.0, 40)
+    >>> fit.centre_index.shape, fit.drops.shape, bool(np.abs(fit.residuals).max() < 1e-6)
+    ((40,), (400,), True)
     """
 
     spline: object
@@ -543,8 +616,21 @@ class LowRankFitter:
 def fit_lowrank(fixed, moving, kind: str, smoothing, m: int) -> LowRankFit:
     """Fit the low-rank spline of ``kind`` on ``m`` centres (``smoothing`` a number or ``"auto"``).
 
-    ``fixed`` and ``moving`` are checked ``(n, 2)`` float arrays
-    (:func:`sectiontps.landmarks.as_landmark_pairs`).
+    Parameters
+    ----------
+    fixed, moving : (n, 2) ndarray of float
+        Checked landmark pairs (:func:`sectiontps.landmarks.as_landmark_pairs`).
+    kind : {"similarity", "affine"}
+        The linear part.
+    smoothing : float or "auto"
+        ``lambda`` (0 interpolates the centres as far as ``m`` allows), or
+        chosen by generalised cross-validation.
+    m : int
+        Centres (:func:`farthest_point_centres`).
+
+    Returns
+    -------
+    LowRankFit
 
     Examples
     --------

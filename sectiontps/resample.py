@@ -150,15 +150,52 @@ class SectionImage:
         return self.pixels.dtype
 
     def load(self) -> SectionImage:
-        """This image (the lazy images of :mod:`sectiontps.io.images` read their file here)."""
+        """This image (the lazy images of :mod:`sectiontps.io.images` read their file here).
+
+        Returns
+        -------
+        SectionImage
+            ``self``.
+
+        Examples
+        --------
+        >>> image = SectionImage(np.zeros((2, 3), np.uint8))
+        >>> image.load() is image
+        True
+        """
         return self
 
     def extent(self) -> tuple[float, float, float, float]:
-        """``(xmin, xmax, ymin, ymax)`` of the area the pixels cover, image frame."""
+        """The area the pixels cover, in the image frame.
+
+        Returns
+        -------
+        (float, float, float, float)
+            ``(xmin, xmax, ymin, ymax)``, half a pixel beyond the outer
+            pixels' centres.
+
+        Examples
+        --------
+        >>> SectionImage(np.zeros((2, 3), np.uint8), origin=(10.0, 0.0)).extent()
+        (9.5, 12.5, -0.5, 1.5)
+        """
         return image_extent(self)
 
     def index_matrix(self) -> np.ndarray:
-        """3x3 map pixel index ``(col, row, 1)`` -> image frame ``(x, y, 1)``."""
+        """The map from pixel indices to the image frame.
+
+        Returns
+        -------
+        (3, 3) ndarray
+            ``(col, row, 1)`` -> ``(x, y, 1)``.
+
+        Examples
+        --------
+        >>> SectionImage(np.zeros((2, 3), np.uint8), spacing=(0.5, 2.0), origin=(1.0, 0.0)).index_matrix()
+        array([[0.5, 0. , 1. ],
+               [0. , 2. , 0. ],
+               [0. , 0. , 1. ]])
+        """
         return _index_matrix(self)
 
 
@@ -218,20 +255,75 @@ class VolumeGrid:
         object.__setattr__(self, "shape", shape)
 
     def nbytes(self, dtype, channels: int = 1) -> int:
-        """Bytes of the whole volume for `dtype` and `channels`."""
+        """The size of the whole volume in memory.
+
+        Parameters
+        ----------
+        dtype : numpy dtype
+            The voxels' type.
+        channels : int, default: 1
+            Values per voxel (3 for RGB).
+
+        Returns
+        -------
+        int
+            Bytes.
+
+        Examples
+        --------
+        >>> VolumeGrid((0, 0, 0), (1, 1, 1), (2, 3, 4)).nbytes(np.float32)
+        96
+        """
         return math.prod(self.shape) * channels * np.dtype(dtype).itemsize
 
     def bounds(self) -> tuple[float, ...]:
-        """``(xmin, xmax, ymin, ymax, zmin, zmax)`` of the voxel centres, as VTK reports them."""
+        """The extent of the voxel centres, as VTK reports an image's bounds.
+
+        Returns
+        -------
+        tuple of float
+            ``(xmin, xmax, ymin, ymax, zmin, zmax)``.
+
+        Examples
+        --------
+        >>> VolumeGrid((0, 0, 10), (0.5, 0.5, 3), (2, 3, 4)).bounds()
+        (0.0, 1.5, 0.0, 1.0, 10.0, 13.0)
+        """
         ends = [o + (n - 1) * s for o, s, n in zip(self.origin, self.spacing, self.shape[::-1], strict=True)]
         return (self.origin[0], ends[0], self.origin[1], ends[1], self.origin[2], ends[2])
 
     def z(self, k: int) -> float:
-        """z of slice `k`."""
+        """The z of a slice.
+
+        Parameters
+        ----------
+        k : int
+            The slice's index.
+
+        Returns
+        -------
+        float
+
+        Examples
+        --------
+        >>> VolumeGrid((0, 0, 10), (0.5, 0.5, 3), (2, 3, 4)).z(1)
+        13.0
+        """
         return self.origin[2] + k * self.spacing[2]
 
     def index_matrix(self) -> np.ndarray:
-        """3x3 map in-plane voxel index ``(i, j, 1)`` -> aligned frame ``(x, y, 1)``."""
+        """The map from in-plane voxel indices to the aligned frame.
+
+        Returns
+        -------
+        (3, 3) ndarray
+            ``(i, j, 1)`` -> ``(x, y, 1)``.
+
+        Examples
+        --------
+        >>> VolumeGrid((-1, 2, 0), (0.5, 0.5, 3), (2, 3, 4)).index_matrix() @ [2, 1, 1]
+        array([0. , 2.5, 1. ])
+        """
         return np.array([[self.spacing[0], 0.0, self.origin[0]],
                          [0.0, self.spacing[1], self.origin[1]], [0.0, 0.0, 1.0]])
 
@@ -253,6 +345,16 @@ class ResampledStack:
         Sections whose image does not cover their contours.
     warnings : tuple of str
         The messages of the :class:`ResampleWarning` issued.
+
+    Examples
+    --------
+    >>> images = [SectionImage(np.full((4, 5), 7, np.uint8)), None]  # the second section has no image
+    >>> import warnings
+    >>> with warnings.catch_warnings():
+    ...     warnings.simplefilter("ignore", ResampleWarning)
+    ...     stack = resample_sections(images, [np.eye(3), np.eye(3)])
+    >>> stack.volume.shape, stack.slices, stack.missing
+    ((2, 4, 5), (0, 1), (1,))
     """
 
     volume: object
@@ -572,6 +674,13 @@ def resample_sections(images, transforms, z=None, *, grid: VolumeGrid | None = N
     grid : VolumeGrid, optional
         The output lattice; default :func:`covering_grid` of the images with
         `pixel_size`, `section_spacing` and `box`.
+    pixel_size : float, optional
+        Without `grid`: the in-plane voxel size (default: the images').
+    section_spacing : float, optional
+        Without `grid`: the slice spacing (default: the median step of `z`).
+    box : (xmin, xmax, ymin, ymax, zmin, zmax), optional
+        Without `grid`: the aligned-frame region to cover (default: every
+        aligned image).
     interpolation : {"linear", "nearest", "cubic"}, default: "linear"
         ``"nearest"`` for label images: labels are never blended.
     background : number or sequence, default: 0
@@ -891,6 +1000,28 @@ def spline_to_array(spline) -> np.ndarray:
     Layout: ``n, radius, origin (2), offset (2), linear (4, row-major)``,
     then the ``n`` landmarks and the ``n`` kernel weights, ``(x, y)`` each.
     :func:`spline_from_array` reads it back; the map is the same to the last bit.
+
+    Parameters
+    ----------
+    spline : ThinPlateSpline
+        A dense fit (:func:`sectiontps.fit_tps`).
+
+    Returns
+    -------
+    ndarray
+        ``10 + 4 n`` float64 values (``n`` landmarks).
+
+    Examples
+    --------
+    >>> from sectiontps.tps import fit_tps
+    >>> t = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    >>> fixed = np.column_stack([10 * np.cos(t), 7 * np.sin(t)])
+    >>> moving = fixed + (5.0, 0.0)
+    >>> moving[0] += (0.5, 0.0)  # one landmark bent aside
+    >>> spline = fit_tps(fixed, moving)
+    >>> values = spline_to_array(spline)
+    >>> values.shape, bool(np.array_equal(spline_from_array(values)(fixed), spline(fixed)))
+    ((58,), True)
     """
     landmarks = np.asarray(spline.landmarks, dtype=float).reshape(-1, 2)
     weights = np.asarray(spline.weights, dtype=float).reshape(-1, 2)
@@ -902,10 +1033,38 @@ def spline_to_array(spline) -> np.ndarray:
 def spline_from_array(values, what: str = "spline"):
     """The :class:`sectiontps.tps.ThinPlateSpline` that :func:`spline_to_array` flattened.
 
+    Parameters
+    ----------
+    values : array_like of float
+        What :func:`spline_to_array` returned (a VTK field data array read
+        back, for example).
+    what : str, default: "spline"
+        What to call it in an error message.
+
+    Returns
+    -------
+    ThinPlateSpline
+        The same map.
+
     Raises
     ------
     ValueError
         A length that does not match the header's landmark count, or values that are not finite.
+
+    Examples
+    --------
+    >>> from sectiontps.tps import fit_tps
+    >>> t = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    >>> fixed = np.column_stack([10 * np.cos(t), 7 * np.sin(t)])
+    >>> moving = fixed + (5.0, 0.0)
+    >>> moving[0] += (0.5, 0.0)  # one landmark bent aside
+    >>> spline = fit_tps(fixed, moving)
+    >>> spline_from_array(spline_to_array(spline)).landmarks.shape
+    (12, 2)
+    >>> spline_from_array([3.0, 1.0])
+    Traceback (most recent call last):
+    ...
+    ValueError: spline is not a flattened spline ...
     """
     from .tps import ThinPlateSpline
 
@@ -939,6 +1098,30 @@ def pair_spline(step):
     differ where a component the traces do not determine was kept at its
     prior). None when the pair has no spline to trust: no fit, a failed
     pair, a Procrustes fit.
+
+    Parameters
+    ----------
+    step : sectiontps.stack.PairResult
+        One entry of :attr:`sectiontps.stack.StackResult.steps`.
+
+    Returns
+    -------
+    ThinPlateSpline or None
+
+    Examples
+    --------
+    >>> from sectiontps.stack import register_stack
+    >>> t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    >>> radius = 10 + 3 * np.cos(3 * t) + np.sin(2 * t)
+    >>> outline = np.column_stack([np.cos(t), np.sin(t)]) * radius[:, None]
+    >>> turn = np.radians(20.0)
+    >>> rotation = np.array([[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]])
+    >>> result = register_stack([(0.0, outline), (1.0, outline @ rotation.T + (5.0, 0.0))], reference=0)
+    >>> pair_spline(result.steps[0]) is None  # the reference: registered to nobody
+    True
+    >>> spline = pair_spline(result.steps[1])
+    >>> bool(np.allclose(spline(outline), outline @ rotation.T + (5.0, 0.0)))
+    True
     """
     if step is None or not step.ok or step.registration is None or step.registration.tps is None:
         return None
@@ -984,6 +1167,23 @@ class StackDeformation:
     ------
     ValueError
         Lengths that differ, a neighbour outside the stack, neighbours that form a loop.
+
+    Examples
+    --------
+    Section 1 registered onto section 0 by a shift and a spline that bends
+    one landmark further:
+
+    >>> from sectiontps.tps import fit_tps
+    >>> t = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    >>> fixed = np.column_stack([10 * np.cos(t), 7 * np.sin(t)])
+    >>> moving = fixed + (5.0, 0.0)
+    >>> moving[0] += (0.5, 0.0)  # one landmark bent aside
+    >>> spline = fit_tps(fixed, moving)
+    >>> step = np.array([[1.0, 0.0, 5.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])  # the rigid part: a shift
+    >>> deformation = StackDeformation([-1, 0], [None, step], [None, spline])
+    >>> bent = deformation.lattice(1, np.eye(3), fixed + (5.0, 0.0))  # E_1 = f_1 o T_1^-1
+    >>> bool(np.allclose(bent, moving))
+    True
     """
 
     def __init__(self, neighbours, steps, splines):
@@ -1005,7 +1205,30 @@ class StackDeformation:
 
     @classmethod
     def from_result(cls, result) -> StackDeformation:
-        """The deformation of a :class:`sectiontps.stack.StackResult` (positions as ``result.sections``)."""
+        """The deformation of a registered stack.
+
+        Parameters
+        ----------
+        result : sectiontps.stack.StackResult
+            Its pairs' steps and splines (:func:`pair_spline`).
+
+        Returns
+        -------
+        StackDeformation
+            Positions as ``result.sections``.
+
+        Examples
+        --------
+        >>> from sectiontps.stack import register_stack
+        >>> t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+        >>> radius = 10 + 3 * np.cos(3 * t) + np.sin(2 * t)
+        >>> outline = np.column_stack([np.cos(t), np.sin(t)]) * radius[:, None]
+        >>> turn = np.radians(20.0)
+        >>> rotation = np.array([[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]])
+        >>> result = register_stack([(0.0, outline), (1.0, outline @ rotation.T + (5.0, 0.0))], reference=0)
+        >>> StackDeformation.from_result(result).neighbours
+        [-1, 0]
+        """
         steps = [None if s is None else s.transform.matrix for s in result.steps]
         return cls(result.neighbours, steps, [pair_spline(s) for s in result.steps])
 
@@ -1053,6 +1276,34 @@ class StackDeformation:
         maps of the nodes follow the chain (``matrix_n(i) = T_i^-1
         matrix_i``, as for a composed alignment) every spline is evaluated
         once per lattice, however deep the chain. A new lattice clears it.
+
+        Parameters
+        ----------
+        i : int
+            The section's position.
+        matrix : (3, 3) array_like
+            Applied to the nodes first (the inverse of the section's
+            alignment, aligned frame -> its own frame).
+        nodes : (m, 2) ndarray
+            The lattice, one point per row.
+
+        Returns
+        -------
+        (m, 2) ndarray
+            ``E_i(matrix(nodes))``.
+
+        Examples
+        --------
+        >>> from sectiontps.tps import fit_tps
+        >>> t = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+        >>> fixed = np.column_stack([10 * np.cos(t), 7 * np.sin(t)])
+        >>> moving = fixed + (5.0, 0.0)
+        >>> moving[0] += (0.5, 0.0)  # one landmark bent aside
+        >>> spline = fit_tps(fixed, moving)
+        >>> step = np.array([[1.0, 0.0, 5.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])  # the rigid part: a shift
+        >>> deformation = StackDeformation([-1, 0], [None, step], [None, spline])
+        >>> bool(np.allclose(deformation.lattice(1, step, fixed), moving))  # E_1(T_1(x)) = f_1(x)
+        True
         """
         key = (nodes.shape, nodes[:1].tobytes(), nodes[-1:].tobytes())
         if key != self._nodes_key:
@@ -1096,9 +1347,28 @@ class SectionWarp:
     Parameters
     ----------
     deformation : StackDeformation
+        The stack's composed splines.
     position : int
         The section's position in `deformation`.
     before, after : (3, 3) array_like
+        As above (``after`` default: the identity).
+
+    Examples
+    --------
+    Section 1 registered onto section 0 by a shift and a spline that bends
+    one landmark further; its warp takes reference-frame points to where
+    they are in section 1's image:
+
+    >>> from sectiontps.tps import fit_tps
+    >>> t = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    >>> fixed = np.column_stack([10 * np.cos(t), 7 * np.sin(t)])
+    >>> moving = fixed + (5.0, 0.0)
+    >>> moving[0] += (0.5, 0.0)
+    >>> step = np.array([[1.0, 0.0, 5.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    >>> deformation = StackDeformation([-1, 0], [None, step], [None, fit_tps(fixed, moving)])
+    >>> warp = SectionWarp(deformation, 1, before=step)
+    >>> (warp.to_image(fixed[:1]).round(9) + 0.0).tolist(), warp.matrix[:2, 2].tolist()
+    ([[15.5, 0.0]], [-5.0, 0.0])
     """
 
     deformation: StackDeformation
@@ -1116,12 +1386,60 @@ class SectionWarp:
         return np.linalg.inv(self.after @ self.before)
 
     def to_image(self, points) -> np.ndarray:
-        """Aligned-frame ``(m, 2)`` points -> the image frame (exact)."""
+        """Map aligned-frame points into the section's image frame, exactly.
+
+        Parameters
+        ----------
+        points : (m, 2) array_like
+            Points in the aligned (reference) frame.
+
+        Returns
+        -------
+        (m, 2) ndarray
+
+        Examples
+        --------
+        >>> from sectiontps.tps import fit_tps
+        >>> t = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+        >>> fixed = np.column_stack([10 * np.cos(t), 7 * np.sin(t)])
+        >>> moving = fixed + (5.0, 0.0)
+        >>> moving[0] += (0.5, 0.0)  # one landmark bent aside
+        >>> spline = fit_tps(fixed, moving)
+        >>> step = np.array([[1.0, 0.0, 5.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])  # the rigid part: a shift
+        >>> deformation = StackDeformation([-1, 0], [None, step], [None, spline])
+        >>> warp = SectionWarp(deformation, 1, before=step)  # its alignment T_1^-1, undone
+        >>> bool(np.allclose(warp.to_image(fixed), moving))
+        True
+        """
         p = np.asarray(points, dtype=float).reshape(-1, 2)
         return _apply(self.after, self.deformation(self.position, _apply(self.before, p)))
 
     def to_section(self, points) -> np.ndarray:
-        """Image-frame ``(m, 2)`` points -> the aligned frame: :meth:`to_image` inverted by Newton steps."""
+        """Map image-frame points into the aligned frame: :meth:`to_image` inverted by Newton steps.
+
+        Parameters
+        ----------
+        points : (m, 2) array_like
+            Points in the section's image frame.
+
+        Returns
+        -------
+        (m, 2) ndarray
+
+        Examples
+        --------
+        >>> from sectiontps.tps import fit_tps
+        >>> t = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+        >>> fixed = np.column_stack([10 * np.cos(t), 7 * np.sin(t)])
+        >>> moving = fixed + (5.0, 0.0)
+        >>> moving[0] += (0.5, 0.0)  # one landmark bent aside
+        >>> spline = fit_tps(fixed, moving)
+        >>> step = np.array([[1.0, 0.0, 5.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])  # the rigid part: a shift
+        >>> deformation = StackDeformation([-1, 0], [None, step], [None, spline])
+        >>> warp = SectionWarp(deformation, 1, before=step)  # its alignment T_1^-1, undone
+        >>> bool(np.allclose(warp.to_section(moving), fixed))
+        True
+        """
         x = np.asarray(points, dtype=float).reshape(-1, 2)
         y = _apply(self.matrix, x)
         h = 1e-6 * max(1.0, float(np.abs(y).max()))
@@ -1144,6 +1462,33 @@ class SectionWarp:
         The nodes are the output pixels ``(i, j) = (a, b) * step`` for
         ``a * step`` up to the first at or past the last column (likewise
         rows), at least two along each axis.
+
+        Parameters
+        ----------
+        grid : VolumeGrid
+            The output volume.
+        step : int, default: WARP_STEP
+            Output pixels between nodes.
+
+        Returns
+        -------
+        lx, ly : ndarray
+            The nodes' image-frame x and y, one row per node row.
+
+        Examples
+        --------
+        >>> from sectiontps.tps import fit_tps
+        >>> t = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+        >>> fixed = np.column_stack([10 * np.cos(t), 7 * np.sin(t)])
+        >>> moving = fixed + (5.0, 0.0)
+        >>> moving[0] += (0.5, 0.0)  # one landmark bent aside
+        >>> spline = fit_tps(fixed, moving)
+        >>> step = np.array([[1.0, 0.0, 5.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])  # the rigid part: a shift
+        >>> deformation = StackDeformation([-1, 0], [None, step], [None, spline])
+        >>> warp = SectionWarp(deformation, 1, before=step)  # its alignment T_1^-1, undone
+        >>> lx, ly = warp.lattice(VolumeGrid((-15, -15, 0), (1, 1, 1), (1, 31, 31)), step=8)
+        >>> lx.shape, ly.shape
+        ((5, 5), (5, 5))
         """
         rows, cols = grid.shape[1:]
         ai, aj = _lattice_counts(rows, step), _lattice_counts(cols, step)
@@ -1169,7 +1514,34 @@ def _affine_of_decompression(factor: float, direction_deg: float, centre) -> np.
 
 
 def decompression_matrix(result, position: int) -> np.ndarray:
-    """3x3 acquired -> corrected frame of section `position` of a stack (identity: no compression)."""
+    """The compression correction of one section of a stack.
+
+    Parameters
+    ----------
+    result : sectiontps.stack.StackResult
+        A registered stack.
+    position : int
+        The section's position in ``result.sections``.
+
+    Returns
+    -------
+    (3, 3) ndarray
+        Acquired -> corrected frame (the identity without a compression).
+
+    Examples
+    --------
+    >>> from sectiontps.stack import register_stack
+    >>> t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    >>> radius = 10 + 3 * np.cos(3 * t) + np.sin(2 * t)
+    >>> outline = np.column_stack([np.cos(t), np.sin(t)]) * radius[:, None]
+    >>> turn = np.radians(20.0)
+    >>> rotation = np.array([[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]])
+    >>> result = register_stack([(0.0, outline), (1.0, outline @ rotation.T + (5.0, 0.0))], reference=0)
+    >>> decompression_matrix(result, 1)
+    array([[1., 0., 0.],
+           [0., 1., 0.],
+           [0., 0., 1.]])
+    """
     section = result.sections[position]
     if result.compression is None or not section.structures:
         return np.eye(3)
@@ -1202,6 +1574,21 @@ def stack_transforms(result, transform: str = "rigid") -> tuple[list, np.ndarray
     ------
     ValueError
         An unknown `transform`.
+
+    Examples
+    --------
+    >>> from sectiontps.stack import register_stack
+    >>> t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    >>> radius = 10 + 3 * np.cos(3 * t) + np.sin(2 * t)
+    >>> outline = np.column_stack([np.cos(t), np.sin(t)]) * radius[:, None]
+    >>> turn = np.radians(20.0)
+    >>> rotation = np.array([[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]])
+    >>> result = register_stack([(0.0, outline), (1.0, outline @ rotation.T + (5.0, 0.0))], reference=0)
+    >>> transforms, z = stack_transforms(result)
+    >>> np.round(transforms[1], 3).tolist(), z.tolist()  # section 1 turned back by 20 degrees
+    ([[0.94, 0.342, -4.698], [-0.342, 0.94, 1.71], [0.0, 0.0, 1.0]], [0.0, 1.0])
+    >>> type(stack_transforms(result, "deformation")[0][1]).__name__
+    'SectionWarp'
     """
     if transform not in TRANSFORMS:
         msg = f"transform must be one of {', '.join(map(repr, TRANSFORMS))}, got {transform!r}"
