@@ -239,3 +239,22 @@ def sectiontps_cli():
     can share one run between the tests that read its outputs.
     """
     return run_cli_in_process
+
+
+@pytest.fixture(scope="session")
+def demo_reconstruction(tmp_path_factory, sectiontps_cli):
+    """``sectiontps reconstruct -o OUT`` on the bundled demo (pictures too), run once: ``(CliRun, OUT)``.
+
+    The README's first command, shared by the tests that read its outputs.
+    Any VTK error or warning during the run fails them, as in a test.
+    """
+    pytest.importorskip("pyvista", reason="the command line runs the VTK layer")
+    out = tmp_path_factory.mktemp("demo") / "out"
+    messages = _VtkMessages()
+    try:
+        done = sectiontps_cli("reconstruct", "-o", out)
+    finally:
+        messages.close()
+    if messages.unexpected:
+        pytest.fail("unexpected VTK output:\n" + "\n".join(messages.unexpected))
+    return done, out

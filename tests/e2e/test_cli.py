@@ -186,9 +186,8 @@ def test_a_mirrored_section_fails_with_exit_1_and_leaves_nothing_half_written(tm
 
 
 @pytest.mark.slow
-def test_reconstruct_the_bundled_demo(tmp_path, sectiontps_cli):
-    out = tmp_path / "demo"
-    done = sectiontps_cli("reconstruct", "-o", out)
+def test_reconstruct_the_bundled_demo(demo_reconstruction):
+    done, out = demo_reconstruction
     assert done.returncode == 0, done.stderr[-3000:]
     for name in (
         "aligned.vtm",

@@ -320,7 +320,7 @@ def demo_volumes(surface) -> dict[str, float]:
 
 
 @pytest.mark.slow
-def test_demo_with_its_nominal_compression_lofts_closer_to_the_true_volumes(tmp_path, capsys):
+def test_demo_with_its_nominal_compression_lofts_closer_to_the_true_volumes(demo_reconstruction):
     """``sectiontps reconstruct`` on the demo undoes its nominal compression by default."""
     truth = json.loads((DATA / "demo_truth.json").read_text())
     factor = float(np.mean([s["compression"] for s in truth["sections"]]))
@@ -330,17 +330,18 @@ def test_demo_with_its_nominal_compression_lofts_closer_to_the_true_volumes(tmp_
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the demo's flagged sections; tested elsewhere
         _, plain, _ = reconstruct(pv.read(DATA / "demo_stack.vtm"))
-    assert main(["reconstruct", "--no-png", "-o", str(tmp_path / "out")]) == 0
-    said = capsys.readouterr().out
+    done, out = demo_reconstruction
+    assert done.returncode == 0, done.stderr[-3000:]
+    said = done.stdout
     assert f"the demo: using its nominal compression {factor:.4f}" in said
     assert (f"cutting direction {direction:.2f} deg (the block's {block:.2f} deg turned by the "
             f"{middle['rotation_deg']:.2f} deg mounting of the reference section_074)") in said
-    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())
     assert summary["compression"] == pytest.approx([factor, direction])
-    aligned = pv.read(tmp_path / "out" / "aligned.vtm")
+    aligned = pv.read(out / "aligned.vtm")
     assert aligned[0].field_data["Compression"][0] == pytest.approx([factor, direction])
     before = demo_volumes(plain)
-    after = demo_volumes(pv.read(tmp_path / "out" / "surface.vtp"))
+    after = demo_volumes(pv.read(out / "surface.vtp"))
     for name, reference in truth["reference_surfaces"].items():
         was, now = before[name] / reference["volume"], after[name] / reference["volume"]
         print(f"{name}: lofted / true volume {was:.3f} without, {now:.3f} with the correction")
