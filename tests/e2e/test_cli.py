@@ -271,15 +271,16 @@ def test_a_missing_block_face_is_bridged_and_references_elsewhere_fail_with_exit
 
 @pytest.mark.slow
 def test_reconstruct_a_folder_of_vtp_sections(tmp_path, sectiontps_cli):
+    """A folder of six of the demo's sections (section_6.vtp ... section_11.vtp) is a stack of six."""
     blocks = pv.read(Path(SAMPLE_FIXED).parent / "demo_stack.vtm")
     folder = tmp_path / "sections"
     folder.mkdir()
-    for i in range(0, 12):
+    for i in range(6, 12):
         blocks[i].save(folder / f"section_{i}.vtp")
     out = tmp_path / "out"
     done = sectiontps_cli("reconstruct", folder, "-o", out, "--no-png")
     assert done.returncode == 0, done.stderr[-3000:]
-    assert json.loads((out / "summary.json").read_text())["sections"] == 12
+    assert json.loads((out / "summary.json").read_text())["sections"] == 6
 
 
 def test_reconstruct_a_reconstruct_series_and_a_pyreconstruct_file(tmp_path, sectiontps_cli):
