@@ -291,14 +291,15 @@ def candidates() -> dict[str, Method]:
             linear="auto",
             smoothing=1e4,
             anchor="spline",
-            robust=True,
+            drop_suspects=True,
         )
     for linear in ("similarity", "affine", "auto"):
-        for anchor in ("similarity", "spline"):
-            out[f"robust lin={linear} {anchor}"] = _registered(linear=linear, anchor=anchor)
+        # (anchor="spline" with the robust rigid part is refused since this table showed it
+        # 3x worse than least squares at the 95th percentile on bumps)
+        out[f"robust lin={linear} similarity"] = _registered(linear=linear, anchor="similarity")
     for chi2 in (5.99, 9.21, 20.0, 50.0):
         out[f"robust lin=auto chi2>{chi2:g}"] = _with({"ANISOTROPY_CHI2": chi2})
-    out["robust lin=auto + LOO-robust"] = _registered(robust=True)
+    out["robust lin=auto + LOO-robust"] = _registered(drop_suspects=True)
     return out
 
 

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import numbers
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -57,6 +58,8 @@ from vtkmodules.vtkCommonCore import (
 )
 from vtkmodules.vtkCommonDataModel import vtkDataObject, vtkDataSet
 from vtkmodules.vtkCommonExecutionModel import vtkAlgorithm, vtkDemandDrivenPipeline
+
+from sectiontps.options import OPTIONS, VTK_AUTOMATIC, VTK_MIDDLE, vtk_name
 
 from .convert import array_to_numpy, format_ids
 
@@ -214,6 +217,7 @@ class SectionAlgorithm(VTKPythonAlgorithmBase):
             self._aborted = self._interrupted = False
         try:
             if is_data:
+                self._check_rejected()
                 self._check_connections(inInfo)
             return super().ProcessRequest(request, inInfo, outInfo)
         except FilterAborted as exc:
@@ -236,6 +240,12 @@ class SectionAlgorithm(VTKPythonAlgorithmBase):
                 self._empty_outputs(outInfo)
             self.error(self._last_error, exc)
             return 0
+
+    def _check_rejected(self):
+        """A property refused by :meth:`set_option` fails the run with the refusal, until it is set right."""
+        rejected = getattr(self, "_rejected", None)
+        if rejected:
+            raise FilterError("; ".join(rejected.values()))
 
     def _check_connections(self, inInfo):
         for port, spec in enumerate(self._input_ports):
@@ -430,6 +440,32 @@ class SectionAlgorithm(VTKPythonAlgorithmBase):
         self.Modified()
         return True
 
+    def set_option(self, name: str, value, *, choices: Sequence[str] | None = None,
+                   attribute: str | None = None) -> bool:
+        """Set the property of user option ``name`` (:data:`sectiontps.options.OPTIONS`), checked there.
+
+        The property is ``vtk_name(name)`` (``drift_sigma`` -> ``DriftSigma``),
+        stored in ``self._<name>`` (or ``attribute``). VTK's spellings are
+        taken first: None or "" for an option the method presets (or that has
+        no other automatic value), :data:`~sectiontps.options.VTK_AUTOMATIC`
+        (0) for a number's "automatic", 0 / 1 for a flag, any case for a
+        choice. A value the model refuses raises its ``ValueError`` (the same
+        text as in every layer) *and* is kept as refused: the next execution
+        fails with it (VTK error, empty outputs), as a C++ filter would, until
+        the property gets a valid value (ParaView pushes properties without
+        looking at what a setter raises).
+        """
+        prop = vtk_name(name)
+        try:
+            checked = vtk_option(name, value, choices)
+        except (TypeError, ValueError) as exc:
+            self.__dict__.setdefault("_rejected", {})[prop] = str(exc)
+            self.Modified()
+            raise
+        if self.__dict__.get("_rejected", {}).pop(prop, None) is not None:
+            self.Modified()
+        return self.set_property(attribute or f"_{name}", checked)
+
     # ---- progress ---------------------------------------------------------------
 
     def progress(self, start: float = 0.0, stop: float = 1.0,
@@ -470,6 +506,44 @@ def _same(old, new) -> bool:
 
 
 # ---- validators for setters (raise ValueError where the value enters) -------------
+
+
+def vtk_option(name: str, value, choices: Sequence[str] | None = None):
+    """A VTK property's value of user option ``name``, checked by the options model.
+
+    VTK spellings first (see :meth:`SectionAlgorithm.set_option`); then
+    :meth:`sectiontps.options.Option.check` with the property's name, so the
+    refusal reads as in every other layer. Returns the value the property
+    stores: None (from the method), :data:`~sectiontps.options.VTK_AUTOMATIC`
+    for an automatic number, else the checked value.
+
+    Examples
+    --------
+    >>> vtk_option("smoothing", "AUTO"), vtk_option("max_rotation", 0), vtk_option("drop_suspects", 1)
+    ('auto', 0.0, True)
+    >>> vtk_option("max_rotation", 200)
+    Traceback (most recent call last):
+    ...
+    ValueError: MaxRotation must be a number of degrees in (0, 180], got 200
+    """
+    option = OPTIONS[name]
+    if option.default is None and (value is None or (isinstance(value, str) and value == "")):
+        return None
+    if isinstance(value, str) and (option.kind in ("choice", "number_or_auto") or value.lower() == "middle"):
+        value = value.lower()
+    if option.kind == "flag" and isinstance(value, int | np.integer) and value in (0, 1):
+        value = bool(value)
+    if option.kind == "number" and option.default is None and _real(value) and value == VTK_AUTOMATIC:
+        return float(VTK_AUTOMATIC)
+    if option.kind == "reference" and _real(value) and value == VTK_MIDDLE:
+        return VTK_MIDDLE
+    checked = option.check(value, vtk_name(name), choices=tuple(choices) if choices else None)
+    return VTK_MIDDLE if option.kind == "reference" and checked == "middle" else checked
+
+
+def _real(value) -> bool:
+    """A real number, not a bool."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
 
 
 def check_choice(name: str, value, choices: Sequence[str]) -> str:
@@ -571,8 +645,10 @@ def set_options(algorithm, options: Sequence[tuple[str, str, object]]) -> None:
     ``options``: ``(option, property, value)`` triples, e.g.
     ``("grid_spacing", "GridSpacing", 0.5)`` calls ``SetGridSpacing(0.5)``.
     The setters' validators raise ``ValueError`` (or ``TypeError``) naming
-    the property; here the message also names the helper's option, so that
-    every bad option of a helper is a ``FilterError`` naming what the
+    the property; here the message also names the helper's keyword and the
+    value given (for an option of :data:`sectiontps.options.OPTIONS`, the
+    keyword replaces the property's name: the text every layer gives), so
+    that every bad option of a helper is a ``FilterError`` naming what the
     caller wrote.
 
     Examples
@@ -588,7 +664,10 @@ def set_options(algorithm, options: Sequence[tuple[str, str, object]]) -> None:
         try:
             getattr(algorithm, f"Set{prop}")(value)
         except (TypeError, ValueError) as exc:
-            msg = f"{option}={value!r}: {exc}"
+            text = str(exc)
+            if option in OPTIONS and text.startswith(f"{prop} "):  # the keyword, where the model words it
+                text = option + text[len(prop):]
+            msg = f"{option}={value!r}: {text}"
             raise FilterError(msg) from None
 
 

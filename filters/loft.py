@@ -40,6 +40,7 @@ from vtkmodules.vtkFiltersCore import (
 )
 
 from sectiontps import loft
+from sectiontps.options import VTK_AUTOMATIC
 
 from .base import (
     FilterError,
@@ -90,7 +91,7 @@ class LoftSections(SectionAlgorithm):
     Input port 0: the aligned stack (``vtkMultiBlockDataSet`` or
     ``vtkPartitionedDataSetCollection``), one ``vtkPolyData`` per section.
     Sections lie in planes z = const; their z is the position (or
-    ``SectionSpacing`` times the block's index). Sections out of z order are
+    ``Spacing`` times the block's index). Sections out of z order are
     sorted (warning); two sections at one z are an error; a section without
     any contour is kept in the report and lofted across.
 
@@ -114,18 +115,24 @@ class LoftSections(SectionAlgorithm):
     row per structure with those columns plus ``Contours``, ``Triangles``.
 
     Properties: ``Method`` ("implicit" | "ruled"), ``PerStructure`` (bool),
-    ``Spacing`` (implicit grid step in-plane, one for every structure; 0:
+    ``GridSpacing`` (implicit grid step in-plane, one for every structure; 0:
     each structure its own, :func:`sectiontps.loft.grid_spacing`),
     ``Resolution`` (128 cells along each structure's larger side),
     ``CellsAcross`` (12 cells at least across the median width of its
     contours), ``PreserveArea`` (True: the planes between two sections
     keep the linear interpolation of their areas, so the volume is the
     Cavalieri estimate; False: plain interpolation of distances, which
-    shrinks shapes that move or change size between sections), ``ZSpacing``
+    shrinks shapes that move or change size between sections), ``GridZSpacing``
     (implicit grid step along z; 0: automatic, the
     section spacing or a fraction of it where shapes change between
-    sections), ``SectionSpacing`` (0: z from the points), ``RingPoints``
-    (ruled points per ring; 0: the most any contour of the tube has);
+    sections), ``Spacing`` (the sections' z-spacing, as
+    :class:`~sectiontps.filters.stack.StackRegistration`'s; 0: z from the
+    points), ``RingPoints``
+    (ruled points per ring; 0: the most any contour of the tube has).
+    The names follow the output's fields and the options model
+    (:data:`sectiontps.options.OPTIONS`): ``Spacing`` is the section
+    spacing in every filter; the old ``SectionSpacing`` and ``ZSpacing`` are
+    refused naming ``Spacing`` and ``GridZSpacing``;
     ``Executor`` (Python only, :meth:`SetExecutor`) lofts the structures
     side by side.
 
@@ -172,12 +179,12 @@ class LoftSections(SectionAlgorithm):
         self.SetInputArrayToProcess(0, 0, 0, vtkDataObject.FIELD_ASSOCIATION_CELLS, "StructureName")
         self._method = "implicit"
         self._per_structure = True
-        self._spacing = 0.0
+        self._grid_spacing = 0.0
         self._resolution = loft.RESOLUTION
         self._cells_across = float(loft.CELLS_ACROSS)
         self._preserve_area = True
-        self._z_spacing = 0.0
-        self._section_spacing = 0.0
+        self._grid_z_spacing = 0.0
+        self._spacing = 0.0
         self._ring_points = 0
         self._executor = None
 
@@ -195,11 +202,12 @@ class LoftSections(SectionAlgorithm):
     def GetPerStructure(self):
         return self._per_structure
 
-    def SetSpacing(self, value):
-        self.set_property("_spacing", check_number("Spacing", value, minimum=0))
+    def SetGridSpacing(self, value):
+        """The implicit grid's in-plane step; 0: each structure its own."""
+        self.set_property("_grid_spacing", check_number("GridSpacing", value, minimum=0))
 
-    def GetSpacing(self):
-        return self._spacing
+    def GetGridSpacing(self):
+        return self._grid_spacing
 
     def SetResolution(self, value):
         self.set_property("_resolution", check_number("Resolution", value, minimum=2, integer=True))
@@ -223,17 +231,30 @@ class LoftSections(SectionAlgorithm):
     def GetPreserveArea(self):
         return self._preserve_area
 
-    def SetZSpacing(self, value):
-        self.set_property("_z_spacing", check_number("ZSpacing", value, minimum=0))
+    def SetGridZSpacing(self, value):
+        """The implicit grid's step along z; 0: automatic."""
+        self.set_property("_grid_z_spacing", check_number("GridZSpacing", value, minimum=0))
 
-    def GetZSpacing(self):
-        return self._z_spacing
+    def GetGridZSpacing(self):
+        return self._grid_z_spacing
+
+    def SetSpacing(self, value):
+        """The sections' z-spacing (section k at z = k x Spacing); 0: z from the points."""
+        self.set_option("spacing", value)
+
+    def GetSpacing(self):
+        return self._spacing
 
     def SetSectionSpacing(self, value):
-        self.set_property("_section_spacing", check_number("SectionSpacing", value, minimum=0))
+        """Refused: renamed ``Spacing`` (the section spacing, as in the stack filter)."""
+        msg = ("SectionSpacing was renamed Spacing (the sections' z-spacing, as in Stack "
+               "Registration); the implicit grid's steps are GridSpacing and GridZSpacing")
+        raise TypeError(msg)
 
-    def GetSectionSpacing(self):
-        return self._section_spacing
+    def SetZSpacing(self, value):
+        """Refused: renamed ``GridZSpacing`` (the implicit grid's step along z)."""
+        msg = "ZSpacing was renamed GridZSpacing (the implicit grid's step along z)"
+        raise TypeError(msg)
 
     def SetRingPoints(self, value):
         value = check_number("RingPoints", value, minimum=0, integer=True)
@@ -301,11 +322,11 @@ class LoftSections(SectionAlgorithm):
     def _options(self) -> _Options:
         return _Options(
             method=self._method,
-            spacing=self._spacing,
+            spacing=self._grid_spacing,
             resolution=self._resolution,
             cells_across=self._cells_across,
             preserve_area=self._preserve_area,
-            z_spacing=self._z_spacing,
+            z_spacing=self._grid_z_spacing,
             ring_points=self._ring_points,
         )
 
@@ -379,9 +400,9 @@ class LoftSections(SectionAlgorithm):
         return self.input_array(0, data, required=False)[1]
 
     def _section_z(self, points, index, what) -> float:
-        if self._section_spacing > 0:
-            return index * self._section_spacing
-        return plane_z(points, what, "SectionSpacing")
+        if self._spacing > 0:
+            return index * self._spacing
+        return plane_z(points, what, "Spacing")
 
     def _structures(self, sections) -> tuple[list, bool]:
         names = list(dict.fromkeys(n for s in sections for n in s.names))
@@ -705,15 +726,16 @@ def loft_sections(
     method: str = "implicit",
     per_structure: bool = True,
     structure_array: str = "StructureName",
-    spacing: float = 0.0,
+    grid_spacing: float = 0.0,
     resolution: int = 128,
     cells_across: float = 12.0,
     preserve_area: bool = True,
-    z_spacing: float = 0.0,
-    section_spacing: float = 0.0,
+    grid_z_spacing: float = 0.0,
+    spacing: float | None = None,
     ring_points: int = 0,
     progress_bar: bool = False,
     executor=None,
+    **renamed,
 ):
     """Loft an aligned stack into a closed surface through :class:`LoftSections`.
 
@@ -726,8 +748,13 @@ def loft_sections(
         One surface per value of `structure_array`.
     structure_array : str, default: "StructureName"
         Cell array (string or integer) naming each contour's structure.
-    spacing, resolution, cells_across, preserve_area, z_spacing, section_spacing, ring_points : optional
+    grid_spacing, resolution, cells_across, preserve_area, grid_z_spacing, ring_points : optional
         As the filter's properties; 0 means automatic.
+    spacing : float, optional
+        The sections' z-spacing (section k at z = k x spacing), as in
+        :func:`sectiontps.filters.stack.reconstruct`; default: z from the
+        points. The old ``section_spacing`` and ``z_spacing`` are refused
+        naming ``spacing`` and ``grid_z_spacing``.
     progress_bar : bool, default: False
         Show a tqdm bar driven by the filter's ``ProgressEvent``.
     executor : concurrent.futures.Executor, optional
@@ -768,7 +795,7 @@ def loft_sections(
     ...     poly.cell_data["StructureId"] = [0, 1]
     ...     return poly
     >>> surface = loft_sections([section(2.0 * k) for k in range(5)],
-    ...                         structure_array="StructureId", spacing=0.25)
+    ...                         structure_array="StructureId", grid_spacing=0.25)
     >>> [str(name) for name in surface.field_data["StructureName"]]
     ['0', '1']
     >>> cavalieri = np.array([np.pi * 25, 36.0]) * 5 * 2.0   # area x sections x spacing
@@ -777,6 +804,13 @@ def loft_sections(
     """
     import pyvista as pv
 
+    for old, new in (("section_spacing", "spacing"), ("z_spacing", "grid_z_spacing")):
+        if old in renamed:
+            msg = f"{old} was renamed {new}"
+            raise TypeError(msg)
+    if renamed:
+        msg = f"loft_sections() got an unexpected keyword argument {next(iter(renamed))!r}"
+        raise TypeError(msg)
     if isinstance(stack, list | tuple):
         blocks = pv.MultiBlock()
         for i, section in enumerate(stack):
@@ -793,12 +827,12 @@ def loft_sections(
     for setter, value in (
         ("Method", method),
         ("PerStructure", per_structure),
-        ("Spacing", spacing),
+        ("GridSpacing", grid_spacing),
         ("Resolution", resolution),
         ("CellsAcross", cells_across),
         ("PreserveArea", preserve_area),
-        ("ZSpacing", z_spacing),
-        ("SectionSpacing", section_spacing),
+        ("GridZSpacing", grid_z_spacing),
+        ("Spacing", VTK_AUTOMATIC if spacing is None else spacing),
         ("RingPoints", ring_points),
     ):
         getattr(algorithm, f"Set{setter}")(value)

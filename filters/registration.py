@@ -31,6 +31,7 @@ import sectiontps
 from sectiontps.contours import area_centroid, signed_area
 from sectiontps.correspondence import match_sections
 from sectiontps.landmarks import distinct_mask
+from sectiontps.options import OPTIONS, refuse_renamed, vtk_name
 from sectiontps.stack import UNITS_RATIO_MAX
 
 from .base import (
@@ -41,7 +42,6 @@ from .base import (
     check_choice,
     check_number,
     check_point,
-    check_turn_limit,
     format_ids,
     set_options,
 )
@@ -63,11 +63,11 @@ __all__ = [
     "table_to_dict",
 ]
 
-DEFAULT_LANDMARKS = "LandmarkId"
+DEFAULT_LANDMARKS = OPTIONS["landmarks"].default
 METHODS = tuple(sectiontps.METHODS)
-LINEAR = ("similarity", "affine", "auto")
-ANCHORS = ("similarity", "spline")
-RIGID_SOURCES = ("spline", "robust")
+LINEAR = OPTIONS["linear"].choices
+ANCHORS = OPTIONS["anchor"].choices
+RIGID_SOURCES = OPTIONS["rigid"].choices
 SAMPLINGS = ("landmarks", "contour", "grid")
 #: Relative to the section's extent: z varying more than this is "not planar".
 PLANAR_TOLERANCE = 1e-6
@@ -83,64 +83,65 @@ class RegistrationOptions:
     """The options of :func:`sectiontps.register` as VTK properties (a mixin).
 
     ``Method`` (a preset; the subclass's ``METHOD_CHOICES``), ``Linear``,
-    ``Smoothing``, ``Anchor``, ``Robust``, ``Rigid``: ``SetX`` validates and
-    calls ``Modified()`` only on a change; None (or "") takes the value from
-    ``Method``.
+    ``Smoothing``, ``Anchor``, ``Rigid``, ``DropSuspects``: each checked by
+    the options model (:data:`sectiontps.options.OPTIONS`, the same refusal
+    as in every layer; :meth:`~sectiontps.filters.base.SectionAlgorithm.set_option`),
+    ``Modified()`` only on a change; None (or "") takes the value from
+    ``Method``. ``SetRobust`` is refused naming ``DropSuspects`` (the old
+    spelling: "robust" is only the Tukey-biweight fit, ``Rigid`` "robust").
     """
 
     METHOD_CHOICES = METHODS
     _method = "default"
-    _linear = _smoothing = _anchor = _robust = _rigid = None
+    _linear = _smoothing = _anchor = _drop_suspects = _rigid = None
 
     def registration_options(self) -> dict:
-        """The keyword arguments for :func:`sectiontps.register`."""
+        """The keyword arguments for :func:`sectiontps.register` (None: from ``Method``)."""
         return {"method": self._method, "linear": self._linear, "smoothing": self._smoothing,
-                "anchor": self._anchor, "robust": self._robust, "rigid": self._rigid}
+                "anchor": self._anchor, "drop_suspects": self._drop_suspects, "rigid": self._rigid}
 
     def SetMethod(self, value):
         """Option preset of :func:`sectiontps.register` ("default", "paper", ...)."""
-        self.set_property("_method", check_choice("Method", value, self.METHOD_CHOICES))
+        self.set_option("method", value, choices=self.METHOD_CHOICES)
 
     def GetMethod(self):
         return self._method
 
     def SetLinear(self, value):
         """Linear part: "similarity", "affine", "auto", or None (from Method)."""
-        self.set_property("_linear", _optional(value, lambda v: check_choice("Linear", v, LINEAR)))
+        self.set_option("linear", value)
 
     def GetLinear(self):
         return self._linear
 
     def SetSmoothing(self, value):
         """Smoothing lambda >= 0 (normalised units), "auto" (GCV), or None (from Method)."""
-        def check(v):
-            if isinstance(v, str):
-                return check_choice("Smoothing", v, ("auto",))
-            return check_number("Smoothing", v, minimum=0.0)
-
-        self.set_property("_smoothing", _optional(value, check))
+        self.set_option("smoothing", value)
 
     def GetSmoothing(self):
         return self._smoothing
 
     def SetAnchor(self, value):
         """Where C goes: "similarity" (S(C), the paper), "spline" (f(C)), or None."""
-        self.set_property("_anchor", _optional(value, lambda v: check_choice("Anchor", v, ANCHORS)))
+        self.set_option("anchor", value)
 
     def GetAnchor(self):
         return self._anchor
 
-    def SetRobust(self, value):
+    def SetDropSuspects(self, value):
         """Drop landmarks flagged by the leave-one-out test and refit; None: from Method."""
-        self.set_property("_robust", _optional(value, lambda v: check_bool("Robust", v)))
+        self.set_option("drop_suspects", value)
 
-    def GetRobust(self):
-        return self._robust
+    def GetDropSuspects(self):
+        return self._drop_suspects
+
+    def SetRobust(self, value):
+        """Refused: renamed ``DropSuspects`` (:data:`sectiontps.options.RENAMED`)."""
+        refuse_renamed(["robust"], vtk_name)
 
     def SetRigid(self, value):
-        """Rigid part from "spline" (the paper) or "robust" (IRLS); None: from Method."""
-        check = lambda v: check_choice("Rigid", v, RIGID_SOURCES)  # noqa: E731
-        self.set_property("_rigid", _optional(value, check))
+        """Rigid part from "spline" (the paper) or "robust" (Tukey-biweight IRLS); None: from Method."""
+        self.set_option("rigid", value)
 
     def GetRigid(self):
         return self._rigid
@@ -191,7 +192,7 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
         ``BendingEnergy``, ``Anisotropy``, ``RMSBefore``, ``RMSAfter``,
         ``NumberOfLandmarks``, ``SuspectLandmarkIds``, ``DroppedLandmarkIds``
         (space-separated ids), ``Method``, ``Linear``, ``LinearUsed``,
-        ``Smoothing``, ``SmoothingUsed``, ``Anchor``, ``Robust``, ``Rigid``,
+        ``Smoothing``, ``SmoothingUsed``, ``Anchor``, ``DropSuspects``, ``Rigid``,
         ``CenterSource``, ``Pairing`` (the landmark array's name,
         ``"contours"`` or ``"point order"``), ``Warnings``.
 
@@ -205,9 +206,10 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
     Linear : {"similarity", "affine", "auto"} or None
     Smoothing : float >= 0, "auto" or None
     Anchor : {"similarity", "spline"} or None
-    Robust : bool or None
+    DropSuspects : bool or None
     Rigid : {"spline", "robust"} or None
-        None takes the value from ``Method``.
+        None takes the value from ``Method`` (:data:`sectiontps.options.OPTIONS`
+        defines each; a refused value also fails the next run with its message).
     Center : (x, y) or None
         ``C``; None (default): the area centroid of the fixed contour's
         largest closed loop, or the landmarks' mean if it has none.
@@ -322,7 +324,7 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
 
     def SetMaxRotation(self, value):
         """The largest turn between the sections in (0, 180] degrees, for pairs from the contours; 0: any."""
-        self.set_property("_max_rotation", check_turn_limit("MaxRotation", value))
+        self.set_option("max_rotation", value)
 
     def GetMaxRotation(self):
         return self._max_rotation
@@ -731,7 +733,7 @@ def _parameters(registration, ids, center_source, pairing, notes) -> dict:
         "Smoothing": str(options["smoothing"]),
         "SmoothingUsed": float(options["smoothing_used"]),
         "Anchor": options["anchor"],
-        "Robust": bool(options["robust"]),
+        "DropSuspects": bool(options["drop_suspects"]),
         "Rigid": options["rigid"],
         "CenterSource": center_source,
         "Pairing": pairing,
@@ -758,18 +760,18 @@ def table_to_dict(table: vtkTable) -> dict:
         values = array_to_numpy(column).reshape(-1)
         cast = int if values.dtype.kind in "iu" else float
         row[name] = cast(values[0]) if values.size == 1 else tuple(cast(v) for v in values)
-    if "Robust" in row:
-        row["Robust"] = bool(row["Robust"])
+    if "DropSuspects" in row:
+        row["DropSuspects"] = bool(row["DropSuspects"])
     return row
 
 
 def register_sections(fixed, moving, *, method: str = "default", linear=None, smoothing=None,
-                      anchor=None, robust=None, rigid=None, center=None,
+                      anchor=None, drop_suspects=None, rigid=None, center=None,
                       landmarks: str = DEFAULT_LANDMARKS,
                       moving_landmarks: str | None = None, glyph_sampling: str = "landmarks",
                       grid_spacing: float = 0.0, glyph_geometry: bool = False,
                       scale_factor: float = 1.0, pair_by_order: bool = False,
-                      max_rotation: float | None = None, progress_bar: bool = False):
+                      max_rotation: float | None = None, progress_bar: bool = False, **renamed):
     """Register `moving` onto `fixed` through :class:`SectionRegistration`.
 
     Parameters
@@ -779,8 +781,10 @@ def register_sections(fixed, moving, *, method: str = "default", linear=None, sm
         them (neither has ``LandmarkId``) the landmark pairs are found by
         matching the contours, with a warning.
     method : {"default", "paper"}, default: "default"
-    linear, smoothing, anchor, robust, rigid : optional
-        As in :func:`sectiontps.register`; None takes them from `method`.
+    linear, smoothing, anchor, drop_suspects, rigid : optional
+        As in :func:`sectiontps.register`; None takes them from `method`
+        (``robust=``, the old spelling of ``drop_suspects``, is refused
+        naming it).
     center : (x, y), optional
         ``C``; default the area centroid of the fixed contour.
     landmarks : str, default: "LandmarkId"
@@ -836,20 +840,24 @@ def register_sections(fixed, moving, *, method: str = "default", linear=None, sm
     """
     import pyvista as pv
 
+    refuse_renamed(renamed)
+    if renamed:
+        msg = f"register_sections() got an unexpected keyword argument {next(iter(renamed))!r}"
+        raise TypeError(msg)
     algorithm = SectionRegistration()
     points = vtkDataObject.FIELD_ASSOCIATION_POINTS
-    for option, name in (("landmarks", landmarks), ("moving_landmarks", moving_landmarks)):
-        if name is not None and not isinstance(name, str):
-            msg = f"{option} must be the name of a point array (a str), got {type(name).__name__} {name!r}"
-            raise FilterError(msg)
-    if not landmarks:  # ('' for moving_landmarks, as None, means the same array as landmarks)
-        msg = f"landmarks must name a point array, got {landmarks!r}"
-        raise FilterError(msg)
+    try:  # ('' for moving_landmarks, as None, means the same array as landmarks)
+        OPTIONS["landmarks"].check(landmarks)
+        if moving_landmarks:
+            OPTIONS["landmarks"].check(moving_landmarks, "moving_landmarks")
+    except ValueError as exc:
+        raise FilterError(str(exc)) from None
     algorithm.SetInputArrayToProcess(0, 0, 0, points, landmarks)
     algorithm.SetInputArrayToProcess(1, 1, 0, points, moving_landmarks or landmarks)
     set_options(algorithm, (
         ("method", "Method", method), ("linear", "Linear", linear), ("smoothing", "Smoothing", smoothing),
-        ("anchor", "Anchor", anchor), ("robust", "Robust", robust), ("rigid", "Rigid", rigid),
+        ("anchor", "Anchor", anchor), ("drop_suspects", "DropSuspects", drop_suspects),
+        ("rigid", "Rigid", rigid),
         ("center", "Center", center), ("glyph_sampling", "GlyphSampling", glyph_sampling),
         ("grid_spacing", "GridSpacing", grid_spacing), ("glyph_geometry", "GlyphGeometry", glyph_geometry),
         ("scale_factor", "ScaleFactor", scale_factor), ("pair_by_order", "PairByOrder", pair_by_order),

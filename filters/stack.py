@@ -23,15 +23,11 @@ from vtkmodules.vtkCommonDataModel import (
     vtkTable,
 )
 
-from sectiontps.correspondence import check_max_rotation
+from sectiontps.options import OPTIONS, VTK_AUTOMATIC, refuse_renamed
 from sectiontps.rigid import RigidTransform
 from sectiontps.stack import (
-    ALIGNMENTS,
-    DRIFT_MODES,
-    STACK_METHODS,
     StackSection,
     StackWarning,
-    check_compression,
     register_stack,
 )
 
@@ -40,9 +36,6 @@ from .base import (
     InputPort,
     SectionAlgorithm,
     check_bool,
-    check_choice,
-    check_number,
-    check_turn_limit,
     plane_z,
     set_options,
 )
@@ -58,6 +51,11 @@ from .registration import RegistrationOptions
 from .resample import deformation_fields
 
 __all__ = ["StackRegistration", "StackRegistrationWarning", "reconstruct"]
+
+#: The choices of the properties ``Drift``, ``Method`` and ``Alignment`` (the options model's).
+DRIFT_MODES = OPTIONS["drift"].choices
+STACK_METHODS = OPTIONS["method"].choices
+ALIGNMENTS = OPTIONS["alignment"].choices
 
 
 class StackRegistrationWarning(UserWarning):
@@ -114,11 +112,15 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
     with vectors ``Deformation`` and scalars ``DeformationMagnitude``;
     filled only with ``GlyphField`` on.
 
-    Properties: ``Reference`` (-1: the middle section, else an input
-    position), ``Drift`` (``none``, ``trend``), ``DriftSigma`` (0: 5 section
-    spacings), ``Method`` (``default``, ``paper``, ``procrustes``), ``Rigid``,
-    ``Linear``, ``Smoothing``, ``Anchor``, ``Robust`` (None: from the method;
-    as :func:`sectiontps.register`), ``Samples`` (landmarks on the longest
+    Properties (each option checked by :data:`sectiontps.options.OPTIONS`,
+    with the text every layer gives; a refused value also fails the next
+    run with it; 0 is "automatic" for every number): ``Reference`` (-1 or
+    "middle": the middle section, else an input position), ``Drift``
+    (``none``, ``trend``), ``DriftSigma`` (0: 5 section spacings), ``Method``
+    (``default``, ``paper``, ``procrustes``), ``Rigid``, ``Linear``,
+    ``Smoothing``, ``Anchor``, ``DropSuspects`` (None: from the method; as
+    :func:`sectiontps.register`; one set with ``procrustes`` fails the run
+    naming it), ``Samples`` (samples on the longest
     structure), ``MaxRotation`` (degrees, the largest turn between neighbours
     the mounting allows; 0: any), ``Spacing`` (0: z from the points), ``GlyphField``,
     ``Compression`` (factor, cutting direction in degrees in the reference
@@ -166,7 +168,7 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
         self._max_rotation = 0.0
         self._spacing = 0.0
         self._glyph_field = False
-        self._compression = (1.0, 0.0)
+        self._compression = None
         self._alignment = "auto"
         self._executor = None
         self._result = None
@@ -175,38 +177,42 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
     # ---- properties ------------------------------------------------------------
 
     def SetReference(self, value):
-        self.set_property("_reference", check_number("Reference", value, minimum=-1, integer=True))
+        """The reference section's input position; -1 or "middle": the middle section."""
+        self.set_option("reference", value)
 
     def GetReference(self):
         return self._reference
 
     def SetDrift(self, value):
-        self.set_property("_drift", check_choice("Drift", value, DRIFT_MODES))
+        self.set_option("drift", value)
 
     def GetDrift(self):
         return self._drift
 
     def SetDriftSigma(self, value):
-        self.set_property("_drift_sigma", check_number("DriftSigma", value, minimum=0))
+        """Width of the drift filter in z units; 0: five section spacings."""
+        self.set_option("drift_sigma", value)
 
     def GetDriftSigma(self):
         return self._drift_sigma
 
     def SetSamples(self, value):
-        self.set_property("_samples", check_number("Samples", value, minimum=8, integer=True))
+        """Matching: samples on the longest structure of a section, in [8, 4096]."""
+        self.set_option("samples", value)
 
     def GetSamples(self):
         return self._samples
 
     def SetMaxRotation(self, value):
         """The largest turn of a section against its neighbour, degrees in (0, 180]; 0: any."""
-        self.set_property("_max_rotation", check_turn_limit("MaxRotation", value))
+        self.set_option("max_rotation", value)
 
     def GetMaxRotation(self):
         return self._max_rotation
 
     def SetSpacing(self, value):
-        self.set_property("_spacing", check_number("Spacing", value, minimum=0))
+        """The sections' z-spacing (section k at z = k x Spacing); 0: z from the points."""
+        self.set_option("spacing", value)
 
     def GetSpacing(self):
         return self._spacing
@@ -218,20 +224,23 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
         return self._glyph_field
 
     def SetCompression(self, factor, direction_deg=0.0):
-        """Known compression: section / block face height in (0, 1] (1: none), cutting direction."""
-        factor = check_number("Compression factor", factor)
-        direction = check_number("Compression cutting direction", direction_deg)
-        if not 0.0 < factor <= 1.0:
-            msg = f"Compression factor must be in (0, 1] (1: no correction), got {factor!r}"
-            raise ValueError(msg)
-        self.set_property("_compression", (factor, direction))
+        """Known compression: section / block face height in (0, 1] (1: none), cutting direction.
+
+        ``SetCompression(factor, direction_deg)``, or one ``(factor,
+        direction_deg)`` pair, or None (none).
+        """
+        if factor is None:
+            factor = (1.0, 0.0)
+        value = tuple(factor) if isinstance(factor, tuple | list | np.ndarray) else (factor, direction_deg)
+        self.set_option("compression", value)  # None for factor 1
 
     def GetCompression(self):
-        return self._compression
+        """``(factor, cutting_direction_deg)``; (1, 0): none."""
+        return self._compression or (1.0, 0.0)
 
     def SetAlignment(self, value):
         """Where the alignment comes from: ``auto``, ``stored`` or ``refine`` (see :func:`register_stack`)."""
-        self.set_property("_alignment", check_choice("Alignment", value, ALIGNMENTS))
+        self.set_option("alignment", value)
 
     def GetAlignment(self):
         return self._alignment
@@ -284,11 +293,9 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
             references = [
                 self._section(i, name, data, "reference") for i, (name, data) in enumerate(found)
             ]
-        matching = {"count": self._samples, "max_rotation": self._max_rotation or None}
-        options = {"method": self._method, "match_options": matching}
-        if self._method != "procrustes":
-            chosen = self.registration_options()
-            options.update({k: v for k, v in chosen.items() if v is not None})
+        # every option as it is, so the core refuses what does not apply (Linear with procrustes)
+        chosen = self.registration_options()
+        options = {k: v for k, v in chosen.items() if v is not None}
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", StackWarning)
             result = register_stack(
@@ -301,6 +308,8 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
                 compression=self._compression,
                 references=references,
                 alignment=self._alignment,
+                samples=self._samples,
+                max_rotation=self._max_rotation or None,
                 **options,
             )
         for w in caught:
@@ -516,8 +525,8 @@ def reconstruct(
     executor=None,
     progress_bar: bool = False,
     structure_array: str = "StructureName",
-    landmark_array: str = "LandmarkId",
-    spacing: float = 0.0,
+    landmarks: str = "LandmarkId",
+    spacing: float | None = None,
     samples: int = 128,
     max_rotation: float | None = None,
     method: str = "default",
@@ -525,11 +534,13 @@ def reconstruct(
     linear: str | None = None,
     smoothing=None,
     anchor: str | None = None,
-    robust: bool | None = None,
+    drop_suspects: bool | None = None,
     compression=None,
     references=None,
     alignment: str = "auto",
+    drift_sigma: float | None = None,
     loft_options: dict | None = None,
+    **renamed,
 ):
     """Align a stack of pyvista sections and loft it into a surface.
 
@@ -549,22 +560,25 @@ def reconstruct(
         and the structures' lofts.
     progress_bar : bool, default: False
         A tqdm bar over the registrations (and the lofting).
-    structure_array, landmark_array : str
+    structure_array, landmarks : str
         Cell array of structure names, point array of hand landmark ids
-        (both optional on the data).
-    spacing : float, default: 0.0
-        Section spacing when the points carry no z (0: z from the points).
+        (both optional on the data; ``landmark_array=``, the old spelling
+        of ``landmarks``, is refused naming it).
+    spacing : float, optional
+        The sections' z-spacing: section k at z = k x spacing (default: z
+        from the points; 0 means the same).
     samples : int, default: 128
-        Landmarks on the longest structure of a section.
+        Matching: samples on the longest structure of a section, in [8, 4096].
     max_rotation : float, optional
         The largest turn, in degrees, of a section against its neighbour
         that the mounting allows (the slides laid about the same way up);
         answers turning further are not considered, which settles outlines
         that fit themselves turned 180 degrees. Default: any turn.
     method : {"default", "paper", "procrustes"}, default: "default"
-    rigid, linear, smoothing, anchor, robust : optional
-        Passed to :func:`sectiontps.register` (None: from ``method``; ignored
-        with ``"procrustes"``).
+    rigid, linear, smoothing, anchor, drop_suspects : optional
+        Passed to :func:`sectiontps.register` (None: from ``method``); with
+        ``"procrustes"`` (no spline) giving one is an error naming it.
+        ``robust=``, the old spelling of ``drop_suspects``, is refused naming it.
     compression : (float, float), optional
         ``(factor, cutting_direction_deg)``, the measured microtome
         compression, undone in the aligned stack (the direction in the
@@ -583,8 +597,14 @@ def reconstruct(
         :class:`StackRegistration`): ``stored`` and ``refine`` need sections
         that carry their stored alignment, as a series read by
         :func:`sectiontps.filters.reconstruction.read_stack` does.
+    drift_sigma : float, optional
+        Width of the drift filter of ``drift="trend"`` in z units; default
+        five section spacings.
     loft_options : dict, optional
         More keyword arguments of ``loft_sections``.
+
+    Every option is checked by :data:`sectiontps.options.OPTIONS`, with the
+    text every layer gives for a bad value.
 
     Returns
     -------
@@ -624,37 +644,40 @@ def reconstruct(
     """
     import pyvista as pv
 
+    refuse_renamed(renamed)
+    if renamed:
+        msg = f"reconstruct() got an unexpected keyword argument {next(iter(renamed))!r}"
+        raise TypeError(msg)
     stack = _as_multiblock(sections)
     algorithm = StackRegistration()
+    try:
+        OPTIONS["landmarks"].check(landmarks)
+    except ValueError as exc:
+        raise FilterError(str(exc)) from None
     algorithm.SetInputArrayToProcess(
         0, 0, 0, vtkDataObject.FIELD_ASSOCIATION_CELLS, structure_array
     )
     algorithm.SetInputArrayToProcess(
-        1, 0, 0, vtkDataObject.FIELD_ASSOCIATION_POINTS, landmark_array
+        1, 0, 0, vtkDataObject.FIELD_ASSOCIATION_POINTS, landmarks
     )
-    try:  # every bad option a FilterError naming it (the setters' checks name the property)
-        turn = check_max_rotation(max_rotation) or 0.0
-        compression = check_compression(compression) or (1.0, 0.0)
-    except ValueError as exc:
-        raise FilterError(str(exc)) from None
     if loft is not None:
         from .loft import METHODS as LOFT_METHODS  # lazily, as below
 
         if not isinstance(loft, str) or loft.lower() not in LOFT_METHODS:
             msg = f"loft must be None or one of {', '.join(map(repr, LOFT_METHODS))}, got {loft!r}"
             raise FilterError(msg)
+    automatic = VTK_AUTOMATIC  # the properties' "automatic", the keywords' None
     set_options(algorithm, (
-        ("reference", "Reference", -1 if isinstance(reference, str) and reference == "middle" else reference),
+        ("reference", "Reference", reference),
         ("drift", "Drift", drift), ("method", "Method", method), ("rigid", "Rigid", rigid),
         ("linear", "Linear", linear), ("smoothing", "Smoothing", smoothing), ("anchor", "Anchor", anchor),
-        ("robust", "Robust", robust), ("samples", "Samples", samples), ("max_rotation", "MaxRotation", turn),
-        ("spacing", "Spacing", spacing), ("executor", "Executor", executor),
+        ("drop_suspects", "DropSuspects", drop_suspects), ("samples", "Samples", samples),
+        ("max_rotation", "MaxRotation", automatic if max_rotation is None else max_rotation),
+        ("spacing", "Spacing", automatic if spacing is None else spacing),
+        ("drift_sigma", "DriftSigma", automatic if drift_sigma is None else drift_sigma),
+        ("executor", "Executor", executor), ("compression", "Compression", compression),
+        ("alignment", "Alignment", alignment),
     ))
-    try:
-        algorithm.SetCompression(*compression)
-    except ValueError as exc:
-        raise FilterError(f"compression={compression!r}: {exc}") from None
-    set_options(algorithm, (("alignment", "Alignment", alignment),))
     algorithm.SetInputDataObject(0, stack)
     if references is not None:
         algorithm.SetInputDataObject(1, _as_multiblock(references, "reference"))

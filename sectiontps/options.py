@@ -111,7 +111,10 @@ class Option:
     absent : tuple of str
         ``"scope/layer"`` entries of :attr:`scopes` x :attr:`layers` where it
         does not apply (``"pair/core"`` for ``max_rotation``: ``register``
-        takes landmark pairs, nothing is matched).
+        takes landmark pairs, nothing is matched; ``"pair/paraview"`` for
+        ``landmarks``: Section Registration chooses an array per input,
+        ``FixedLandmarks`` and ``MovingLandmarks``). A VTK filter chooses
+        ``landmarks`` with ``SetInputArrayToProcess``, not a property.
     """
 
     name: str
@@ -347,7 +350,7 @@ OPTIONS: dict[str, Option] = {
                automatic="none", scopes=("stack",)),
         Option("landmarks", "name", "LandmarkId",
                "the integer point array of hand landmark ids (-1: not a landmark)",
-               layers=_FILTERS, absent=("stack/paraview",)),
+               layers=("python", "cli", "paraview"), absent=("pair/paraview",)),
     )
 }
 

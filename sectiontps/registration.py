@@ -401,8 +401,8 @@ def _register_in_units(caller_fixed, caller_moving, units, c, options, names, re
     influence[keep] = drops
     if dropped:
         notes.append(
-            f"drop_suspects dropped landmarks {', '.join(names[i] for i in dropped)} "
-            "(outliers of the leave-one-out energy test) and refitted"
+            f"dropped landmarks {', '.join(names[i] for i in dropped)} "
+            "(drop_suspects: outliers of the leave-one-out energy test) and refitted"
         )
     suspects = tuple(int(keep[i]) for i in flagged)
     if suspects and not options["drop_suspects"]:

@@ -375,6 +375,12 @@ class _InParaView:
         self._pv_rejected = {}
         self._pv_default_arrays = _default_arrays(self)
 
+    def _smoothing_state(self) -> list:
+        """``[SmoothingMode, Smoothing]`` as ParaView last set them (the library takes one value)."""
+        if "_pv_smoothing" not in self.__dict__:
+            self._pv_smoothing = [SMOOTHING_MODES.index(FROM_METHOD), 0.0]
+        return self._pv_smoothing
+
     def _delegate(self, name, setter, *values):
         try:
             setter(*values)
@@ -407,11 +413,88 @@ class _InParaView:
 FROM_METHOD = "from method"
 LINEAR_CHOICES = (FROM_METHOD, *_registration.LINEAR)
 ANCHOR_CHOICES = (FROM_METHOD, *_registration.ANCHORS)
-ROBUST_CHOICES = (FROM_METHOD, "off", "on")
+DROP_SUSPECTS_CHOICES = (FROM_METHOD, "off", "on")
 RIGID_CHOICES = (FROM_METHOD, *_registration.RIGID_SOURCES)
 SMOOTHING_MODES = (FROM_METHOD, "value", "auto")
 CENTER_MODES = ("automatic", "given")
 _REGISTRATION = _filters.SectionRegistration()  # the library's defaults
+#: The library's setters of the registration options, shared by both registration filters.
+_OPTIONS = _registration.RegistrationOptions
+
+
+# The registration options of Section Registration and Stack Registration, built once for
+# both (ParaView reads a proxy's properties from its own class, not from a base class).
+# Their meanings are sectiontps.options.OPTIONS'.
+
+
+def _linear_property():
+    @_enum("Linear", LINEAR_CHOICES, FROM_METHOD,
+           "Linear part of the spline: 'similarity' (rotation, uniform scale and translation: "
+           "the constrained spline of the paper), 'affine' (Bookstein's spline, the comparison "
+           "the paper argues against) or 'auto' (affine where the landmarks show it).")
+    def SetLinear(self, value):
+        self._delegate("Linear", lambda v: _OPTIONS.SetLinear(self, v), _pick(LINEAR_CHOICES, value))
+
+    return SetLinear
+
+
+def _anchor_property():
+    @_enum("Anchor", ANCHOR_CHOICES, FROM_METHOD,
+           "Where the rigid part is read: 'similarity' (the similarity part at the centre C, "
+           "as in the paper) or 'spline' (the full spline at C; needs Rigid 'spline').")
+    def SetAnchor(self, value):
+        self._delegate("Anchor", lambda v: _OPTIONS.SetAnchor(self, v), _pick(ANCHOR_CHOICES, value))
+
+    return SetAnchor
+
+
+def _drop_suspects_property():
+    @_enum("DropSuspects", DROP_SUSPECTS_CHOICES, FROM_METHOD,
+           "Drop the landmarks flagged by the leave-one-out bending-energy test and fit again "
+           "(was Robust).")
+    def SetDropSuspects(self, value):
+        choice = _pick(DROP_SUSPECTS_CHOICES, value)
+        self._delegate("DropSuspects", lambda v: _OPTIONS.SetDropSuspects(self, v),
+                       {"off": False, "on": True}.get(choice, choice))
+
+    return SetDropSuspects
+
+
+def _rigid_property(text: str):
+    @_enum("Rigid", RIGID_CHOICES, FROM_METHOD, text)
+    def SetRigid(self, value):
+        self._delegate("Rigid", lambda v: _OPTIONS.SetRigid(self, v), _pick(RIGID_CHOICES, value))
+
+    return SetRigid
+
+
+def _smoothing_properties():
+    """``SmoothingMode`` and ``Smoothing`` (ParaView sets a mode and a value; the library takes one)."""
+
+    @_enum("SmoothingMode", SMOOTHING_MODES, FROM_METHOD,
+           "Spline smoothing: the method's preset, the Smoothing value, or 'auto' "
+           "(generalised cross-validation).")
+    def SetSmoothingMode(self, value):
+        self._smoothing_state()[0] = value
+        _push_smoothing(self)
+
+    @smproperty.doublevector(name="Smoothing", default_values=0.0)
+    @smdomain.doublerange(min=0.0)
+    @_visible_when("SmoothingMode", SMOOTHING_MODES.index("value"))
+    @_doc("Smoothing of the spline, >= 0 (0 interpolates the landmarks); used when "
+          "SmoothingMode is 'value'.")
+    def SetSmoothingValue(self, value):
+        self._smoothing_state()[1] = value
+        _push_smoothing(self)
+
+    return SetSmoothingMode, SetSmoothingValue
+
+
+def _push_smoothing(algorithm):
+    mode, value = algorithm._smoothing_state()
+    choice = _pick(SMOOTHING_MODES, mode)
+    algorithm._delegate("Smoothing", lambda v: _OPTIONS.SetSmoothing(algorithm, v),
+                        value if choice == "value" else choice)
 
 
 @smproxy.filter(name="SectionRegistration", label="Section Registration")
@@ -446,7 +529,6 @@ class SectionRegistration(_InParaView, _filters.SectionRegistration):
     def __init__(self):
         super().__init__()
         # ParaView sets a mode and a value separately; the library takes one value.
-        self._pv_smoothing = [SMOOTHING_MODES.index(FROM_METHOD), 0.0]
         self._pv_center = [CENTER_MODES.index("automatic"), (0.0, 0.0)]
 
     @smproperty.xml(
@@ -468,53 +550,13 @@ class SectionRegistration(_InParaView, _filters.SectionRegistration):
         self._delegate("Method", super().SetMethod,
                        _pick(_registration.METHODS, value, none_first=False))
 
-    @_enum("Linear", LINEAR_CHOICES, FROM_METHOD,
-           "Linear part of the spline: 'similarity' (rotation, uniform scale and translation: "
-           "the constrained spline of the paper), 'affine' (Bookstein's spline, the comparison "
-           "the paper argues against) or 'auto'.")
-    def SetLinear(self, value):
-        self._delegate("Linear", super().SetLinear, _pick(LINEAR_CHOICES, value))
-
-    @_enum("Anchor", ANCHOR_CHOICES, FROM_METHOD,
-           "Where the rigid part is read: 'similarity' (the similarity part at the centre C, "
-           "as in the paper) or 'spline' (the full spline at C).")
-    def SetAnchor(self, value):
-        self._delegate("Anchor", super().SetAnchor, _pick(ANCHOR_CHOICES, value))
-
-    @_enum("Robust", ROBUST_CHOICES, FROM_METHOD,
-           "Robust mode: drop the landmarks flagged by the leave-one-out bending-energy test "
-           "and fit again.")
-    def SetRobust(self, value):
-        choice = _pick(ROBUST_CHOICES, value)
-        self._delegate("Robust", super().SetRobust, {"off": False, "on": True}.get(choice, choice))
-
-    @_enum("Rigid", RIGID_CHOICES, FROM_METHOD,
-           "Where the rigid part comes from: 'spline' (the fitted spline's linear part, as in "
-           "the paper) or 'robust' (iteratively reweighted fit of the landmarks' linear "
-           "model, which a few displaced landmarks do not pull).")
-    def SetRigid(self, value):
-        self._delegate("Rigid", super().SetRigid, _pick(RIGID_CHOICES, value))
-
-    @_enum("SmoothingMode", SMOOTHING_MODES, FROM_METHOD,
-           "Spline smoothing: the method's preset, the Smoothing value, or 'auto' "
-           "(generalised cross-validation).")
-    def SetSmoothingMode(self, value):
-        self._pv_smoothing[0] = value
-        self._push_smoothing()
-
-    @smproperty.doublevector(name="Smoothing", default_values=0.0)
-    @smdomain.doublerange(min=0.0)
-    @_visible_when("SmoothingMode", SMOOTHING_MODES.index("value"))
-    @_doc("Smoothing of the spline, >= 0 (0 interpolates the landmarks); used when "
-          "SmoothingMode is 'value'.")
-    def SetSmoothingValue(self, value):
-        self._pv_smoothing[1] = value
-        self._push_smoothing()
-
-    def _push_smoothing(self):
-        mode, value = self._pv_smoothing
-        choice = _pick(SMOOTHING_MODES, mode)
-        self._delegate("Smoothing", super().SetSmoothing, value if choice == "value" else choice)
+    SetLinear = _linear_property()
+    SetAnchor = _anchor_property()
+    SetDropSuspects = _drop_suspects_property()
+    SetRigid = _rigid_property("Where the rigid part comes from: 'spline' (the fitted spline's "
+                               "linear part, as in the paper) or 'robust' (Tukey-biweight fit of the "
+                               "landmarks' linear model, which a few displaced landmarks do not pull).")
+    SetSmoothingMode, SetSmoothingValue = _smoothing_properties()
 
     @_enum("CenterMode", CENTER_MODES, "automatic",
            "Centre C of the rotation: 'automatic' (area centroid of the fixed contour's "
@@ -631,18 +673,18 @@ class LoftSections(_InParaView, _loft.LoftSections):
     def SetPerStructure(self, value):
         self._delegate("PerStructure", super().SetPerStructure, value)
 
-    @smproperty.doublevector(name="Spacing", default_values=_LOFT.GetSpacing())
+    @smproperty.doublevector(name="GridSpacing", default_values=_LOFT.GetGridSpacing())
     @smdomain.doublerange(min=0.0)
     @_visible_when("Method", _loft.METHODS.index("implicit"))
     @_doc("In-plane grid step of the implicit method, in data units, for every structure; 0: "
           "each structure its own, from Resolution and CellsAcross.")
-    def SetSpacing(self, value):
-        self._delegate("Spacing", super().SetSpacing, value)
+    def SetGridSpacing(self, value):
+        self._delegate("GridSpacing", super().SetGridSpacing, value)
 
     @smproperty.intvector(name="Resolution", default_values=_LOFT.GetResolution())
     @smdomain.intrange(min=2, max=4096)
     @_visible_when("Method", _loft.METHODS.index("implicit"))
-    @_doc("Grid cells across each structure's larger side when Spacing is 0 (implicit method), "
+    @_doc("Grid cells across each structure's larger side when GridSpacing is 0 (implicit method), "
           ">= 2; finer where CellsAcross asks for it.")
     def SetResolution(self, value):
         self._delegate("Resolution", super().SetResolution, value)
@@ -650,7 +692,7 @@ class LoftSections(_InParaView, _loft.LoftSections):
     @smproperty.doublevector(name="CellsAcross", default_values=_LOFT.GetCellsAcross())
     @smdomain.doublerange(min=0.5)
     @_visible_when("Method", _loft.METHODS.index("implicit"))
-    @_doc("Grid cells at least across a structure's median width when Spacing is 0, so a thin "
+    @_doc("Grid cells at least across a structure's median width when GridSpacing is 0, so a thin "
           "structure (a dendrite) keeps its volume.")
     def SetCellsAcross(self, value):
         self._delegate("CellsAcross", super().SetCellsAcross, value)
@@ -663,19 +705,19 @@ class LoftSections(_InParaView, _loft.LoftSections):
     def SetPreserveArea(self, value):
         self._delegate("PreserveArea", super().SetPreserveArea, value)
 
-    @smproperty.doublevector(name="ZSpacing", default_values=_LOFT.GetZSpacing())
+    @smproperty.doublevector(name="GridZSpacing", default_values=_LOFT.GetGridZSpacing())
     @smdomain.doublerange(min=0.0)
     @_visible_when("Method", _loft.METHODS.index("implicit"))
     @_doc("Grid step along z of the implicit method; 0: the section spacing.")
-    def SetZSpacing(self, value):
-        self._delegate("ZSpacing", super().SetZSpacing, value)
+    def SetGridZSpacing(self, value):
+        self._delegate("GridZSpacing", super().SetGridZSpacing, value)
 
-    @smproperty.doublevector(name="SectionSpacing", default_values=_LOFT.GetSectionSpacing())
+    @smproperty.doublevector(name="Spacing", default_values=_LOFT.GetSpacing())
     @smdomain.doublerange(min=0.0)
-    @_doc("Distance between sections when z should come from the block index instead of the "
-          "points; 0: each section's z from its points.")
-    def SetSectionSpacing(self, value):
-        self._delegate("SectionSpacing", super().SetSectionSpacing, value)
+    @_doc("The sections' z-spacing, as in Stack Registration: section k at z = k x Spacing "
+          "(from the block index instead of the points); 0: each section's z from its points.")
+    def SetSpacing(self, value):
+        self._delegate("Spacing", super().SetSpacing, value)
 
     @smproperty.intvector(name="RingPoints", default_values=_LOFT.GetRingPoints())
     @smdomain.intrange(min=0)
@@ -689,7 +731,6 @@ class LoftSections(_InParaView, _loft.LoftSections):
 # ---- StackRegistration -------------------------------------------------------------------
 
 _STACK = _stack.StackRegistration()
-RIGID_STACK_CHOICES = (FROM_METHOD, *_registration.RIGID_SOURCES)
 
 
 @smproxy.filter(name="StackRegistration", label="Stack Registration")
@@ -737,7 +778,7 @@ class StackRegistration(_InParaView, _stack.StackRegistration):
                       "Cell array naming (string) or numbering each contour's structure; "
                       "contours of neighbouring sections are matched by it (by position after "
                       "a first alignment without it).")
-        + _array_choice("StackLandmarks", 1, 0, "Stack", _POINTS, _default_arrays(_STACK)[1],
+        + _array_choice("Landmarks", 1, 0, "Stack", _POINTS, _default_arrays(_STACK)[1],
                         "landmark_ids", _INTEGER_TYPES,
                         "Integer point array of hand landmark ids (-1: none); where present "
                         "they take precedence and anchor the automatic correspondences."))
@@ -774,11 +815,12 @@ class StackRegistration(_InParaView, _stack.StackRegistration):
         self._delegate("Method", super().SetMethod,
                        _pick(_stack.STACK_METHODS, value, none_first=False))
 
-    @_enum("Rigid", RIGID_STACK_CHOICES, FROM_METHOD,
-           "Where each pair's rigid part comes from: the method's preset, 'spline' (the "
-           "spline's linear part) or 'robust' (iteratively reweighted fit).")
-    def SetRigid(self, value):
-        self._delegate("Rigid", super().SetRigid, _pick(RIGID_STACK_CHOICES, value))
+    SetRigid = _rigid_property("Where each pair's rigid part comes from: the method's preset, "
+                               "'spline' (the spline's linear part) or 'robust' (Tukey-biweight fit).")
+    SetLinear = _linear_property()
+    SetAnchor = _anchor_property()
+    SetDropSuspects = _drop_suspects_property()
+    SetSmoothingMode, SetSmoothingValue = _smoothing_properties()
 
     @smproperty.intvector(name="Samples", default_values=_STACK.GetSamples())
     @smdomain.intrange(min=8, max=4096)

@@ -31,7 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..registration import METHODS
+from ..options import OPTIONS, PAIR_METHODS, RENAMED, check_option, cli_flag, vtk_name
+from ..registration import check_pair_options
 
 USAGE, FAILED, INTERRUPTED = 2, 1, 130
 LANDMARK_SUFFIXES = (".mrk.json", ".fcsv")
@@ -80,13 +81,13 @@ def _parser() -> argparse.ArgumentParser:
     )
     reg.add_argument("fixed", type=Path, help="the fixed (reference) section")
     reg.add_argument("moving", type=Path, help="the moving section")
-    _registration_options(reg)
+    _registration_options(reg, PAIR_METHODS)
     reg.add_argument("--landmarks", metavar="ARRAY",
                      help="landmark-id point array name (default: LandmarkId; when neither "
                      "section has it, landmark pairs are found by matching the contours)")
     reg.add_argument("--pair-by-order", action="store_true",
                      help="pair point i of FIXED with point i of MOVING, ignoring landmark arrays")
-    reg.add_argument("--max-rotation", type=float, metavar="DEG",
+    reg.add_argument("--max-rotation", metavar="DEG",
                      help="without landmark ids: the largest turn of MOVING against FIXED, in "
                      "(0, 180] degrees, that matching the contours considers (default: any)")
     reg.add_argument("--glyphs", choices=("landmarks", "contour", "grid"), default="grid",
@@ -103,18 +104,29 @@ def _parser() -> argparse.ArgumentParser:
         "PyReconstruct .jser.",
     )
     rec.add_argument("stack", nargs="?", type=Path, help="the stack (default: bundled demo)")
-    _registration_options(rec)
+    _registration_options(rec, OPTIONS["method"].choices)
     rec.add_argument("--reference", default="middle",
                      help="reference section: 'middle' or a section index (default: middle)")
-    rec.add_argument("--drift", choices=("none", "trend"), default="none",
+    rec.add_argument("--drift", default="none", metavar=_choices("drift"),
                      help="'trend' keeps the stack's large-scale shape and removes only "
                      "section-to-section jitter (default: none)")
+    rec.add_argument("--drift-sigma", metavar="Z",
+                     help="width of the drift filter of --drift trend, in z units (default: five "
+                     "section spacings)")
+    rec.add_argument("--samples", metavar="N",
+                     help="matching: samples on the longest structure of a section, in [8, 4096] "
+                     "(default: 128)")
+    rec.add_argument("--spacing", metavar="Z",
+                     help="the sections' z-spacing, section k at z = k x Z (default: z from the "
+                     "points)")
+    rec.add_argument("--landmarks", metavar="ARRAY",
+                     help="point array of hand landmark ids (default: LandmarkId, where present)")
     rec.add_argument("--loft", choices=("implicit", "ruled"), default="implicit",
                      help="surface method (default: implicit)")
     rec.add_argument("--jobs", type=int, default=None,
                      help="processes for the pairwise registrations (default: one per core "
                      "this process may use, at most one per pair of neighbours)")
-    rec.add_argument("--max-rotation", type=float, metavar="DEG",
+    rec.add_argument("--max-rotation", metavar="DEG",
                      help="the largest turn of a section against its neighbour that the "
                      "mounting allows, in (0, 180] degrees: answers turning further are not "
                      "considered. Sections each laid within +-M degrees of upright may turn "
@@ -127,7 +139,7 @@ def _parser() -> argparse.ArgumentParser:
     rec.add_argument("--cutting-direction", type=float, metavar="DEG",
                      help="cutting direction in the reference section's frame (the aligned "
                      "output; with --references, theirs), degrees from the x axis")
-    rec.add_argument("--alignment", metavar="stored|auto|refine|NAME",
+    rec.add_argument("--alignment", metavar=_choices("alignment") + "|NAME",
                      help="where the alignment comes from: 'stored' (the default for a series: "
                      "as its authors aligned it, nothing registered; a NAME picks one of a "
                      "PyReconstruct series' named alignments), 'auto' (registered from the "
@@ -186,20 +198,43 @@ def _image_options(p: argparse.ArgumentParser, default: str) -> None:
                    "else the files' own; needed when they differ)")
 
 
-def _registration_options(p: argparse.ArgumentParser) -> None:
+def _choices(name: str, choices=None) -> str:
+    """An option's choices as argparse shows them: ``{none,trend}`` (the model checks them)."""
+    return "{" + ",".join(choices or OPTIONS[name].choices) + "}"
+
+
+class _Renamed(argparse.Action):
+    """An old flag (:data:`sectiontps.options.RENAMED`): a usage error naming the new one."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        old = self.dest
+        new, meaning = RENAMED[old]
+        parser.error(f"{cli_flag(old)} was renamed {cli_flag(new)}: {meaning}")
+
+
+def _registration_options(p: argparse.ArgumentParser, methods) -> None:
+    """The options of every pair's fit; their values are checked by the options model after parsing."""
     p.add_argument("-o", "--output", type=Path, required=True,
                    help="output folder (new or empty; written all at once, on success only)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace an existing output folder as a whole")
-    p.add_argument("--method", choices=tuple(METHODS), default="default",
-                   help="option preset; 'paper' is Castanho & Tozzi as published")
-    p.add_argument("--linear", choices=("similarity", "affine", "auto"), help="linear part")
-    p.add_argument("--smoothing", help="lambda >= 0 or 'auto'")
-    p.add_argument("--anchor", choices=("similarity", "spline"), help="translation anchor")
-    p.add_argument("--rigid", choices=("spline", "robust"),
-                   help="rigid part from the spline's linear part (the paper) or a robust fit")
-    p.add_argument("--robust", action=argparse.BooleanOptionalAction, default=None,
-                   help="drop landmarks flagged by the leave-one-out energy test")
+    p.add_argument("--method", default="default", metavar=_choices("method", methods),
+                   help="option preset; 'paper' is Castanho & Tozzi as published"
+                   + ("; 'procrustes' least-squares rigid fits (no spline)" if "procrustes" in methods
+                      else ""))
+    p.set_defaults(methods=tuple(methods))
+    p.add_argument("--linear", metavar=_choices("linear"), help="linear part (default: from --method)")
+    p.add_argument("--smoothing", help="lambda >= 0 or 'auto' (default: from --method)")
+    p.add_argument("--anchor", metavar=_choices("anchor"),
+                   help="translation anchor (default: from --method; 'spline' needs --rigid spline)")
+    p.add_argument("--rigid", metavar=_choices("rigid"),
+                   help="rigid part from the spline's linear part (the paper) or a robust "
+                   "(Tukey-biweight) fit (default: from --method)")
+    p.add_argument("--drop-suspects", action=argparse.BooleanOptionalAction, default=None,
+                   help="drop landmarks flagged by the leave-one-out energy test (default: from "
+                   "--method)")
+    p.add_argument("--robust", "--no-robust", dest="robust", action=_Renamed, nargs=0,
+                   help=argparse.SUPPRESS)
     p.add_argument("--max-memory", metavar="SIZE",
                    help="memory the run may plan to use, e.g. 500M, 8G: a grid or a number of "
                    "processes that would need more is refused before any work (default: half "
@@ -208,19 +243,48 @@ def _registration_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
 
 
+def _flag_value(args, name: str, **kwargs):
+    """Flag ``--name``'s value checked by the options model (its words), None when left out.
+
+    A number's text is read as a number first (an integer for an integer
+    option); text that is none stays as written, for the model to refuse.
+    """
+    value = getattr(args, name)
+    if value is None:
+        return None
+    option = OPTIONS[name]
+    if isinstance(value, str) and option.kind in ("number", "integer", "number_or_auto", "reference"):
+        value = _parsed_number(value, integer=option.kind in ("integer", "reference"))
+    try:
+        return check_option(name, value, cli_flag(name), **kwargs)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _parsed_number(text: str, *, integer: bool):
+    """``text`` as an int (or float), else the text itself."""
+    try:
+        return int(text)
+    except ValueError:
+        if integer:
+            return text
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
 def _register_options(args) -> dict:
-    smoothing = args.smoothing
-    if smoothing is not None and smoothing != "auto":
-        try:
-            smoothing = float(smoothing)
-        except ValueError:
-            msg = f"--smoothing must be a number >= 0 or 'auto', got {args.smoothing!r}"
-            raise UsageError(msg) from None
-        if not np.isfinite(smoothing) or smoothing < 0:
-            msg = f"--smoothing must be a number >= 0 or 'auto', got {args.smoothing!r}"
-            raise UsageError(msg)
-    return {"method": args.method, "linear": args.linear, "smoothing": smoothing,
-            "anchor": args.anchor, "robust": args.robust, "rigid": args.rigid}
+    """The options of every pair's fit from the flags, checked by the options model."""
+    options = {"method": _flag_value(args, "method", choices=args.methods)}
+    for name in ("linear", "smoothing", "anchor", "drop_suspects", "rigid"):
+        options[name] = _flag_value(args, name)
+    chosen = {name: value for name, value in options.items() if name != "method" and value is not None}
+    try:  # what does not go together, refused in the core's words (linear with procrustes...)
+        check_pair_options(options["method"], chosen, args.methods)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    return options
 
 
 # --------------------------------------------------------------------------
@@ -578,7 +642,7 @@ def _register(args, options, pair, out: _Output) -> int:
     algorithm.SetInputArrayToProcess(1, 1, 0, points, landmarks)
     for name, value in options.items():
         if value is not None:
-            getattr(algorithm, f"Set{name.capitalize()}")(value)
+            getattr(algorithm, f"Set{vtk_name(name)}")(value)
     algorithm.SetGlyphSampling(args.glyphs)
     algorithm.SetPairByOrder(args.pair_by_order)
     algorithm.SetMaxRotation(_max_rotation(args) or 0.0)
@@ -699,17 +763,14 @@ def _run_reconstruct(args) -> int:
         raise UsageError(msg)
     _check_memory(_memory_budget(args), args.jobs or 1, WORKER_BYTES,
                   "--jobs {count} (processes of about 256 MiB each)", "fewer --jobs")
-    reference = args.reference
+    reference = _flag_value(args, "reference")
     if reference != "middle":
-        try:
-            reference = int(reference)
-        except ValueError:
-            msg = f"--reference must be 'middle' or a section index, got {args.reference!r}"
-            raise UsageError(msg) from None
         _check_reference(stack, reference)
     options = _register_options(args)
-    if args.max_rotation is not None:
-        options["max_rotation"] = _max_rotation(args)
+    _flag_value(args, "drift")
+    for name in ("max_rotation", "drift_sigma", "samples", "spacing", "landmarks"):
+        if getattr(args, name) is not None:
+            options[name] = _flag_value(args, name)
     demo = args.stack is None
     options["compression"] = _compression(args, demo, reference)
     options["references"] = args.references
@@ -726,28 +787,20 @@ def _run_reconstruct(args) -> int:
 
 def _registration_flags_given(args) -> list[str]:
     """The registration flags on the command line that differ from their defaults."""
-    given = [f"--max-rotation {args.max_rotation:g}"] if args.max_rotation is not None else []
+    given = [f"--max-rotation {args.max_rotation}"] if args.max_rotation is not None else []
     if args.method != "default":
         given.append(f"--method {args.method}")
-    for flag in ("linear", "smoothing", "anchor", "rigid"):
+    for flag in ("linear", "smoothing", "anchor", "rigid", "samples", "drift_sigma"):
         if getattr(args, flag) is not None:
-            given.append(f"--{flag} {getattr(args, flag)}")
-    if args.robust is not None:
-        given.append("--robust" if args.robust else "--no-robust")
+            given.append(f"{cli_flag(flag)} {getattr(args, flag)}")
+    if args.drop_suspects is not None:
+        given.append("--drop-suspects" if args.drop_suspects else "--no-drop-suspects")
     return given
 
 
 def _max_rotation(args) -> float | None:
-    """``--max-rotation`` checked: None (any turn) or degrees in (0, 180]."""
-    from ..correspondence import check_max_rotation
-
-    if args.max_rotation is None:
-        return None
-    try:
-        return check_max_rotation(args.max_rotation)
-    except ValueError:
-        msg = f"--max-rotation must be in (0, 180] degrees, got {args.max_rotation!r}"
-        raise UsageError(msg) from None
+    """``--max-rotation`` checked by the options model: None (any turn) or degrees in (0, 180]."""
+    return _flag_value(args, "max_rotation")
 
 
 def _alignment(args, stack: Path) -> tuple[str, str | None]:
@@ -875,13 +928,12 @@ def _compression(args, demo: bool, reference) -> tuple[float, float] | None:
             "--cutting-direction", "--compression")
         msg = f"{given} needs {missing}"
         raise UsageError(msg)
-    if not (np.isfinite(factor) and 0.0 < factor <= 1.0):
-        msg = f"--compression must be in (0, 1] (section / block face height), got {factor!r}"
-        raise UsageError(msg)
     if not np.isfinite(direction):
         msg = f"--cutting-direction must be a finite angle in degrees, got {direction!r}"
         raise UsageError(msg)
-    return None if factor == 1.0 else (factor, direction)
+    if not (np.isfinite(factor) and 0.0 < factor <= 1.0):  # the options model's words
+        raise UsageError(OPTIONS["compression"].message(factor, "--compression"))
+    return check_option("compression", (factor, direction))
 
 
 def _demo_reference(sections: list[dict], reference) -> dict:

@@ -175,7 +175,8 @@ CASES = [
          "different point counts (248 and 5)"),
     Case("register: a mirrored section", ("register", "{fixed}", "{mirrored.vtp}"), 1, "mirror"),
     # register: options and sizes
-    Case("register: --smoothing -1", (*R, "--smoothing", "-1"), 2, "--smoothing must be a number >= 0"),
+    Case("register: --smoothing -1", (*R, "--smoothing", "-1"), 2,
+         "--smoothing must be a finite number >= 0 or 'auto', got -1"),
     Case("register: --field-spacing -1", (*R, "--field-spacing", "-1"), 2,
          "--field-spacing must be >= 0"),
     Case("register: --field-spacing 0.01", (*R, "--field-spacing", "0.01"), 2,

@@ -36,4 +36,4 @@ def test_the_command_line_checks_its_prior(tmp_path):
                            str(tmp_path / "out"), "--max-rotation", "400"],
                           capture_output=True, text=True, check=False)
     assert done.returncode == 2
-    assert "--max-rotation must be in (0, 180] degrees, got 400" in done.stderr
+    assert "--max-rotation must be a number of degrees in (0, 180], got 400" in done.stderr

@@ -411,11 +411,11 @@ def test_options_reach_the_core(fixed, moving):
 
 
 def test_auto_smoothing_and_robust_mode(fixed, moving):
-    registration = connect(fixed, moving, Smoothing="auto", Robust=True)
+    registration = connect(fixed, moving, Smoothing="auto", DropSuspects=True)
     assert registration.Update()
     params = params_of(registration)
     assert params["Smoothing"] == "auto"
-    assert params["Robust"] is True
+    assert params["DropSuspects"] is True
     assert params["SmoothingUsed"] >= 0.0
 
 
@@ -492,10 +492,10 @@ def test_setters_validate_and_modify_only_on_change():
     assert registration.GetCenter() == (1.0, 2.0)
     bad = [("Method", "fastest", "Method must be one of"),
            ("Linear", "projective", "Linear must be one of"),
-           ("Smoothing", -1.0, "Smoothing must be >= 0"),
-           ("Smoothing", "gcv", "Smoothing must be one of 'auto'"),
+           ("Smoothing", -1.0, "Smoothing must be a finite number >= 0 or 'auto', got -1.0"),
+           ("Smoothing", "gcv", "Smoothing must be a finite number >= 0 or 'auto', got 'gcv'"),
            ("Anchor", "centroid", "Anchor must be one of"),
-           ("Robust", "yes", "Robust must be True/False"),
+           ("DropSuspects", "yes", "DropSuspects must be True or False"),
            ("Center", (1.0, np.nan), "must be finite"),
            ("GlyphSampling", "random", "GlyphSampling must be one of"),
            ("GridSpacing", -2.0, "GridSpacing must be >= 0"),
@@ -691,14 +691,14 @@ def test_a_displaced_landmark_is_named_by_its_id(fixed, moving, expect_vtk_warni
     with expect_vtk_warning("suspect landmarks", "12"):
         assert registration.Update()
     assert "12" in params_of(registration)["SuspectLandmarkIds"].split()
-    registration.SetRobust(True)
-    with expect_vtk_warning("robust mode dropped landmarks 12"):
+    registration.SetDropSuspects(True)
+    with expect_vtk_warning("dropped landmarks 12"):
         assert registration.Update()
     params = params_of(registration)
     assert params["DroppedLandmarkIds"] == "12"
     assert params["NumberOfLandmarks"] == 31
     with pytest.warns(SectionRegistrationWarning, match="dropped landmarks 12"):
-        register_sections(fixed, moving, method="paper", robust=True)
+        register_sections(fixed, moving, method="paper", drop_suspects=True)
 
 
 def test_the_last_registration_and_its_landmark_pairs_are_kept(fixed, moving, expect_vtk_error):

@@ -237,7 +237,7 @@ def stack_part(result, filters):
     stack.UpdatePipeline()
     registration = filters.StackRegistration(Stack=stack)
     result["stack_arrays"] = [list(registration.StructureArray),
-                              list(registration.StackLandmarks)]
+                              list(registration.Landmarks)]
     registration.UpdatePipeline()
     aligned = sm.Fetch(registration)
     table = sm.Fetch(registration, None, None, 1)

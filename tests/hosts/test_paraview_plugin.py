@@ -258,7 +258,7 @@ def test_properties_documented_with_domains(run):
         "Method": list(library.METHODS),
         "Linear": ["from method", *library.LINEAR],
         "Anchor": ["from method", *library.ANCHORS],
-        "Robust": ["from method", "off", "on"],
+        "DropSuspects": ["from method", "off", "on"],
         "Rigid": ["from method", *library.RIGID_SOURCES],
         "SmoothingMode": ["from method", "value", "auto"],
         "CenterMode": ["automatic", "given"],

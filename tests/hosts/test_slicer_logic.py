@@ -149,11 +149,11 @@ def test_parent_transform_is_applied(sample):
 
 def test_options_reach_the_filter(sample):
     options = logic.registration_options(method="paper", linear="affine", smoothing_mode="value",
-                                         smoothing=0.5, robust="off", glyph_sampling="contour",
+                                         smoothing=0.5, drop_suspects="off", glyph_sampling="contour",
                                          scale_factor=2.0)
     result = logic.register_pair(*sample, **options)
     row = result.parameters
-    assert (row["Method"], row["Linear"], row["SmoothingUsed"], row["Robust"]) == (
+    assert (row["Method"], row["Linear"], row["SmoothingUsed"], row["DropSuspects"]) == (
         "paper", "affine", 0.5, False)
     auto = logic.register_pair(*sample, **logic.registration_options(smoothing_mode="auto"))
     assert auto.parameters["Smoothing"] == "auto"
@@ -274,7 +274,7 @@ def test_reconstruct_bad_option_named():
         logic.reconstruct(logic.merge_sections(_demo_blocks()), stack_options={"Drift": "wild"})
     with pytest.raises(ValueError, match="has no property 'Wobble'"):
         logic.reconstruct(logic.merge_sections(_demo_blocks()), loft_options={"Wobble": 1})
-    with pytest.raises(ValueError, match=r"MaxRotation must be in \[0, 180\] degrees"):
+    with pytest.raises(ValueError, match=r"MaxRotation must be a number of degrees in \(0, 180\]"):
         logic.reconstruct(logic.merge_sections(_demo_blocks()), stack_options={"MaxRotation": 270})
 
 

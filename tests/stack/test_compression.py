@@ -280,7 +280,7 @@ def test_stack_registration_compression_in_a_vtk_pipeline(tmp_path):
     assert registration.GetCompression() == (FACTOR, direction)
     with pytest.raises(ValueError, match=r"Compression factor must be in \(0, 1\].*got 1\.2"):
         registration.SetCompression(1.2, direction)
-    with pytest.raises(ValueError, match="Compression cutting direction must be finite"):
+    with pytest.raises(ValueError, match="Compression cutting direction must be a finite angle"):
         registration.SetCompression(FACTOR, float("nan"))
     assert registration.GetCompression() == (FACTOR, direction)
     loft.Update()
@@ -370,8 +370,8 @@ def test_cli_refuses_bad_compressions_before_any_work(tmp_path, capsys):
         assert main(["reconstruct", *args, "-o", str(out)]) == 2, args
         assert not out.exists()
     err = capsys.readouterr().err
-    assert "--compression must be in (0, 1] (section / block face height), got 1.5" in err
-    assert "--compression must be in (0, 1] (section / block face height), got 0.0" in err
+    assert "--compression must be in (0, 1] (section height / block face height), got 1.5" in err
+    assert "--compression must be in (0, 1] (section height / block face height), got 0.0" in err
     assert "--cutting-direction must be a finite angle" in err
     assert "--compression needs --cutting-direction" in err
     assert "--cutting-direction needs --compression" in err

@@ -130,7 +130,7 @@ def test_ellipsoid_surface_is_watertight_and_faces_outwards(method):
 
 def test_implicit_ellipsoid_volume_within_one_percent():
     a, b, c = 20.0, 12.0, 15.0
-    algorithm = run(ellipsoid_stack(a, b, c), Spacing=0.25)
+    algorithm = run(ellipsoid_stack(a, b, c), GridSpacing=0.25)
     assert algorithm.Update()
     volume = field_value(algorithm.GetOutput(), "Volume")
     assert volume == pytest.approx(4 / 3 * np.pi * a * b * c, rel=0.01)
@@ -141,7 +141,7 @@ def test_cylinder_volume_each_method_within_one_percent():
     z = np.arange(6) * 2.0
     stack = stack_of([ring(circle(10.0, 180), zi) for zi in z])
     ruled = run(stack, Method="ruled")
-    implicit = run(stack, Spacing=0.2)
+    implicit = run(stack, GridSpacing=0.2)
     assert ruled.Update()
     assert implicit.Update()
     # The ruled surface ends on the end contours, the implicit one a half
@@ -174,7 +174,7 @@ def test_one_contour_splitting_into_two_is_one_closed_surface_with_implicit():
     sections = [ring(ellipse(12.0, 5.0), 0.0), ring(ellipse(12.0, 5.0), 2.0)]
     for z in (4.0, 6.0, 8.0):
         sections.append(section([circle(4.0, center=(-7, 0)), circle(4.0, center=(7, 0))], z))
-    algorithm = run(stack_of(sections), Spacing=0.2)
+    algorithm = run(stack_of(sections), GridSpacing=0.2)
     assert algorithm.Update()
     surface = algorithm.GetOutput()
     assert open_edges(surface) == (0, 0)
@@ -214,7 +214,7 @@ def two_structure_stack():
 
 
 def test_each_structure_gets_its_own_closed_surface_and_table_row():
-    algorithm = run(two_structure_stack(), Spacing=0.25)
+    algorithm = run(two_structure_stack(), GridSpacing=0.25)
     assert algorithm.Update()
     surface, table = algorithm.GetOutput(0), algorithm.GetOutputDataObject(1)
     ids = numpy_support.vtk_to_numpy(surface.GetCellData().GetArray("StructureId"))
@@ -240,7 +240,7 @@ def test_each_structure_gets_its_own_closed_surface_and_table_row():
 
 
 def test_per_structure_off_lofts_everything_as_one():
-    algorithm = run(two_structure_stack(), PerStructure=False, Spacing=0.25)
+    algorithm = run(two_structure_stack(), PerStructure=False, GridSpacing=0.25)
     assert algorithm.Update()
     table = algorithm.GetOutputDataObject(1)
     assert table.GetNumberOfRows() == 1
@@ -251,7 +251,7 @@ def test_integer_structure_array_is_chosen_like_any_vtk_array():
     stack = two_structure_stack()
     for i in range(stack.n_blocks):
         stack[i].cell_data["Organ"] = np.arange(stack[i].n_cells) + 7
-    algorithm = run(stack, Spacing=0.25)
+    algorithm = run(stack, GridSpacing=0.25)
     algorithm.SetInputArrayToProcess(0, 0, 0, vtkDataObject.FIELD_ASSOCIATION_CELLS, "Organ")
     assert algorithm.Update()
     names = algorithm.GetOutputDataObject(1).GetColumnByName("StructureName")
@@ -271,9 +271,9 @@ def test_inputs_are_not_modified():
 def test_sections_out_of_z_order_are_sorted_with_a_warning(expect_vtk_warning):
     ordered = two_structure_stack()
     shuffled = stack_of([ordered[i] for i in (2, 0, 4, 1, 3)])
-    reference = run(ordered, Spacing=0.5)
+    reference = run(ordered, GridSpacing=0.5)
     assert reference.Update()
-    algorithm = run(shuffled, Spacing=0.5)
+    algorithm = run(shuffled, GridSpacing=0.5)
     with expect_vtk_warning("not in z order"):
         assert algorithm.Update()
     a = numpy_support.vtk_to_numpy(reference.GetOutputDataObject(1).GetColumnByName("Volume"))
@@ -283,7 +283,7 @@ def test_sections_out_of_z_order_are_sorted_with_a_warning(expect_vtk_warning):
 
 def test_section_spacing_places_flat_sections():
     flat = stack_of([ring(circle(5.0), 0.0) for _ in range(4)])
-    algorithm = run(flat, SectionSpacing=3.0, Spacing=0.2)
+    algorithm = run(flat, Spacing=3.0, GridSpacing=0.2)
     assert algorithm.Update()
     bounds = algorithm.GetOutput().GetBounds()
     assert bounds[4] == pytest.approx(-1.5, abs=0.01)
@@ -340,7 +340,7 @@ def test_a_single_section_cannot_be_lofted(expect_vtk_error):
 def test_section_without_contours_is_kept_and_reported(expect_vtk_warning):
     sections = [ring(circle(5.0), 2.0 * k) for k in range(4)]
     sections.insert(2, pv.PolyData())
-    algorithm = run(stack_of(sections), Spacing=0.25)
+    algorithm = run(stack_of(sections), GridSpacing=0.25)
     with expect_vtk_warning("sections 2 have no contour; they are kept"):
         assert algorithm.Update()
     volume = field_value(algorithm.GetOutput(), "Volume")
@@ -403,7 +403,7 @@ def test_unconnected_input_is_an_error(expect_vtk_error):
 
 
 def test_helper_takes_a_list_and_returns_a_pyvista_surface():
-    surface = loft_sections([ring(circle(5.0), 2.0 * k) for k in range(3)], spacing=0.25)
+    surface = loft_sections([ring(circle(5.0), 2.0 * k) for k in range(3)], grid_spacing=0.25)
     assert isinstance(surface, pv.PolyData)
     assert surface.n_open_edges == 0
     assert surface.field_data["Volume"][0] == pytest.approx(np.pi * 25 * 6, rel=0.03)
@@ -454,6 +454,6 @@ def test_a_partitioned_dataset_collection_is_a_stack_too():
     collection = vtkPartitionedDataSetCollection()
     for k in range(4):
         collection.SetPartition(k, 0, ring(circle(5.0), 2.0 * k))
-    algorithm = run(collection, Spacing=0.25)
+    algorithm = run(collection, GridSpacing=0.25)
     assert algorithm.Update()
     assert field_value(algorithm.GetOutput(), "Volume") == pytest.approx(np.pi * 25 * 8, rel=0.03)

@@ -196,9 +196,9 @@ def test_an_empty_section_is_kept_and_reported(expect_vtk_warning):
         ("SetSamples", 3, "Samples"),
         ("SetReference", -2, "Reference"),
         ("SetRigid", "loose", "Rigid must be one of"),
-        ("SetMaxRotation", 200.0, r"MaxRotation must be in \[0, 180\] degrees .* got 200.0"),
-        ("SetMaxRotation", -5.0, "MaxRotation must be >= 0, got -5.0"),
-        ("SetMaxRotation", float("nan"), "MaxRotation must be finite"),
+        ("SetMaxRotation", 200.0, r"MaxRotation must be a number of degrees in \(0, 180\], got 200.0"),
+        ("SetMaxRotation", -5.0, r"MaxRotation must be a number of degrees in \(0, 180\], got -5.0"),
+        ("SetMaxRotation", float("nan"), r"MaxRotation must be a number of degrees in \(0, 180\], got nan"),
     ],
 )
 def test_bad_properties_are_refused_where_they_enter(setter, value, message):

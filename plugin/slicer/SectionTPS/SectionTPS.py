@@ -101,7 +101,7 @@ class SectionTPSParameterNode:
     linear: Annotated[str, Choice(list(lib.LINEAR_CHOICES))] = lib.FROM_METHOD
     anchor: Annotated[str, Choice(list(lib.ANCHOR_CHOICES))] = lib.FROM_METHOD
     rigid: Annotated[str, Choice(list(lib.RIGID_CHOICES))] = lib.FROM_METHOD
-    robust: Annotated[str, Choice(list(lib.ROBUST_CHOICES))] = lib.FROM_METHOD
+    dropSuspects: Annotated[str, Choice(list(lib.DROP_SUSPECTS_CHOICES))] = lib.FROM_METHOD
     smoothingMode: Annotated[str, Choice(list(lib.SMOOTHING_MODES))] = lib.FROM_METHOD
     smoothing: Annotated[float, Minimum(0.0)] = 0.0
     glyphSampling: Annotated[str, Choice(list(lib.SAMPLINGS))] = lib.DEFAULT_SAMPLING
@@ -302,7 +302,7 @@ class SectionTPSLogic(ScriptedLoadableModuleLogic):
         fixed = self.sectionPolyData(p.fixedSection, fixedMarks, "fixed section")
         moving = self.sectionPolyData(p.movingSection, movingMarks, "moving section")
         options = lib.registration_options(
-            method=p.method, linear=p.linear, anchor=p.anchor, rigid=p.rigid, robust=p.robust,
+            method=p.method, linear=p.linear, anchor=p.anchor, rigid=p.rigid, drop_suspects=p.dropSuspects,
             smoothing_mode=p.smoothingMode, smoothing=p.smoothing,
             glyph_sampling=p.glyphSampling, scale_factor=p.arrowScale)
         result = lib.register_pair(fixed, moving, **options)

@@ -124,7 +124,7 @@ METHODS = tuple(_registration.METHODS)
 LINEAR_CHOICES = (FROM_METHOD, *_registration.LINEAR)
 ANCHOR_CHOICES = (FROM_METHOD, *_registration.ANCHORS)
 RIGID_CHOICES = (FROM_METHOD, *_registration.RIGID_SOURCES)
-ROBUST_CHOICES = (FROM_METHOD, "off", "on")
+DROP_SUSPECTS_CHOICES = (FROM_METHOD, "off", "on")
 SMOOTHING_MODES = (FROM_METHOD, "value", "auto")
 SAMPLINGS = tuple(_registration.SAMPLINGS)
 DRIFT_MODES = tuple(_stack.DRIFT_MODES)
@@ -353,7 +353,7 @@ def matrix_to_vtk(matrix) -> vtkMatrix4x4:
 
 
 def registration_options(*, method="default", linear=FROM_METHOD, anchor=FROM_METHOD,
-                         rigid=FROM_METHOD, robust=FROM_METHOD, smoothing_mode=FROM_METHOD,
+                         rigid=FROM_METHOD, drop_suspects=FROM_METHOD, smoothing_mode=FROM_METHOD,
                          smoothing=0.0, glyph_sampling="landmarks", scale_factor=1.0) -> dict:
     """The module's parameters as ``SectionRegistration`` property values.
 
@@ -366,7 +366,7 @@ def registration_options(*, method="default", linear=FROM_METHOD, anchor=FROM_ME
     --------
     >>> registration_options(smoothing_mode="value", smoothing=0.5)["Smoothing"]
     0.5
-    >>> registration_options(robust="on")["Robust"], registration_options()["Linear"]
+    >>> registration_options(drop_suspects="on")["DropSuspects"], registration_options()["Linear"]
     (True, None)
     """
     def preset(value):
@@ -378,7 +378,7 @@ def registration_options(*, method="default", linear=FROM_METHOD, anchor=FROM_ME
         "Linear": preset(linear),
         "Anchor": preset(anchor),
         "Rigid": preset(rigid),
-        "Robust": {"on": True, "off": False}.get(robust, preset(robust)),
+        "DropSuspects": {"on": True, "off": False}.get(drop_suspects, preset(drop_suspects)),
         "Smoothing": smoothing_value,
         "GlyphSampling": glyph_sampling,
         "GlyphGeometry": True,  # Slicer shows a model: arrows, not bare vectors
