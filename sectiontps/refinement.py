@@ -11,9 +11,12 @@ points are complex numbers, ``x + iy``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
+
+from sectiontps.rigid import nearest_rotation_deg
 
 #: Fewest samples on any structure (small outlines still match their shape).
 _MIN_SAMPLES = 16
@@ -47,6 +50,43 @@ class _Pair:
     pinned: np.ndarray  # (k,) bool: hand landmarks, never re-matched
     pinned_at: np.ndarray  # (k,) complex: where the pinned samples go
     cyclic: bool  # u holds all 2k cyclic orderings (no hand landmarks)
+
+
+class Start(NamedTuple):
+    """A placement a refinement starts from: ``z -> alpha z + shift`` (complex coordinates)."""
+
+    score: float  # how well it fits before refining (lower is better)
+    alpha: complex
+    shift: complex
+    choice: list | None  # per structure, the ordering of its moving samples (None: nearest points)
+
+
+class State(NamedTuple):
+    """Where a refinement is: the matches, the map, and the iterations done."""
+
+    u: np.ndarray  # (k,) positions along the dense moving contours matched to the fixed samples
+    linear: np.ndarray  # (2, 2)
+    shift: np.ndarray  # (2,)
+    done: int
+
+
+@dataclass
+class Answer:
+    """A refined answer, as :func:`_score` measures it (``robust`` and ``cost`` are set again by
+    the choice among answers, :mod:`sectiontps.choice`)."""
+
+    residual: float  # trimmed relative RMS residual of the pairs
+    robust: float  # truncated quadratic of the distances, per structure's scale
+    rotation: float  # degrees, of the nearest similarity
+    linear: np.ndarray  # (2, 2)
+    shift: np.ndarray  # (2,)
+    moving: np.ndarray  # (k,) complex: the matched moving points
+    weights: np.ndarray  # (k,) Tukey biweights of the last fit (0: an outlier)
+    iterations: int
+    converged: bool
+    state: State
+    start: float = 0.0  # degrees: the turn of the placement it started from
+    cost: float | None = None  # trimmed cost both ways round, once compared (sectiontps.icp.trimmed_cost)
 
 
 def _along(dense: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -271,12 +311,11 @@ def _tukey(r: np.ndarray, floor: float) -> np.ndarray:
     return np.where(r < c, (1 - (r / c) ** 2) ** 2, 0.0)
 
 
-def _refine(curves: _Curves, f, normals, state, model, max_iter, tol):
+def _refine(curves: _Curves, f, normals, state: State, model, max_iter, tol) -> tuple[State, bool]:
     """Register, re-match by proximity along the contours, repeat until stable.
 
-    ``normals`` are the fixed samples' (:func:`_sample_normals`); ``state``
-    is ``(u, linear, shift, iterations)``; returns the new state
-    and whether it converged. The first few iterations re-match within a
+    ``normals`` are the fixed samples' (:func:`_sample_normals`); returns the
+    new state and whether it converged. The first few iterations re-match within a
     window along the contour (the global match's ordering is still right
     there). After them every sample moves to the nearest point of its moving
     contour that faces its way (:meth:`_Curves.nearest`), wherever along the
@@ -306,7 +345,7 @@ def _refine(curves: _Curves, f, normals, state, model, max_iter, tol):
         if moved <= tol and done > _PLAIN_ITERATIONS:
             converged = True
             break
-    return (u, linear, shift, done), converged
+    return State(u, linear, shift, done), converged
 
 
 def _rescore(outcomes, best, pairs, reflected) -> None:
@@ -322,24 +361,23 @@ def _rescore(outcomes, best, pairs, reflected) -> None:
     cuts = np.cumsum(sizes)[:-1]
 
     def distances(o):
-        return np.abs(o["moving"] - _apply(o["linear"], o["shift"], f))
+        return np.abs(o.moving - _apply(o.linear, o.shift, f))
 
     own = np.split(distances(best), cuts)
-    radius = [np.sqrt(max(_spread([m]), 1e-300) / len(m)) for m in np.split(best["moving"], cuts)]
+    radius = [np.sqrt(max(_spread([m]), 1e-300) / len(m)) for m in np.split(best.moving, cuts)]
     scale = np.repeat(
         [max(_ROBUST_SCALE * r, 3 * float(np.median(d))) for r, d in zip(radius, own, strict=True)],
         sizes,
     )
     for o in outcomes:
-        o["robust"] = float(np.mean(np.minimum(distances(o) / scale, 1.0) ** 2))
+        o.robust = float(np.mean(np.minimum(distances(o) / scale, 1.0) ** 2))
 
 
-def _score(curves: _Curves, f, state, model, converged) -> dict:
+def _score(curves: _Curves, f, state: State, model, converged, start: float) -> Answer:
     """Fit the pairs of a refinement state and score them by their trimmed relative residual."""
-    u = state[0]
-    m = curves.at(u)
+    m = curves.at(state.u)
     floor = 1e-3 * np.sqrt(_spread(curves.split(m)) / len(f))
-    w = _tukey(np.abs(m - _apply(state[1], state[2], f)), floor) if state[3] else np.ones(len(f))
+    w = _tukey(np.abs(m - _apply(state.linear, state.shift, f)), floor) if state.done else np.ones(len(f))
     linear, shift = _fit_pairs(f, m, model, w)
     d2 = np.abs(m - _apply(linear, shift, f)) ** 2
     r2 = np.sort(d2)
@@ -353,23 +391,13 @@ def _score(curves: _Curves, f, state, model, converged) -> dict:
     )
     cap2 = (_ROBUST_SCALE * radius) ** 2
     robust = float(np.mean(np.minimum(d2, cap2) / cap2))
-    # the rotation of the nearest similarity (the polar rotation in 2D)
-    angle = np.arctan2(linear[1, 0] - linear[0, 1], linear[0, 0] + linear[1, 1])
-    return {
-        "residual": residual,
-        "robust": robust,
-        "rotation": float(np.degrees(angle)),
-        "linear": linear,
-        "shift": shift,
-        "moving": m,
-        "weights": w,
-        "iterations": state[3],
-        "converged": converged,
-        "state": state,
-    }
+    return Answer(residual=residual, robust=robust, rotation=nearest_rotation_deg(linear), linear=linear,
+                  shift=shift, moving=m, weights=w, iterations=state.done, converged=converged,
+                  state=state, start=start)
 
 
-def _refined(pairs, starts, reflected, model, refine, max_iter, curves: _Curves | None = None) -> list[dict]:
+def _refined(pairs, starts: list[Start], reflected, model, refine, max_iter,
+             curves: _Curves | None = None) -> list[Answer]:
     """Refine every start a little, then the best of them until it is stable.
 
     ``curves`` are ``_Curves.of(pairs, reflected)``, when the caller has them already.
@@ -378,39 +406,31 @@ def _refined(pairs, starts, reflected, model, refine, max_iter, curves: _Curves 
     f = np.concatenate([np.conj(p.a) if reflected else p.a for p in pairs])
     outcomes = []
     normals = _sample_normals(f, curves.sizes)
-    for _, alpha, t, choice in starts:
+    for _, alpha, t, choice in starts:  # Start
         linear = np.array([[alpha.real, -alpha.imag], [alpha.imag, alpha.real]])
         shift = np.array([t.real, t.imag])
         if choice is None:  # a piece's match: every sample starts at its nearest facing point
             u = curves.nearest(np.zeros(len(f)), _apply(linear, shift, f), alpha * normals)
-            state, scout = (u, linear, shift, _PLAIN_ITERATIONS), _PLAIN_ITERATIONS
+            state, scout = State(u, linear, shift, _PLAIN_ITERATIONS), _PLAIN_ITERATIONS
         else:
             u = np.concatenate([p.u[c] for p, c in zip(pairs, choice, strict=True)])
-            state, scout = (u, linear, shift, 0), 0
+            state, scout = State(u, linear, shift, 0), 0
         converged = not refine
         if refine:
             state, converged = _refine(
                 curves, f, normals, state, model, min(max_iter, scout + _SCOUT_ITERATIONS), 1e-3
             )
-        outcomes.append(
-            {
-                **_score(curves, f, state, model, converged),
-                "start": float(np.degrees(np.angle(alpha))),
-            }
-        )
-    best = min(range(len(outcomes)), key=lambda i: outcomes[i]["robust"])
-    if refine and not outcomes[best]["converged"]:
+        outcomes.append(_score(curves, f, state, model, converged, float(np.degrees(np.angle(alpha)))))
+    best = min(range(len(outcomes)), key=lambda i: outcomes[i].robust)
+    if refine and not outcomes[best].converged:
         state, converged = _refine(
-            curves, f, normals, outcomes[best]["state"], model, max_iter, 1e-3
+            curves, f, normals, outcomes[best].state, model, max_iter, 1e-3
         )
-        outcomes[best] = {
-            **_score(curves, f, state, model, converged),
-            "start": outcomes[best]["start"],
-        }
+        outcomes[best] = _score(curves, f, state, model, converged, outcomes[best].start)
     return outcomes
 
 
-def _finished(pairs, outcome: dict, reflected, model, max_iter, curves: _Curves | None = None) -> dict:
+def _finished(pairs, outcome: Answer, reflected, model, max_iter, curves: _Curves | None = None) -> Answer:
     """One refined answer refined on until it is stable (or ``max_iter``).
 
     ``curves`` are ``_Curves.of(pairs, reflected)``, when the caller has them already.
@@ -418,12 +438,12 @@ def _finished(pairs, outcome: dict, reflected, model, max_iter, curves: _Curves 
     curves = _Curves.of(pairs, reflected) if curves is None else curves
     f = np.concatenate([np.conj(p.a) if reflected else p.a for p in pairs])
     state, converged = _refine(
-        curves, f, _sample_normals(f, curves.sizes), outcome["state"], model, max_iter, 1e-3
+        curves, f, _sample_normals(f, curves.sizes), outcome.state, model, max_iter, 1e-3
     )
-    return {**_score(curves, f, state, model, converged), "start": outcome["start"]}
+    return _score(curves, f, state, model, converged, outcome.start)
 
 
-def _piece_starts(pairs: list[_Pair], reflected: bool) -> list:
+def _piece_starts(pairs: list[_Pair], reflected: bool) -> list[Start]:
     """Similarities that bring half of one fixed outline onto the moving one, anywhere along it.
 
     The global match pairs whole outlines by arc length, which fails when a
@@ -433,7 +453,8 @@ def _piece_starts(pairs: list[_Pair], reflected: bool) -> list:
     outline (windows a quarter apart, both directions) matched against every
     cyclic offset of the moving outline, resampled at the fixed spacing, by
     one FFT cross-correlation each, finds the unchanged part wherever it is.
-    Returns ``(relative residual, alpha, t, None)`` like the global starts.
+    Their score is the window's relative residual; their ``choice`` None (every sample
+    starts at its nearest facing point).
     """
     out = []
     for pair in pairs:
@@ -469,5 +490,5 @@ def _piece_starts(pairs: list[_Pair], reflected: bool) -> list:
                 if not _MIN_PIECE_SCALE < abs(alpha) < 1 / _MIN_PIECE_SCALE:
                     continue
                 t = window[s] / width - alpha * piece.mean()
-                out.append((float(residual[s]), alpha, t, None))
+                out.append(Start(float(residual[s]), alpha, t, None))
     return out

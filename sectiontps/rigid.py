@@ -19,6 +19,7 @@ __all__ = [
     "SimilarityTransform",
     "fit_similarity",
     "kabsch",
+    "nearest_rotation_deg",
     "polar_rotation",
     "rigid_about_center",
     "tukey_fit",
@@ -267,7 +268,19 @@ def polar_rotation(linear) -> float:
             "section), so it has no rotation: use smoothing or a similarity linear part"
         )
         raise RegistrationError(msg)
-    # For 2x2 matrices the rotation of the polar factor has this closed form.
+    return nearest_rotation_deg(m)
+
+
+def nearest_rotation_deg(linear) -> float:
+    """Angle (degrees) of the scaled rotation nearest a 2x2 matrix (Frobenius norm).
+
+    ``atan2(l21 - l12, l11 + l22)``: for ``det > 0`` also the rotation of its
+    polar decomposition, the closed form in 2D.
+
+    >>> nearest_rotation_deg([[0.0, -2.0], [2.0, 0.0]])
+    90.0
+    """
+    m = np.asarray(linear, dtype=float)
     return float(np.rad2deg(np.arctan2(m[1, 0] - m[0, 1], m[0, 0] + m[1, 1])))
 
 
