@@ -760,6 +760,9 @@ def loft_sections(
     executor : concurrent.futures.Executor, optional
         Lofts the structures side by side (a process pool); the surface is
         the same as without it.
+    **renamed
+        Old spellings (``section_spacing``, ``z_spacing``), refused naming the
+        new ones.
 
     Returns
     -------

@@ -602,6 +602,9 @@ def reconstruct(
         five section spacings.
     loft_options : dict, optional
         More keyword arguments of ``loft_sections``.
+    **renamed
+        Old spellings (``robust``, ``landmark_array``), refused naming the new
+        one (:data:`sectiontps.options.RENAMED`).
 
     Every option is checked by :data:`sectiontps.options.OPTIONS`, with the
     text every layer gives for a bad value.

@@ -148,7 +148,7 @@ class Option:
         what = "an integer" if self.kind == "integer" else "a number"
         if self.low is not None and self.high is not None:
             left = "(" if self.low_open else "["
-            unit = " degrees" if self.name == "max_rotation" else ""
+            unit = " of degrees" if self.name == "max_rotation" else ""
             return f"{what}{unit} in {left}{self.low:g}, {self.high:g}]"
         if self.low == 0 and self.low_open:
             return "a positive number" if self.kind == "number" else "a positive integer"

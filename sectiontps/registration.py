@@ -296,6 +296,10 @@ def register(
         (``O(n m)`` memory, ``O(n m^2)`` time); ``"auto"`` the dense fit up
         to ``LOWRANK_ABOVE`` landmarks, ``DEFAULT_CENTRES`` centres above.
         The memory either needs is checked before any work.
+    **renamed
+        Old spellings (``robust``, now ``drop_suspects``), refused naming the
+        new one (:data:`sectiontps.options.RENAMED`); any other keyword is a
+        ``TypeError`` as Python's own.
 
     Returns
     -------

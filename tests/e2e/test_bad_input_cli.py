@@ -239,7 +239,7 @@ CASES = [
     Case("reconstruct: --jobs 1000", ("reconstruct", "--jobs", "1000"), 2,
          "(processes of about 256 MiB each) would need about 250 GiB of memory"),
     Case("reconstruct: --max-rotation 270", ("reconstruct", "--max-rotation", "270"), 2,
-         "--max-rotation must be in (0, 180]"),
+         "--max-rotation must be a number of degrees in (0, 180]"),
     Case("reconstruct: --compression without --cutting-direction",
          ("reconstruct", "{stack}", "--compression", "0.9"), 2,
          "--compression needs --cutting-direction"),

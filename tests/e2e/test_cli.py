@@ -151,7 +151,7 @@ def test_register_slicer_landmark_lists_matched_by_label(tmp_path, prefix, secti
         (["register", SAMPLE_FIXED, SAMPLE_MOVING, "--smoothing", "-1"], 2, "--smoothing"),
         (["reconstruct", "nowhere.vtm"], 2, "does not exist"),
         (["reconstruct", "--jobs", "0"], 2, "--jobs"),
-        (["reconstruct", "--max-rotation", "270"], 2, "--max-rotation must be in (0, 180]"),
+        (["reconstruct", "--max-rotation", "270"], 2, "--max-rotation must be a number of degrees in"),
         (["reconstruct", "--references", "nowhere.vtm"], 2, "references nowhere.vtm do not exist"),
         (["reconstruct", "--references", Path(SAMPLE_FIXED).parent / "demo_stack.vtm", "--drift", "trend"], 2,
          "--references needs --drift none"),
@@ -333,11 +333,11 @@ def test_a_corrupted_series_names_the_file(tmp_path, sectiontps_cli):
 def test_registration_options_reach_the_filter(tmp_path, sectiontps_cli):
     out = tmp_path / "options"
     done = sectiontps_cli("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out, "--no-png", "--method", "paper",
-               "--rigid", "robust", "--smoothing", "0.5", "--anchor", "spline", "--linear", "affine")
+               "--rigid", "spline", "--smoothing", "0.5", "--anchor", "spline", "--linear", "affine")
     assert done.returncode == 0, done.stderr
     params = json.loads((out / "parameters.json").read_text())
     assert (params["Method"], params["Rigid"], params["Anchor"], params["Linear"]) == (
-        "paper", "robust", "spline", "affine")
+        "paper", "spline", "spline", "affine")  # (anchor spline with rigid robust is refused)
     assert params["SmoothingUsed"] == pytest.approx(0.5)
 
 
