@@ -11,7 +11,7 @@ steps towards the middle section and returns the aligned stack and a
 per-section table; ``loft=None`` skips the surface.
 
 The folder here is the bundled demo's (``demo_stack/``, 49 sections of a frog
-with known misalignment); the example takes 16 of them to stay quick.
+with known misalignment); the example takes 12 of them to stay quick.
 """
 
 import re
@@ -31,7 +31,7 @@ def natural(path):
     return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", path.name)]
 
 
-files = sorted(folder.glob("*.vtp"), key=natural)[16:32]
+files = sorted(folder.glob("*.vtp"), key=natural)[16:28]
 sections = [pv.read(f) for f in files]
 print(f"{len(files)} sections from {files[0].name} to {files[-1].name}")
 

@@ -9,7 +9,7 @@ pulls every image through its section's alignment onto one lattice: a 3D
 
 The images are the bundled demo's synthetic stains (``demo_images/stain``,
 one PNG per section named as its block, pixel size and origin in the folder's
-``images.json``, read by :func:`sectiontps.io.read_image_folder`); 16
+``images.json``, read by :func:`sectiontps.io.read_image_folder`); 12
 sections keep the example quick.
 """
 
@@ -24,7 +24,7 @@ from sectiontps.filters.resample import image_data
 from sectiontps.io import read_image_folder
 
 demo = pv.read(DEMO_STACK)
-names = demo.keys()[16:32]
+names = demo.keys()[16:28]
 sections = pv.MultiBlock({name: demo[name] for name in names})
 aligned, _, _ = reconstruct(sections, loft=None)
 
@@ -46,7 +46,7 @@ raw.point_data["Stain"] = np.concatenate([np.asarray(im.point_data["Stain"]) for
 # Cut through both stacks along the sections (a plane at constant x through
 # the middle): unaligned, the tissue jumps from one section to the next;
 # aligned, organs run continuously through the stack. The cut is drawn five
-# times taller than it is (16 sections of 3 units against 800 across), and
+# times taller than it is (12 sections of 3 units against 800 across), and
 # black is the background where no image reaches.
 
 plotter = pv.Plotter(shape=(1, 2), window_size=(1400, 550))
