@@ -130,6 +130,7 @@ def test_eight_threads_at_once_match_a_fresh_serial_process_bit_for_bit(serial):
                 )
 
 
+@pytest.mark.slow  # 6.4 s of CPU
 def test_the_blas_thread_count_is_left_as_found_and_matches_a_fresh_process(serial):
     _, fresh = serial
     before = blas_threads()

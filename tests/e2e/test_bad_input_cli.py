@@ -257,15 +257,13 @@ def _fill(text: str, files: dict) -> str:
     return re.sub(r"\{([\w.]+)\}", lambda m: str(files[m.group(1)]), text)
 
 
-#: Cases run again as the installed command in a new process: a usage error of
-#: argparse, of our checks and of the output folder (exit 2), and unreadable
-#: files whose VTK readers would print to the process's stderr (exit 1).
+#: Cases run again as the installed command in a new process: usage errors of
+#: argparse and of the output folder (exit 2), and unreadable files whose VTK
+#: readers would print to the process's stderr (exit 1).
 REAL_PROCESS = (
     "an unknown option",
-    "register: --smoothing -1",
     "-o is a folder that is not empty",
     "register: a garbage .vtp",
-    "register: a truncated legacy .vtk",
     "reconstruct: a .vtm with a truncated block file",
 )
 

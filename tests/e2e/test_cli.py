@@ -61,6 +61,7 @@ def bundled_pair(tmp_path_factory):
     return run("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out), out
 
 
+@pytest.mark.slow  # a new process, pictures and field: 5.7 s of CPU
 def test_register_the_bundled_pair_writes_every_output(bundled_pair):
     done, out = bundled_pair
     assert done.returncode == 0, done.stderr
@@ -103,6 +104,7 @@ def test_contours_without_landmark_ids_are_matched_not_paired_by_order(tmp_path,
     assert abs(params["RotationDeg"] - 60) > 30  # why it is never done unasked
 
 
+@pytest.mark.slow  # the bundled pair's run
 def test_the_itk_rigid_transform_maps_fixed_landmarks_as_ours(bundled_pair):
     sitk = pytest.importorskip("SimpleITK")
     done, out = bundled_pair
@@ -344,7 +346,6 @@ def test_registration_options_reach_the_filter(tmp_path, sectiontps_cli):
 # ---- outputs: all or nothing, one run at a time ---------------------------------------
 
 
-@pytest.mark.slow
 def test_an_existing_output_folder_is_refused_unless_overwrite_replaces_it_whole(tmp_path, sectiontps_cli):
     out = tmp_path / "pair"
     assert sectiontps_cli("register", SAMPLE_FIXED, SAMPLE_MOVING, "-o", out, "--no-png").returncode == 0

@@ -873,8 +873,12 @@ def _warm():
             sectiontps.io.read_pyreconstruct(JSER)
 
 
+#: Cases over about 4 s of CPU (8 s and more on the shared 2-core machine): run with -m slow.
+SLOW = {"register-10000-landmarks"}
+
+
 def _param(case: Case):
-    marks = []
+    marks = [pytest.mark.slow] if case.id in SLOW else []
     if case.id in BROKEN:
         marks.append(pytest.mark.xfail(strict=True, reason=BROKEN[case.id][0]))
     return pytest.param(case, id=case.id, marks=marks)

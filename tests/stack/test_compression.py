@@ -85,6 +85,7 @@ def mean_distance(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.min(np.linalg.norm(a[:, None] - b[None], axis=2), axis=1).mean())
 
 
+@pytest.mark.slow  # 5.3 s of CPU
 def test_a_stack_cut_then_mounted_gets_its_shapes_back_from_the_aligned_frame_correction():
     stack, truth, mounts = synthetic_stack()
     direction = reference_direction(mounts)
@@ -163,6 +164,7 @@ def test_each_section_is_stretched_along_the_knife_turned_by_its_first_pass_alig
         np.testing.assert_allclose(result.transforms[k](corrected), result.aligned(k)[0][1][:, :2])
 
 
+@pytest.mark.slow  # 4.2 s of CPU
 def test_the_result_is_the_corrected_aligned_sections_registered_again_and_composed():
     """What the correction means, done by hand: align, stretch in the aligned frame, align again."""
     stack, _, mounts = synthetic_stack(n=7, seed=11, wobble=0.03)

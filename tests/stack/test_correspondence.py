@@ -355,6 +355,7 @@ def test_max_rotation_settles_an_outline_that_fits_itself_turned_half_round(tiss
 
 @settings(max_examples=25, deadline=None)
 @given(angle=st.floats(-179, 179), limit=st.floats(10, 180), offset=st.integers(0, 95))
+@pytest.mark.slow  # 6.8 s of CPU
 def test_max_rotation_is_never_exceeded_by_an_answer_that_passes(angle, limit, offset):
     """An answer that passes turns by at most max_rotation; a turn within it is recovered."""
     from sectiontps.correspondence import match_contours

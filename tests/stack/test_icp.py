@@ -154,6 +154,7 @@ def test_frog_body_where_a_limb_joins_comes_back_within_5_degrees_or_flagged(tur
     shift=st.tuples(st.floats(-300, 300), st.floats(-300, 300)),
     seed=st.integers(0, 2**16),
 )
+@pytest.mark.slow  # 5.4 s of CPU
 def test_any_rigid_motion_within_the_prior_of_a_well_determined_outline_is_recovered(
     angle, limit, shift, seed
 ):

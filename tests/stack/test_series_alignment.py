@@ -172,6 +172,7 @@ def test_structure_names_beyond_ascii_are_kept_through_the_stack_and_the_loft():
 
 @pytest.mark.skipif(not MYSTERY.exists(), reason=f"the shared datasets are not here ({MYSTERY})")
 @pytest.mark.parametrize("alignment", ["auto", "refine"])
+@pytest.mark.slow  # the 41 sections: 15-29 s of CPU
 def test_the_aligned_mystery_object_is_not_damaged(alignment):
     """Its stored alignment is the identity and right: realignment must keep it (issue: 162 degrees)."""
     with warnings.catch_warnings():

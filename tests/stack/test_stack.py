@@ -81,6 +81,7 @@ def test_the_reference_section_does_not_move_and_can_be_chosen():
     assert np.median(rot) < 0.1
 
 
+@pytest.mark.slow  # 7 s of CPU
 def test_trend_mode_keeps_a_curved_object_curved():
     """The banana problem: neighbour alignment straightens a bent object; trend mode does not."""
     stack, truth = misaligned_stack(21, jitter_deg=3.0, jitter_shift=4.0, curve=0.4, seed=3)
@@ -223,6 +224,7 @@ def test_structures_missing_on_a_neighbour_are_matched_where_possible():
     assert np.median(rot) < 0.2
 
 
+@pytest.mark.slow  # 4.6 s of CPU
 def test_a_round_section_keeps_its_neighbours_turn_is_flagged_and_skipped_by_the_next():
     """A circular section cannot tell its rotation: it keeps no turn against its neighbour
     (the prior), is flagged rotation-undetermined, and the next section is registered past it."""
@@ -363,6 +365,7 @@ def test_where_two_chains_meet_a_section_failing_onto_one_side_takes_the_other()
     assert abs((result.transforms[2].angle_deg - ideal.angle_deg + 180) % 360 - 180) < 0.1
 
 
+@pytest.mark.slow  # 4.7 s of CPU
 def test_a_placed_section_its_neighbour_fails_onto_does_not_seed_that_side():
     """Section 5 cannot be registered onto the placed section 6: 4 and 5 go to section 0's side."""
     stack, truth = misaligned_stack(7, seed=4)
@@ -394,6 +397,7 @@ def test_references_that_place_no_section_are_refused_naming_them():
         register_stack(stack, references=[1, 2])
 
 
+@pytest.mark.slow  # 6.5 s of CPU
 def test_a_section_its_reference_cannot_place_is_chained_to_its_neighbour_and_flagged():
     stack, truth = misaligned_stack(4)
     faces = block_faces(stack, truth)

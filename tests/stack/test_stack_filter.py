@@ -240,6 +240,7 @@ def test_reconstruct_refuses_what_is_not_a_stack():
         reconstruct([pv.PolyData(), pv.ImageData()])
 
 
+@pytest.mark.slow  # 5.6 s of CPU
 def test_max_rotation_reaches_the_matching_and_refuses_turns_beyond_it(expect_vtk_warning):
     """A stack whose sections turn 50 degrees each: with MaxRotation 30 no pair can be matched
     (every one flagged: no answer within the limit, or one beyond it fits clearly better);
