@@ -431,7 +431,7 @@ def identifiability_floor() -> list[dict]:
     sum is at most ``n / 2`` (``median_bound``) is a median error that any
     method reaches or exceeds on one of those frogs.
     """
-    from sectiontps.stack import DRIFT_SIGMA_SECTIONS, _local_quadratic
+    from sectiontps.drift import DRIFT_SIGMA_SECTIONS, _local_quadratic
 
     sections, mounts = demo_sections()
     ref = (len(sections) - 1) // 2

@@ -32,7 +32,7 @@ from sectiontps.contours import area_centroid, signed_area
 from sectiontps.correspondence import match_sections
 from sectiontps.landmarks import distinct_mask
 from sectiontps.options import OPTIONS, refuse_renamed, vtk_name
-from sectiontps.stack import UNITS_RATIO_MAX
+from sectiontps.sections import UNITS_RATIO_MAX
 
 from .base import (
     FilterError,
@@ -615,7 +615,7 @@ def _check_same_units(fixed_points: np.ndarray, moving_points: np.ndarray) -> No
     """Refuse two sections whose sizes are out of all proportion (other units), as a stack does.
 
     The sizes are the larger sides of the bounding boxes; the limit is
-    :data:`sectiontps.stack.UNITS_RATIO_MAX`, the stack's. (Beyond about
+    :data:`sectiontps.sections.UNITS_RATIO_MAX`, the stack's. (Beyond about
     1e154 the map's bending energy would not even fit in a float.)
     """
     sizes = []

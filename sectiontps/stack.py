@@ -13,34 +13,55 @@ undone in the aligned frame, where the knife's direction is the same for
 every section: a first pass aligns the stack as cut, every section is
 stretched along the cutting direction turned by its own alignment
 (:func:`decompress`), and a second pass registers the corrected sections.
+
+The steps, one module each:
+
+- :mod:`sectiontps.sections`: the stack as given, checked and sorted (:func:`as_stack`);
+- :mod:`sectiontps.pairwise`: one section onto its neighbour (:func:`register_pair`);
+- :mod:`sectiontps.chain`: who registers onto whom, failed pairs routed round, the
+  learnt prior on the turn, the composition;
+- :mod:`sectiontps.drift`: the trend removed with ``drift="trend"``;
+- :mod:`sectiontps.compression`: the microtome's compression undone.
+
+This module holds the options, :func:`register_stack`, the sections that
+came in aligned (corrected against where they came in), the flags and the
+result (:class:`StackResult`, its table).
 """
 
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import Executor, as_completed
-from dataclasses import dataclass, field, replace
-from functools import cached_property
+from collections.abc import Callable, Mapping
+from concurrent.futures import Executor
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from .contours import arc_length, area_centroid, as_contour, listed, self_intersections, signed_area
-from .correspondence import (
-    DEFAULT_MAX_AMBIGUITY,
-    DEFAULT_MAX_RESIDUAL,
-    Correspondence,
-    check_match_options,
-    match_sections,
+from .chain import (
+    JUMP_DEG,
+    LEARN_PAIRS,
+    _about,
+    _align_to_references,
+    _compose,
+    _reference_outlines,
+    _reference_position,
+    _register_chain,
+    _share,
+    _wrapped,
 )
-from .errors import RegistrationError
+from .compression import _decompressed, check_compression, decompress
+from .correspondence import (
+    check_match_options,
+)
+from .drift import _default_sigma, _remove_trend
 from .flags import Flag
-from .landmarks import distinct_mask
 from .options import check_option
-from .registration import Registration, check_pair_options, register, register_procrustes
+from .pairwise import PairResult, register_pair
+from .registration import check_pair_options
 from .rigid import RigidTransform
+from .sections import StackSection, StackWarning, _checked_stack, as_stack
 from .units import stack_in_unit, stack_result_in_units
-from .validation import ArgumentTypeError, as_real_array, power_of_two_scale
+from .validation import ArgumentTypeError
 
 __all__ = [
     "ALIGNMENTS",
@@ -65,12 +86,6 @@ DRIFT_MODES = ("none", "trend")
 #: thin-plate spline (``"default"``, ``"paper"``, see :data:`sectiontps.METHODS`)
 #: or the least-squares rigid fit (``"procrustes"``).
 STACK_METHODS = ("default", "paper", "procrustes")
-#: A pair flagged as failed keeps its fit as the section's best guess only
-#: when its residual is below this many times ``max_residual`` (and it is not
-#: ambiguous); otherwise the section is carried with its neighbour.
-BEST_GUESS_RESIDUAL = 1.25
-#: Default width of the drift filter, in section spacings.
-DRIFT_SIGMA_SECTIONS = 5.0
 #: Where a stack's alignment comes from (see :func:`register_stack`).
 ALIGNMENTS = ("auto", "stored", "refine")
 #: ``alignment="refine"``: the largest turn of a section against its
@@ -84,9 +99,6 @@ REFINE_MAX_ROTATION = 10.0
 #: the aligned mystery-object series, refine turned sections by a median 0.55
 #: and at most 5.0 degrees with 1, 1.1 and 11.2 with 0.25.
 REFINE_PRIOR_WEIGHT = 1.0
-#: A section whose turn differs from its neighbours' by more than this many
-#: degrees is flagged ``jump`` (where neighbours should agree).
-JUMP_DEG = 10.0
 #: ``alignment="auto"``: sections whose median confident pair turns by less
 #: than this (degrees), and whose pairs' shifts change from one pair to the
 #: next by less than ``ALIGNED_SHIFT`` of the sections' RMS radius (median),
@@ -96,110 +108,6 @@ JUMP_DEG = 10.0
 #: chain turned sections by a median 6.7 degrees, anchored 0).
 ALIGNED_TURN_DEG = 5.0
 ALIGNED_SHIFT = 0.05
-#: The stack learns how far its confident pairs turn once it has this many.
-LEARN_PAIRS = 5
-#: A pair turning further than this many times the 90th percentile of the
-#: confident pairs' turns (and at least ``JUMP_DEG`` further) is matched again
-#: within that range.
-LEARN_FACTOR = 3.0
-#: A pair whose fit scales outside this range is degenerate (sections are
-#: cut from one block: neighbours are never half or twice the size).
-SCALE_RANGE = (0.5, 2.0)
-
-
-class StackWarning(UserWarning):
-    """A stack problem that was worked around (reordered sections, a bad contour)."""
-
-
-@dataclass(frozen=True)
-class StackSection:
-    """One section of a stack: its position and its named closed contours.
-
-    Parameters
-    ----------
-    z : float
-        Position along the cutting axis.
-    structures : tuple of (str or None, (m, 2) ndarray)
-        The closed contours; the name (None when unnamed) pairs structures
-        between sections.
-    landmark_ids : tuple of ((m,) int ndarray or None)
-        Per structure, optional hand-landmark ids per vertex (-1: none);
-        equal ids on neighbouring sections are the same landmark.
-    index : int
-        Position in the input (before sorting by z).
-    name : str
-        Label used in messages and tables.
-    """
-
-    z: float
-    structures: tuple
-    landmark_ids: tuple
-    index: int
-    name: str
-
-    @cached_property
-    def centre(self) -> np.ndarray:
-        """Area-weighted mean of the structures' area centroids (0, 0 when empty; read-only)."""
-        centre = _section_centre(self)
-        centre.setflags(write=False)
-        return centre
-
-
-@dataclass(frozen=True)
-class PairResult:
-    """The registration of one section onto its neighbour towards the reference.
-
-    Attributes
-    ----------
-    correspondence : Correspondence or None
-        The landmark pairs (fixed = neighbour, moving = this section).
-    registration : Registration or None
-        The fit; None when there are no usable pairs (none matched, a mirror
-        image, an ambiguous rotation) or the fit was refused. Pairs flagged as failed are still
-        fitted: the result is the section's best guess, but it is not composed
-        into the sections beyond it.
-    error : str or None
-        Why the registration is not to be trusted (None when it is).
-    flags : tuple of Flag
-        The reasons this pair is marked, as decided while matching and
-        fitting it (:class:`sectiontps.flags.Flag`).
-    rigid : RigidTransform or None
-        The rigid step composed into the stack when it is not the fit's own:
-        a component the traces do not determine (the turn of a round
-        outline) is kept at its prior, no relative change.
-    """
-
-    correspondence: Correspondence | None
-    registration: Registration | None
-    error: str | None
-    flags: tuple = ()
-    rigid: RigidTransform | None = None
-
-    @property
-    def ok(self) -> bool:
-        """True when the registration can be trusted and composed into the stack."""
-        return self.error is None and self.registration is not None
-
-    @property
-    def composable(self) -> bool:
-        """True when the sections beyond may be composed through this one: trusted, and the
-        traces determine both its turn and its shift (a step kept at its prior places this
-        section as well as can be, but passes no information on)."""
-        return self.ok and not {Flag.ROTATION_UNDETERMINED, Flag.TRANSLATION_UNDETERMINED} & set(self.flags)
-
-    @property
-    def why_not_composable(self) -> str:
-        """Why :attr:`composable` is False, in words (empty when it is True)."""
-        if self.composable:
-            return ""
-        return self.error or "; ".join(self.correspondence.reasons if self.correspondence else ()) or "no fit"
-
-    @property
-    def transform(self) -> RigidTransform:
-        """The rigid step (fixed -> moving) that the stack composes: the identity without a fit."""
-        if self.rigid is not None:
-            return self.rigid
-        return self.registration.rigid if self.registration is not None else RigidTransform()
 
 
 @dataclass(frozen=True)
@@ -402,501 +310,6 @@ TABLE_COLUMNS = {
     "Frame": ("", "the aligned frame: reference (the reference section's), input (the sections' own, "
               "or the series' aligned frame) or references (the block faces')"),
 }
-
-
-def _section_centre(section: StackSection) -> np.ndarray:
-    """Area-weighted mean of the structures' area centroids (0, 0 when empty)."""
-    if not section.structures:
-        return np.zeros(2)
-    weights, centres = [], []
-    unit = power_of_two_scale(*(pts for _, pts in section.structures))  # exact; areas cannot overflow
-    for _, pts in section.structures:
-        area = abs(signed_area(pts / unit))
-        weights.append(area)
-        centres.append(area_centroid(pts) if area > 0 else pts.mean(axis=0))
-    weights = np.asarray(weights)
-    if weights.sum() <= 0:
-        return np.mean(centres, axis=0)
-    return np.average(np.asarray(centres), axis=0, weights=weights)
-
-
-def check_compression(compression) -> tuple[float, float] | None:
-    """``(factor, cutting_direction_deg)`` as floats, or None for no correction (also factor 1).
-
-    Raises
-    ------
-    ValueError
-        Not a pair of finite numbers, or a factor outside (0, 1] (a section
-        is never longer than the block face it was cut from), naming the value.
-
-    Examples
-    --------
-    >>> check_compression((0.9, 30))
-    (0.9, 30.0)
-    >>> check_compression((1.0, 30)) is None
-    True
-    >>> check_compression((1.2, 30))
-    Traceback (most recent call last):
-    ...
-    ValueError: compression factor must be in (0, 1] (section height / block face height), got 1.2
-    """
-    if compression is None:
-        return None
-    try:
-        factor, direction = (float(v) for v in compression)
-    except (TypeError, ValueError):
-        msg = f"compression must be None or (factor, cutting_direction_deg), got {compression!r}"
-        raise ValueError(msg) from None
-    if not np.isfinite(direction):
-        msg = f"compression cutting direction must be a finite angle in degrees, got {direction!r}"
-        raise ValueError(msg)
-    if not (np.isfinite(factor) and 0.0 < factor <= 1.0):
-        msg = (
-            "compression factor must be in (0, 1] (section height / block face height), "
-            f"got {factor!r}"
-        )
-        raise ValueError(msg)
-    return None if factor == 1.0 else (factor, direction)
-
-
-def decompress(points, factor: float, direction_deg: float, center) -> np.ndarray:
-    """Undo a section's compression along the cutting direction.
-
-    Parameters
-    ----------
-    points : (m, 2) array_like
-        Points of the section as cut (compressed).
-    factor : float
-        Compression, in (0, 1]: section length / block face length along the
-        cutting direction, as measured by the user.
-    direction_deg : float
-        Cutting direction (the knife's travel) in the section's frame,
-        degrees from the x axis.
-    center : (2,) array_like
-        The point that stays in place.
-
-    Returns
-    -------
-    (m, 2) ndarray
-        The points stretched by ``1 / factor`` along the cutting direction.
-
-    Notes
-    -----
-    With the unit cutting direction :math:`u = (\\cos\\alpha, \\sin\\alpha)` and
-    the factor :math:`s`, the cut compresses a section to
-    :math:`c + (I - (1 - s) u u^T)(x - c)`; its inverse, applied here, is
-
-    .. math:: x' = c + \\left(I + (1/s - 1)\\, u u^T\\right)(x - c),
-
-    which leaves the component across the cut alone and multiplies areas by
-    :math:`1/s`. The compression is not visible in the sections themselves
-    (neighbours are compressed alike), so it has to be measured: block face
-    height over section height.
-
-    Examples
-    --------
-    A circle of radius 10 cut along the x axis at 80 % comes back round:
-
-    >>> import numpy as np
-    >>> t = np.linspace(0, 2 * np.pi, 8, endpoint=False)
-    >>> cut = np.column_stack([8 * np.cos(t), 10 * np.sin(t)])
-    >>> np.round(np.hypot(*decompress(cut, 0.8, 0.0, (0, 0)).T), 12)
-    array([10., 10., 10., 10., 10., 10., 10., 10.])
-    """
-    points = np.asarray(points, dtype=float)
-    centre = np.asarray(center, dtype=float)
-    a = np.radians(direction_deg)
-    u = np.array([np.cos(a), np.sin(a)])
-    offset = points - centre
-    return centre + offset + (1.0 / factor - 1.0) * np.outer(offset @ u, u)
-
-
-def _decompressed(section: StackSection, factor: float, direction: float) -> StackSection:
-    """The section with every contour stretched about the centroid of all its contour points."""
-    if not section.structures:
-        return section
-    centre = np.vstack([p for _, p in section.structures]).mean(axis=0)
-    structures = tuple(
-        (name, decompress(pts, factor, direction, center=centre))
-        for name, pts in section.structures
-    )
-    return replace(section, structures=structures)
-
-
-def _structure_entries(structures, where: str):
-    """``[(name, points, ids or None), ...]`` from a mapping, an array or a sequence."""
-    if isinstance(structures, Mapping):
-        return [(str(k), v, None) for k, v in structures.items()]
-    arr = None
-    try:  # complex values, strings and objects are not converted (an array's: refused, naming it)
-        arr = as_real_array(structures, f"{where}, contour 0")
-    except ValueError:
-        if isinstance(structures, np.ndarray):
-            raise
-    if arr is not None and arr.ndim == 2:
-        return [(None, arr, None)]
-    if not isinstance(structures, Sequence) or isinstance(structures, str):
-        msg = (
-            f"{where}: structures must be a mapping, a sequence or an (m, 2) array, "
-            f"got {type(structures).__name__}"
-        )
-        raise ArgumentTypeError(msg)
-    out = []
-    for entry in structures:
-        if (
-            isinstance(entry, tuple | list)
-            and len(entry) in (2, 3)
-            and (entry[0] is None or isinstance(entry[0], str))
-        ):
-            out.append((entry[0], entry[1], entry[2] if len(entry) == 3 else None))
-        else:
-            out.append((None, entry, None))
-    return out
-
-
-def _from_input(item, index: int, stored: bool = False) -> tuple[float, list, str]:
-    """(z, entries, name) of one input section of any accepted kind.
-
-    A series section gives its traces in its image frame, or with ``stored``
-    in the series' aligned frame (its stored alignment applied exactly).
-    """
-    if isinstance(item, StackSection):
-        entries = [
-            (n, p, ids) for (n, p), ids in zip(item.structures, item.landmark_ids, strict=True)
-        ]
-        return item.z, entries, item.name
-    if hasattr(item, "traces") and hasattr(item, "z"):  # sectiontps.io.series.Section
-        traces = item.transformed_traces() if stored else item.traces
-        entries = [(t.name, t.points, None) for t in traces if t.closed]
-        return float(item.z), entries, f"section {getattr(item, 'index', index)}"
-    if isinstance(item, tuple | list) and len(item) == 2:
-        z, structures = item
-        return z, _structure_entries(structures, f"section {index}"), f"section {index}"
-    msg = (
-        f"section {index} must be a (z, structures) pair, a StackSection or a series Section, "
-        f"got {type(item).__name__}"
-    )
-    raise ArgumentTypeError(msg)
-
-
-def as_stack(sections, *, stored: bool = False) -> tuple[list[StackSection], list[str]]:
-    """Check a stack and sort it by z.
-
-    Returns the sections sorted by z and the warnings about what was worked
-    around: sections out of z order (sorted), contours with fewer than 3
-    points (dropped), self-intersecting contours (kept), sections left
-    without contours (kept, registered to nobody). With ``stored``, series
-    sections (:class:`sectiontps.io.series.Section`) give their traces in
-    the series' aligned frame instead of their image frame.
-
-    Raises
-    ------
-    ValueError
-        An empty stack, a non-finite z, or two sections at the same z (named).
-    """
-    ordered, notes, _ = _checked_stack(sections, stored)
-    return ordered, notes
-
-
-def _checked_stack(sections, stored: bool = False):
-    """:func:`as_stack` and, per sorted section, the flags its contours earned."""
-    items = list(sections)
-    if not items:
-        msg = "the stack has no sections"
-        raise ValueError(msg)
-    notes: list[str] = []
-    parsed, earned = [], []
-    for index, item in enumerate(items):
-        z, entries, name = _from_input(item, index, stored)
-        flags: set[Flag] = set()
-        try:
-            z = float(z)
-        except (TypeError, ValueError, OverflowError):
-            msg = f"{name}: z must be a number, got {z!r}"
-            raise ArgumentTypeError(msg) from None
-        if not np.isfinite(z):
-            msg = f"{name}: z must be finite, got {z!r}"
-            raise ValueError(msg)
-        structures, ids_list = [], []
-        for k, (sname, pts, ids) in enumerate(entries):
-            label = f"{name}, contour {sname if sname is not None else k!r}"
-            arr = as_real_array(pts, label)
-            if arr.ndim == 2 and len(arr) < 3:
-                notes.append(f"{label} has {len(arr)} points (fewer than 3): dropped")
-                flags.add(Flag.DROPPED_CONTOUR)
-                continue
-            arr = as_contour(arr, name=label)
-            if ids is not None:
-                ids = np.asarray(ids).reshape(-1)
-                if len(ids) != len(arr) or not np.issubdtype(ids.dtype, np.integer):
-                    msg = (
-                        f"{label}: landmark ids must be {len(arr)} integers, "
-                        f"got {ids.dtype} of shape {ids.shape}"
-                    )
-                    raise ValueError(msg)
-            crossings = self_intersections(arr)
-            if crossings:
-                flags.add(Flag.SELF_INTERSECTING)
-                notes.append(
-                    f"{label} intersects itself ({len(crossings)} crossing segment pairs, first "
-                    f"{crossings[0]}): kept, but its area and matching may be wrong"
-                )
-            structures.append((sname, arr))
-            ids_list.append(ids)
-        if not structures:
-            notes.append(f"{name} has no contour: kept, not registered")
-        parsed.append(StackSection(z, tuple(structures), tuple(ids_list), index, name))
-        earned.append(flags)
-    zs = np.array([s.z for s in parsed])
-    order = np.argsort(zs, kind="stable")
-    dup = [
-        (parsed[order[i]], parsed[order[i + 1]])
-        for i in range(len(order) - 1)
-        if zs[order[i]] == zs[order[i + 1]]
-    ]
-    if dup:
-        shown = "; ".join(f"{a.name} and {b.name} at z = {a.z:g}" for a, b in dup)
-        msg = f"sections share a z position: {shown}"
-        raise ValueError(msg)
-    if (np.diff(zs) < 0).any():
-        notes.insert(0, "sections were not in z order: sorted by z")
-    _check_units(parsed)
-    return [parsed[i] for i in order], notes, [earned[i] for i in order]
-
-
-#: A section whose outline is this many times longer or shorter than the
-#: stack's median section's is taken to be in other units (an organ's tip is
-#: a few hundred times smaller at most): refused where it enters.
-UNITS_RATIO_MAX = 1e5
-
-
-def _check_units(parsed: list[StackSection]) -> None:
-    """Refuse a section whose outline length is out of all proportion to the others' (other units)."""
-    lengths = np.array([sum(arc_length(p) for _, p in s.structures) for s in parsed])
-    has = lengths > 0
-    if has.sum() < 2:
-        return
-    median = float(np.median(lengths[has]))
-    for section, length in zip(parsed, lengths, strict=True):
-        if length > 0 and max(length / median, median / length) > UNITS_RATIO_MAX:
-            msg = (f"{section.name}: its contours are {length / median:.3g} times as long as the "
-                   f"median section's (more than {UNITS_RATIO_MAX:g} times longer or shorter): "
-                   "are all sections in the same units?")
-            raise ValueError(msg)
-
-
-def _landmark_map(fixed: StackSection, moving: StackSection) -> dict:
-    """Hand landmarks shared by equal ids, for structures named once in each section."""
-    out = {}
-    names_f = [n for n, _ in fixed.structures]
-    names_m = [n for n, _ in moving.structures]
-    for k, (name, _) in enumerate(fixed.structures):
-        ids_f = fixed.landmark_ids[k]
-        if ids_f is None or names_f.count(name) != 1 or names_m.count(name) != 1:
-            continue
-        ids_m = moving.landmark_ids[names_m.index(name)]
-        if ids_m is None:
-            continue
-        common = np.intersect1d(ids_f[ids_f >= 0], ids_m[ids_m >= 0])
-        if common.size:
-            rows = [
-                (int(np.flatnonzero(ids_f == c)[0]), int(np.flatnonzero(ids_m == c)[0]))
-                for c in common
-            ]
-            out[name if name is not None else f"#{k}"] = np.array(rows, dtype=int)
-    return out
-
-
-def register_pair(
-    fixed: StackSection,
-    moving: StackSection,
-    *,
-    method: str = "default",
-    match_options: Mapping | None = None,
-    register_options: Mapping | None = None,
-) -> PairResult:
-    """Find landmark pairs between two sections and register them.
-
-    A top-level function of plain data, so an executor can run it in another
-    process. Failures are returned, not raised: the pairs are flagged
-    (:attr:`Correspondence.failed`) or the fit refused (a
-    :class:`~sectiontps.RegistrationError`), and ``error`` says which. Pairs
-    flagged only mildly (residual up to ``BEST_GUESS_RESIDUAL`` times the
-    limit, not ambiguous, not mirrored) are still fitted, as the section's
-    best guess. Only the inlier pairs of the robust matching are fitted.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> t = np.linspace(0, 2 * np.pi, 90, endpoint=False)
-    >>> a = np.column_stack([40 * np.cos(t) + 6 * np.cos(2 * t), 25 * np.sin(t)])
-    >>> b = a @ np.array([[0.8, 0.6], [-0.6, 0.8]]) + [5, 3]   # 36.87 degrees
-    >>> (s0, s1), _ = as_stack([(0.0, {"organ": a}), (1.0, {"organ": b})])
-    >>> result = register_pair(s0, s1, method="procrustes")
-    >>> result.ok, round(result.registration.rotation_deg, 2)
-    (True, 36.87)
-    """
-    options = {**(match_options or {})}
-    landmarks = _landmark_map(fixed, moving)
-    if landmarks:
-        options["landmarks"] = landmarks
-    corr = match_sections(list(fixed.structures), list(moving.structures), **options)
-    # a turn the outlines do not fix (a round one) is the prior's to keep, not a
-    # failure: the pairs still place the rest (Correspondence.rotation_determined)
-    turn_open = not corr.rotation_determined
-    kept = _KEPT_AT_PRIOR if turn_open else _UNDETERMINED
-    reasons = [r for r, code in zip(corr.reasons, corr.failures, strict=True) if code not in kept]
-    problem = "; ".join(reasons) if corr.failed and reasons else None
-    ambiguous = corr.ambiguity > options.get("max_ambiguity", DEFAULT_MAX_AMBIGUITY)
-    poor = corr.residual > BEST_GUESS_RESIDUAL * options.get("max_residual", DEFAULT_MAX_RESIDUAL)
-    flags = _match_flags(corr, ambiguous and not turn_open)
-    # an ambiguous or poor match has no best guess (a symmetric outline turned
-    # 180 degrees, an outline that changed too much)
-    if corr.mirrored or (ambiguous and not turn_open) or poor or len(corr.fixed) < 3:
-        return PairResult(corr, None, problem, flags)
-    centre = _matched_centre(fixed, corr)
-    # outline without a counterpart (a joining limb) would only pull the fit
-    keep = corr.inlier if corr.inlier.sum() >= 3 else np.ones(len(corr.fixed), dtype=bool)
-    # two samples matched onto one point of the other outline (a corner) are one landmark
-    keep = keep & distinct_mask(corr.moving)
-    pts_f, pts_m = corr.fixed[keep], corr.moving[keep]
-    try:
-        if method == "procrustes":
-            reg = register_procrustes(pts_f, pts_m, center=centre, **(register_options or {}))
-        else:
-            reg = register(pts_f, pts_m, method=method, center=centre, **(register_options or {}))
-    except RegistrationError as exc:  # (the match's own problem, if any, first)
-        return PairResult(corr, None, "; ".join(filter(None, [problem, str(exc)])), flags)
-    if not SCALE_RANGE[0] <= reg.scale <= SCALE_RANGE[1]:
-        problem = "; ".join(
-            filter(None, [problem, f"the fit scales by {reg.scale:.3g}, outside {list(SCALE_RANGE)}"])
-        )
-        return PairResult(corr, reg, problem, (*flags, Flag.SCALE))
-    return PairResult(corr, reg, problem, flags, _kept_prior(corr, reg))
-
-
-#: The :attr:`~sectiontps.correspondence.Correspondence.failures` of a
-#: component the outlines do not determine (kept at its prior, not a failure
-#: of the pair), and the ambiguity that an undetermined turn is the same fact as.
-_UNDETERMINED = ("rotation-undetermined", "translation-undetermined")
-_KEPT_AT_PRIOR = (*_UNDETERMINED, "ambiguous")
-
-
-def _match_flags(corr: Correspondence, ambiguous: bool) -> tuple[Flag, ...]:
-    """The flags a correspondence earns, decided from its fields."""
-    flags = []
-    if corr.mirrored:
-        flags.append(Flag.MIRRORED)
-    if ambiguous:
-        flags.append(Flag.AMBIGUOUS)
-    if corr.unmatched_fixed or corr.unmatched_moving:
-        flags.append(Flag.UNMATCHED)
-    if not corr.rotation_determined:
-        flags.append(Flag.ROTATION_UNDETERMINED)
-    if not corr.translation_determined:
-        flags.append(Flag.TRANSLATION_UNDETERMINED)
-    return tuple(flags)
-
-
-def _kept_prior(corr: Correspondence, reg: Registration) -> RigidTransform | None:
-    """The step with what the traces do not determine kept at no change (None: the fit's own)."""
-    turn, shift = corr.rotation_determined, corr.translation_determined
-    if turn and shift:
-        return None
-    rigid = reg.rigid
-    return RigidTransform(
-        rigid.angle_deg if turn else 0.0, rigid.translation if shift else np.zeros(2), rigid.center
-    )
-
-
-def _matched_centre(section: StackSection, corr: Correspondence) -> np.ndarray:
-    """The fixed section's centre of mass over the structures that were matched."""
-    used = StackSection(
-        section.z, tuple(section.structures[i] for i, _ in corr.pairs), (), 0, section.name
-    )
-    return used.centre
-
-
-def _reference_position(reference, sections: list[StackSection]) -> int:
-    filled = [i for i, s in enumerate(sections) if s.structures]
-    if not filled:
-        msg = "no section of the stack has a contour"
-        raise ValueError(msg)
-    if reference == "middle":
-        return filled[(len(filled) - 1) // 2]
-    if isinstance(reference, bool) or not isinstance(reference, int | np.integer):
-        msg = f"reference must be 'middle' or a section index, got {reference!r}"
-        raise ValueError(msg)
-    matches = [i for i, s in enumerate(sections) if s.index == int(reference)]
-    if not matches:
-        msg = f"reference {reference} is not a section index (0 to {len(sections) - 1})"
-        raise ValueError(msg)
-    if not sections[matches[0]].structures:
-        msg = f"reference section {reference} ({sections[matches[0]].name}) has no contour"
-        raise ValueError(msg)
-    return matches[0]
-
-
-def _neighbours(sections: list[StackSection], roots, blocked=frozenset()) -> list[int]:
-    """Per section with contours, the next section with contours towards its root.
-
-    Its root is the nearest one (a tie goes to the lower) whose side towards
-    the section is not ``blocked`` (``(root, +1 or -1)``: a section on that
-    side could not be registered onto it), else the nearest. The roots (the
-    reference section, or the sections placed by their references) get -1,
-    as do sections without contours.
-    """
-    placed = np.sort(np.fromiter(roots, dtype=int))
-    out = [-1] * len(sections)
-    for i, section in enumerate(sections):
-        if i in roots or not section.structures:
-            continue
-        k = int(np.searchsorted(placed, i))
-        candidates = [int(placed[j]) for j in (k - 1, k) if 0 <= j < len(placed)]
-        open_ = [r for r in candidates if (r, 1 if i > r else -1) not in blocked] or candidates
-        root = min(open_, key=lambda r: (abs(i - r), r))
-        out[i] = _next_with_contours(sections, i, 1 if root > i else -1)  # the root has some
-    return out
-
-
-def _next_with_contours(sections, i: int, step: int) -> int:
-    """The first section with contours after ``i`` in direction ``step`` (-1: none)."""
-    j = i + step
-    while 0 <= j < len(sections) and not sections[j].structures:
-        j += step
-    return j if 0 <= j < len(sections) else -1
-
-
-def _other_side(sections, neighbours, roots, i: int) -> int | None:
-    """The section with contours past ``i``, away from its neighbour, if its chain avoids ``i``."""
-    nb = neighbours[i]
-    if nb < 0:
-        return None
-    j = _next_with_contours(sections, i, 1 if i > nb else -1)
-    if j < 0:
-        return None
-    k = j
-    while k >= 0 and k not in roots:
-        if k == i:
-            return None
-        k = neighbours[k]
-    return j if k in roots else None
-
-
-def _chain_order(neighbours, roots) -> list[int]:
-    """All positions, each after the neighbour it is registered onto."""
-    depth = [-1] * len(neighbours)
-    for i in range(len(neighbours)):
-        path, j = [], i
-        while depth[j] < 0 and j not in roots and neighbours[j] >= 0:
-            path.append(j)
-            j = neighbours[j]
-        level = max(depth[j], 0)
-        depth[j] = level
-        for k in reversed(path):
-            level += 1
-            depth[k] = level
-    return sorted(range(len(neighbours)), key=lambda i: depth[i])
 
 
 def _check_choice(name: str, value, choices) -> str:
@@ -1117,45 +530,14 @@ def register_stack(
     >>> [round(t.angle_deg, 3) for t in result.transforms]
     [-4.0, 3.0, 0.0, -2.5, 1.5]
     """
-    # every option checked by the options model (sectiontps.options), before any work
-    drift = check_option("drift", drift)
-    method = check_option("method", method, choices=STACK_METHODS)
-    alignment = check_option("alignment", alignment)
-    reference = check_option("reference", reference)
-    compression = check_option("compression", compression)
-    register_options = check_pair_options(method, register_options, STACK_METHODS)
-    if alignment != "auto":
-        given = [
-            name
-            for name, value in (("compression", compression), ("references", references))
-            if value is not None
-        ]
-        if drift != "none":
-            given.append(f"drift={drift!r}")
-        if given:
-            msg = (
-                f"alignment={alignment!r} keeps the stored alignment's shape of the stack: it "
-                f"takes no {' and no '.join(given)} (use alignment='auto')"
-            )
-            raise ValueError(msg)
-    if executor is not None and not isinstance(executor, Executor):
-        msg = f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}"
-        raise ArgumentTypeError(msg)
-    drift_sigma = check_option("drift_sigma", drift_sigma)
-    match_options = dict(check_match_options(match_options) or {})
-    for name, key, value in (("samples", "count", samples), ("max_rotation", "max_rotation", max_rotation)):
-        if value is None:
-            continue
-        if match_options.get(key) is not None:
-            msg = f"{name} and match_options[{key!r}] say the same thing: give one of them"
-            raise ValueError(msg)
-        match_options[key] = check_option(name, value)
-    if references is not None and drift != "none":
-        msg = (
-            f"drift={drift!r} needs drift='none' with references: they fix the stack's "
-            f"large-scale shape, so there is no drift to control"
+    drift, method, alignment, reference, compression, drift_sigma, match_options, register_options = (
+        _checked_options(
+            drift=drift, method=method, alignment=alignment, reference=reference, compression=compression,
+            drift_sigma=drift_sigma, match_options=match_options, samples=samples,
+            max_rotation=max_rotation, references=references, executor=executor,
+            register_options=register_options,
         )
-        raise ValueError(msg)
+    )
     scaled, unit = (None, 1.0) if alignment != "auto" or references is not None else stack_in_unit(sections)
     if scaled is not None:  # units far from ordinary (1e-300, 1e300): registered at size 1, then put back
         result = register_stack(
@@ -1203,52 +585,10 @@ def register_stack(
     neighbours, steps, composed, transforms, shares, unplaced, anchored = _align(
         ordered, targets, ref, drift, sigma, notes, kwargs, executor, progress, input_aligned
     )
-    extra = {i: {Flag.REFERENCE_FAILED} for i in unplaced}
-    for i, trend in _jumps(ordered, steps, transforms, anchored):
-        extra.setdefault(i, set()).add(Flag.JUMP)
-        message = (
-            f"{ordered[i].name}: it is turned by {transforms[i].angle_deg:.1f} degrees, its "
-            f"neighbours by {trend:.1f} (median of two a side): more than {JUMP_DEG:g} apart, flagged"
-        )
-        notes.append(message)
-        warnings.warn(message, StackWarning, stacklevel=2)
+    flags = _flags(ordered, steps, ref, earned, _reported(ordered, neighbours, steps, transforms, unplaced,
+                                                         anchored, notes))
     if drift == "anchored":
         drift = "none"
-    for i, error in unplaced.items():
-        instead = (
-            f"registered onto its neighbour {ordered[neighbours[i]].name} instead"
-            if neighbours[i] >= 0
-            else "no section could be placed on its reference: the stack is aligned to this one"
-        )
-        message = f"{ordered[i].name}: registration onto its reference outline failed ({error}); {instead}"
-        notes.append(message)
-        warnings.warn(message, StackWarning, stacklevel=2)
-    flags = _flags(ordered, steps, ref, earned, extra)
-    for i, step in enumerate(steps):
-        if step is not None and not step.ok and neighbours[i] >= 0:
-            fate = (
-                "kept as a best guess"
-                if step.registration is not None
-                else "carried with its neighbour's transform"
-            )
-            message = (
-                f"{ordered[i].name}: registration onto {ordered[neighbours[i]].name} failed "
-                f"({step.error}); {fate}, not composed further"
-            )
-            notes.append(message)
-            warnings.warn(message, StackWarning, stacklevel=2)
-        elif step is not None and not step.composable and neighbours[i] >= 0:
-            kept = [what for flag, what in ((Flag.ROTATION_UNDETERMINED, "turn"),
-                                            (Flag.TRANSLATION_UNDETERMINED, "shift"))
-                    if flag in step.flags]
-            message = (
-                f"{ordered[i].name}: the outlines do not fix its {' and '.join(kept)} against "
-                f"{ordered[neighbours[i]].name}: kept as there (no relative {' or '.join(kept)}), "
-                f"flagged {', '.join(f.value for f in step.flags if f.value.endswith('undetermined'))}, "
-                f"not composed further"
-            )
-            notes.append(message)
-            warnings.warn(message, StackWarning, stacklevel=2)
     return StackResult(
         sections=tuple(ordered),
         reference=ref,
@@ -1273,6 +613,106 @@ def register_stack(
         drift_shares=shares,
         frame="references" if targets is not None else ("input" if anchored else "reference"),
     )
+
+
+def _checked_options(*, drift, method, alignment, reference, compression, drift_sigma, match_options, samples,
+                     max_rotation, references, executor, register_options):
+    """:func:`register_stack`'s options, each checked by the options model (:mod:`sectiontps.options`),
+    and their combinations, before any work.
+
+    Returns ``(drift, method, alignment, reference, compression, drift_sigma,
+    match_options, register_options)``, ``samples`` and ``max_rotation``
+    folded into ``match_options``.
+    """
+    drift = check_option("drift", drift)
+    method = check_option("method", method, choices=STACK_METHODS)
+    alignment = check_option("alignment", alignment)
+    reference = check_option("reference", reference)
+    compression = check_option("compression", compression)
+    register_options = check_pair_options(method, register_options, STACK_METHODS)
+    if alignment != "auto":
+        given = [
+            name
+            for name, value in (("compression", compression), ("references", references))
+            if value is not None
+        ]
+        if drift != "none":
+            given.append(f"drift={drift!r}")
+        if given:
+            msg = (
+                f"alignment={alignment!r} keeps the stored alignment's shape of the stack: it "
+                f"takes no {' and no '.join(given)} (use alignment='auto')"
+            )
+            raise ValueError(msg)
+    if executor is not None and not isinstance(executor, Executor):
+        msg = f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}"
+        raise ArgumentTypeError(msg)
+    drift_sigma = check_option("drift_sigma", drift_sigma)
+    match_options = dict(check_match_options(match_options) or {})
+    for name, key, value in (("samples", "count", samples), ("max_rotation", "max_rotation", max_rotation)):
+        if value is None:
+            continue
+        if match_options.get(key) is not None:
+            msg = f"{name} and match_options[{key!r}] say the same thing: give one of them"
+            raise ValueError(msg)
+        match_options[key] = check_option(name, value)
+    if references is not None and drift != "none":
+        msg = (
+            f"drift={drift!r} needs drift='none' with references: they fix the stack's "
+            f"large-scale shape, so there is no drift to control"
+        )
+        raise ValueError(msg)
+    return drift, method, alignment, reference, compression, drift_sigma, match_options, register_options
+
+
+def _reported(ordered, neighbours, steps, transforms, unplaced, anchored, notes) -> dict[int, set]:
+    """Warn of the sections that jump from their neighbours' trend, that could not be placed on
+    their references, whose pairs failed or left their turn or shift open (each note also
+    appended to ``notes``); return the flags that this adds, by section."""
+    extra = {i: {Flag.REFERENCE_FAILED} for i in unplaced}
+    for i, trend in _jumps(ordered, steps, transforms, anchored):
+        extra.setdefault(i, set()).add(Flag.JUMP)
+        message = (
+            f"{ordered[i].name}: it is turned by {transforms[i].angle_deg:.1f} degrees, its "
+            f"neighbours by {trend:.1f} (median of two a side): more than {JUMP_DEG:g} apart, flagged"
+        )
+        notes.append(message)
+        warnings.warn(message, StackWarning, stacklevel=3)
+    for i, error in unplaced.items():
+        instead = (
+            f"registered onto its neighbour {ordered[neighbours[i]].name} instead"
+            if neighbours[i] >= 0
+            else "no section could be placed on its reference: the stack is aligned to this one"
+        )
+        message = f"{ordered[i].name}: registration onto its reference outline failed ({error}); {instead}"
+        notes.append(message)
+        warnings.warn(message, StackWarning, stacklevel=3)
+    for i, step in enumerate(steps):
+        if step is not None and not step.ok and neighbours[i] >= 0:
+            fate = (
+                "kept as a best guess"
+                if step.registration is not None
+                else "carried with its neighbour's transform"
+            )
+            message = (
+                f"{ordered[i].name}: registration onto {ordered[neighbours[i]].name} failed "
+                f"({step.error}); {fate}, not composed further"
+            )
+            notes.append(message)
+            warnings.warn(message, StackWarning, stacklevel=3)
+        elif step is not None and not step.composable and neighbours[i] >= 0:
+            kept = [what for flag, what in ((Flag.ROTATION_UNDETERMINED, "turn"),
+                                            (Flag.TRANSLATION_UNDETERMINED, "shift"))
+                    if flag in step.flags]
+            message = (
+                f"{ordered[i].name}: the outlines do not fix its {' and '.join(kept)} against "
+                f"{ordered[neighbours[i]].name}: kept as there (no relative {' or '.join(kept)}), "
+                f"flagged {', '.join(f.value for f in step.flags if f.value.endswith('undetermined'))}, "
+                f"not composed further"
+            )
+            notes.append(message)
+            warnings.warn(message, StackWarning, stacklevel=3)
+    return extra
 
 
 def _align(ordered, targets, ref, drift, sigma, notes, kwargs, executor, progress, input_aligned=None):
@@ -1433,362 +873,6 @@ def _jumps(ordered, steps, transforms, anchored: bool) -> list[tuple[int, float]
         if abs(_wrapped(angles[i] - trend)) > JUMP_DEG:
             out.append((i, trend))
     return out
-
-
-def _share(progress, start: float, stop: float):
-    """The progress callback of one pass, reporting into ``[start, stop]``."""
-    if progress is None:
-        return None
-    return lambda fraction: progress(start + (stop - start) * fraction)
-
-
-def _wrapped(degrees: float) -> float:
-    """The angle in [-180, 180)."""
-    return (degrees + 180.0) % 360.0 - 180.0
-
-
-#: A section whose registration failed is skipped: the next one is registered
-#: past it, to the last good section, over at most this many failed ones.
-MAX_SKIP = 2
-
-
-def _register_chain(ordered, roots, kwargs, executor, progress, steps=None):
-    """Register every section but the roots to its neighbour; re-register past failed sections.
-
-    A failed pair, or one whose turn or shift the traces do not determine,
-    must not be composed into the sections beyond it (:attr:`PairResult.composable`),
-    so those are registered again to that section's own neighbour (at most
-    ``MAX_SKIP`` such sections skipped in a row). ``steps`` holds the roots'
-    own registrations, if any.
-    """
-    neighbours = _neighbours(ordered, roots)
-    steps = list(steps) if steps is not None else [None] * len(ordered)
-    blocked: set[tuple[int, int]] = set()
-    crossed: set[int] = set()
-    todo = [i for i, nb in enumerate(neighbours) if nb >= 0]
-    report = progress if progress is not None else (lambda fraction: None)
-    report(0.0)
-    total = len(todo)
-    done = 0
-    tried: dict[int, tuple] = {}
-    while todo:
-        pairs = {i: (ordered[neighbours[i]], ordered[i]) for i in todo}
-        for i, result in _run_pairs(pairs, kwargs, executor):
-            steps[i] = result
-            done += 1
-            report(min(1.0, done / max(total, 1)))
-        _rematch(ordered, neighbours, steps, list(pairs), kwargs, executor)
-        for i, first in tried.items():  # failed the other way too: the first try stands
-            if not steps[i].composable:
-                neighbours[i], steps[i] = first
-        tried = {}
-        todo = []
-        # a root that its neighbour on one side cannot be registered onto does
-        # not seed that side: those sections go to the root beyond them
-        sides = {(nb, 1 if i > nb else -1) for i, nb in enumerate(neighbours)
-                 if nb in roots and not steps[i].composable}
-        if len(roots) > 1 and sides - blocked:
-            before = _neighbours(ordered, roots, blocked)
-            blocked |= sides
-            for i, nb in enumerate(_neighbours(ordered, roots, blocked)):
-                if nb >= 0 and (nb > i) != (before[i] > i):  # its side of the stack changed
-                    neighbours[i], steps[i] = nb, None
-                    todo.append(i)
-        # a section that fails onto one side is tried once onto the other,
-        # where the section there does not depend on it (registered past
-        # it, or chained to another root)
-        for i in range(len(ordered)):
-            if i in crossed or steps[i] is None or steps[i].composable:
-                continue
-            other = _other_side(ordered, neighbours, roots, i)
-            if other is not None:
-                crossed.add(i)
-                tried[i] = (neighbours[i], steps[i])
-                neighbours[i] = other
-                todo.append(i)
-        for i in _chain_order(neighbours, roots):
-            parent = neighbours[i]
-            if parent < 0 or parent in roots or steps[parent] is None or steps[parent].composable:
-                continue
-            further = neighbours[parent]
-            # sections with contours strictly between i and its new neighbour
-            skipped = sum(
-                1 for j in range(min(i, further) + 1, max(i, further)) if ordered[j].structures
-            )
-            if skipped > MAX_SKIP:
-                continue
-            neighbours[i] = further
-            todo.append(i)
-        total += len(todo)
-    report(1.0)
-    return neighbours, steps
-
-
-def _rematch(ordered, neighbours, steps, batch, kwargs, executor) -> None:
-    """Match again, within the turns the stack's confident pairs show, the pairs far outside them.
-
-    Without a prior from the user every turn is as likely as any other, but
-    a stack's sections are mounted alike: once ``LEARN_PAIRS`` pairs are
-    confident (passed, their turn determined), a pair of ``batch`` that
-    failed, or that turns by more than ``LEARN_FACTOR`` times the 90th
-    percentile of their turns (and ``JUMP_DEG`` beyond it), is matched again
-    with ``max_rotation`` at that limit. An answer found within it replaces
-    the first (flagged ``rematched``); a confident answer outside it that is
-    not confirmed within it is flagged failed, so it is not composed further.
-    """
-    confident = [
-        abs(s.transform.angle_deg)
-        for s in steps
-        if s is not None and s.ok and Flag.ROTATION_UNDETERMINED not in s.flags
-    ]
-    if len(confident) < LEARN_PAIRS:
-        return
-    spread = float(np.percentile(confident, 90))
-    limit = min(max(LEARN_FACTOR * spread, spread + JUMP_DEG), 180.0)
-    user = kwargs["match_options"].get("max_rotation")
-    if user is not None and limit >= user:  # the user's own limit is as tight already
-        return
-    far = [
-        i
-        for i in batch
-        if steps[i] is not None and (not steps[i].ok or abs(steps[i].transform.angle_deg) > limit)
-    ]
-    if not far:
-        return
-    within = {**kwargs, "match_options": {**kwargs["match_options"], "max_rotation": limit}}
-    again = {i: (ordered[neighbours[i]], ordered[i]) for i in far}
-    for i, result in _run_pairs(again, within, executor):
-        first = steps[i]
-        if result.ok:
-            steps[i] = replace(result, flags=(*result.flags, Flag.REMATCHED))
-        elif first.ok:
-            problem = (
-                f"it turns by {first.transform.angle_deg:.1f} degrees, far beyond the "
-                f"{spread:.1f} degrees that 90 % of the stack's confident pairs keep within, "
-                f"and matched within {limit:.1f} degrees it fails ({result.error})"
-            )
-            steps[i] = replace(first, error=problem, flags=(*first.flags, Flag.REMATCHED))
-
-
-#: Pairs sent to an executor's worker at once, at most: neighbouring pairs share a section,
-#: whose sampled outline the worker then reuses (:func:`sectiontps.icp.sample_sections`),
-#: and one message carries that section once ...
-PAIRS_PER_TASK = 8
-#: ... while a batch still makes at least this many tasks (or one per pair), so that
-#: the workers share out a few pairs, and the last tasks, evenly.
-MIN_TASKS = 16
-
-
-def _register_pairs(pairs: list, kwargs) -> list:
-    """``[(position, PairResult)]`` of ``[(position, fixed, moving)]``, in order (one worker's task)."""
-    return [(i, register_pair(fixed, moving, **kwargs)) for i, fixed, moving in pairs]
-
-
-def _run_pairs(pairs: Mapping, kwargs, executor):
-    """Yield ``(position, PairResult)`` as the registrations of ``{position: (fixed, moving)}`` finish.
-
-    With an executor, runs of up to ``PAIRS_PER_TASK`` neighbouring pairs go
-    to a worker together (the results are those of one pair at a time).
-    """
-    if executor is None:
-        for i, (fixed, moving) in pairs.items():
-            yield i, register_pair(fixed, moving, **kwargs)
-        return
-    items = [(i, *pairs[i]) for i in sorted(pairs)]
-    size = max(1, min(PAIRS_PER_TASK, len(items) // MIN_TASKS))
-    futures = [
-        executor.submit(_register_pairs, items[k : k + size], kwargs)
-        for k in range(0, len(items), size)
-    ]
-    for future in as_completed(futures):
-        yield from future.result()
-
-
-def _reference_outlines(ordered, references) -> tuple[list[StackSection | None], list[str]]:
-    """Per section, the reference outline at its z (None where there is none).
-
-    Raises ValueError when no section with contours has a reference with
-    contours at its z; names the sections without one in a note otherwise.
-    """
-    refs, notes = as_stack(references)
-    notes = [f"references: {note}" for note in notes]
-    zs = np.array([s.z for s in ordered])
-    spacing = float(np.median(np.diff(zs))) if len(zs) > 1 else 1.0
-    tolerance = 1e-3 * spacing
-    usable = [r for r in refs if r.structures]
-    found = np.array([r.z for r in usable])
-    targets, missing = [], []
-    for section in ordered:
-        target = None
-        if section.structures:
-            near = np.flatnonzero(np.abs(found - section.z) <= tolerance)
-            if near.size:
-                target = replace(usable[near[0]], name=f"reference {usable[near[0]].name}")
-            else:
-                missing.append(f"{section.name} (z = {section.z:g})")
-        targets.append(target)
-    if not missing:
-        return targets, notes
-    shown = listed(missing, limit=8)
-    filled = sum(1 for s in ordered if s.structures)
-    if len(missing) == filled:
-        have = listed((f"{z:g}" for z in found), limit=8)
-        msg = (
-            f"no section with contours has a reference outline at its z: {shown} (the "
-            f"references with contours are at z = {have or 'nowhere'})"
-        )
-        raise ValueError(msg)
-    notes.append(
-        f"references: {len(missing)} of {filled} sections with contours have no reference "
-        f"outline at their z ({shown}): registered onto their neighbours towards the nearest "
-        f"section placed by its reference"
-    )
-    return targets, notes
-
-
-def _align_to_references(ordered, targets, ref, kwargs, executor, progress):
-    """Sections onto their reference outlines; the rest chained onto the nearest placed one.
-
-    The roots are the sections whose registration onto their reference
-    passed (``A_k = T_k^{-1}``); every other section with contours is
-    registered onto its neighbour towards the nearest root and composed from
-    there, as without references. Without any root, the reference section
-    is the one root (``A = I``).
-    """
-    pairs = {i: (t, s) for i, (t, s) in enumerate(zip(targets, ordered, strict=True)) if t is not None}
-    steps: list[PairResult | None] = [None] * len(ordered)
-    report = _share(progress, 0.0, len(pairs) / len(ordered)) or (lambda fraction: None)
-    report(0.0)
-    # a section is compressed against its block face: a similarity would let
-    # the matched points slide along the outline (neighbours are compressed alike)
-    onto_faces = {**kwargs, "match_options": {"model": "affine", **kwargs["match_options"]}}
-    for done, (i, result) in enumerate(_run_pairs(pairs, onto_faces, executor), start=1):
-        steps[i] = result
-        report(done / len(pairs))
-    roots = {
-        i: _about(steps[i].transform.inverse(), ordered[i].centre)
-        for i in pairs
-        if steps[i].composable
-    }
-    unplaced = {i: steps[i].why_not_composable for i in pairs if not steps[i].composable}
-    for i in unplaced:
-        steps[i] = None
-    if not roots:
-        roots = {ref: RigidTransform()}
-    neighbours, steps = _register_chain(
-        ordered, roots, kwargs, executor, _share(progress, len(pairs) / len(ordered), 1.0), steps
-    )
-    composed = _compose(ordered, neighbours, steps, roots)
-    return neighbours, steps, composed, composed, (), unplaced
-
-
-def _compose(ordered, neighbours, steps, roots) -> list[RigidTransform]:
-    """``A_k = A_{n(k)} T_k^{-1}``, walking out from the roots (``{position: A}``)."""
-    out: list[RigidTransform | None] = [None] * len(ordered)
-    for i, placed in roots.items():
-        out[i] = placed
-    for i in _chain_order(neighbours, roots):
-        if i in roots:
-            continue
-        nb = neighbours[i]
-        if nb < 0:  # no contour: take the nearest composed section's transform
-            continue
-        out[i] = _about(out[nb] @ steps[i].transform.inverse(), ordered[i].centre)
-    for i in range(len(ordered)):
-        if out[i] is None:
-            out[i] = _nearest_transform(out, i)
-    return out
-
-
-def _about(t: RigidTransform, centre) -> RigidTransform:
-    return RigidTransform.from_matrix(t.matrix, center=centre)
-
-
-def _nearest_transform(transforms, i: int) -> RigidTransform:
-    known = [j for j, t in enumerate(transforms) if t is not None and j != i]
-    return transforms[min(known, key=lambda j: (abs(j - i), j))]
-
-
-def _default_sigma(ordered) -> float:
-    zs = np.array([s.z for s in ordered])
-    spacing = float(np.median(np.diff(zs))) if len(zs) > 1 else 1.0
-    return DRIFT_SIGMA_SECTIONS * spacing
-
-
-def _remove_trend(ordered, composed, ref, sigma, trusted):
-    """Keep only the departure of the composed transforms from their smooth trend along z.
-
-    The trend is estimated from the ``trusted`` sections only, so one failed
-    section cannot bend it, and shrunk towards none by how much of it the
-    jitter alone would make (:func:`_trend_shares`).
-    """
-    centre = np.mean([s.centre for s in ordered if s.structures], axis=0)
-    zs = np.array([s.z for s in ordered])
-    phi = np.unwrap(np.radians([t.angle_deg for t in composed]))
-    shift = np.array([t(centre[None])[0] - centre for t in composed])
-    values = np.column_stack([phi, shift])
-    smooth, traces = _local_quadratic(zs, values, sigma, trusted)
-    shares = _trend_shares(values, smooth, trusted > 0, *traces)
-    kept = values - shares * (smooth - smooth[ref])
-    transforms = [
-        _about(RigidTransform(float(np.degrees(row[0])), row[1:], centre), s.centre)
-        for row, s in zip(kept, ordered, strict=True)
-    ]
-    return transforms, tuple(float(a) for a in shares)
-
-
-def _trend_shares(values, smooth, trusted, rest_trace: float, trend_trace: float) -> np.ndarray:
-    """How much of each column's smooth trend to take out: 1 all of it, 0 none.
-
-    The composed transforms are the mounting errors (independent from section
-    to section, variance ``s2``) plus the slow drift. Smoothing white noise
-    alone (smoother ``S``, trusted rows, ``C`` centring) leaves a trend of
-    expected size ``s2 tr(S^T C S)`` (``trend_trace``); ``s2`` is estimated
-    from what the smoother leaves, ``|(I - S) v|^2 / tr((I - S)^T (I - S))``
-    (``rest_trace``). The share is the positive-part James-Stein factor
-    ``max(0, 1 - s2 tr(S^T C S) / |C S v|^2)``: a trend much larger than the
-    jitter could make is taken out whole, one the jitter alone explains is
-    left (taking it out would only move sections by the jitter's chance slow
-    part).
-    """
-    shares = []
-    for v, sv in zip(values[trusted].T, smooth[trusted].T, strict=True):
-        residual = v - sv
-        noise = float(residual @ residual) / max(rest_trace, 1e-300)
-        trend = sv - sv.mean()
-        size = float(trend @ trend)
-        shares.append(max(0.0, 1.0 - noise * trend_trace / size) if size > 0 else 0.0)
-    return np.array(shares)
-
-
-def _local_quadratic(z, values, sigma, trusted) -> tuple[np.ndarray, tuple[float, float]]:
-    """Gaussian-weighted local quadratic regression of ``values`` (rows) along ``z``.
-
-    Unlike a plain Gaussian average it follows a bend up to the ends of the
-    stack instead of flattening it there. The smooth values are linear in
-    ``values``, ``S values``; also returns, over the trusted rows,
-    ``tr((I - S)^T (I - S))`` and ``tr(S^T C S)`` (``C`` centring), one row of
-    ``S`` at a time, so a long stack needs no ``n x n`` matrix.
-    """
-    out = np.empty_like(values)
-    rest, squares, total = 0.0, 0.0, np.zeros(len(z))
-    for k, zk in enumerate(z):
-        d = (z - zk) / sigma
-        w = np.exp(-0.5 * d**2) * trusted
-        design = np.column_stack([np.ones_like(d), d, d**2])
-        gram = design.T @ (w[:, None] * design)
-        if np.linalg.cond(gram) > 1e10:  # too few trusted sections nearby: a local mean
-            row = w / max(w.sum(), 1e-300)
-        else:
-            row = np.linalg.solve(gram, (w[:, None] * design).T)[0]
-        out[k] = row @ values
-        if trusted[k]:
-            square = float(row @ row)
-            rest += 1.0 - 2.0 * row[k] + square
-            squares += square
-            total += row
-    count = max(float(np.count_nonzero(trusted)), 1.0)
-    return out, (rest, squares - float(total @ total) / count)
 
 
 def _flags(ordered, steps, ref, earned, extra) -> list[tuple[str, ...]]:

@@ -115,7 +115,7 @@ def stack_in_unit(sections) -> tuple[list | None, float]:
     the stack's own checks then say why). The sections keep their order,
     names, z and landmark ids.
     """
-    from .stack import StackSection, _from_input
+    from .sections import StackSection, _from_input
 
     try:
         items = list(sections)
