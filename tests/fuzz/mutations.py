@@ -343,7 +343,7 @@ REGISTER_OPTIONS = {
     "smoothing": [0.0, 1.0, "auto", -1.0, float("nan"), float("inf"), "x", True, [1], 1e308, 1e-320],
     "center": [(0, 0), (1e308, 1e308), "ab", (np.nan, 0.0), (1, 2, 3), [[0, 0]], 5, (1e-320, 0)],
     "anchor": ["spline", "similarity", "x", 0],
-    "robust": [True, False, "yes", 1, np.bool_(True), None],
+    "drop_suspects": [True, False, "yes", 1, np.bool_(True), None],
     "rigid": ["robust", "spline", "x", 2],
     "labels": [None, "abc", list(range(3)), [None] * 12, [float("nan")] * 12],
     "progress": [None, 5, "x", True],
@@ -352,6 +352,7 @@ REGISTER_OPTIONS = {
 GOOD_OPTION_VALUES = {
     ("method", "paper"), ("method", "default"), ("linear", "affine"), ("linear", "auto"),
     ("linear", "similarity"), ("smoothing", 0.0), ("smoothing", 1.0), ("smoothing", "auto"),
-    ("center", (0, 0)), ("anchor", "spline"), ("anchor", "similarity"), ("robust", True),
-    ("robust", False), ("rigid", "robust"), ("rigid", "spline"), ("labels", None), ("progress", None),
+    # (no ("anchor", "spline"): with the default's robust rigid part it is refused)
+    ("center", (0, 0)), ("anchor", "similarity"), ("drop_suspects", True),
+    ("drop_suspects", False), ("rigid", "robust"), ("rigid", "spline"), ("labels", None), ("progress", None),
 }

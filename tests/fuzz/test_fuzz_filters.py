@@ -27,7 +27,7 @@ SECTION_OPTIONS = {
     "linear": ["affine", "x", 1],
     "smoothing": [1.0, "auto", -1.0, float("nan"), "x", True, [1]],
     "anchor": ["spline", "x"],
-    "robust": [True, "yes", 2],
+    "drop_suspects": [True, "yes", 2],
     "rigid": ["robust", "x"],
     "center": [(160.0, 140.0), "ab", (float("nan"), 0.0), (1.0, 2.0, 3.0), 5],
     "landmarks": ["LandmarkId", "Nope", "", 5],
@@ -38,7 +38,8 @@ SECTION_OPTIONS = {
     "pair_by_order": [True, "no"],
 }
 GOOD = {("method", "paper"), ("linear", "affine"), ("smoothing", 1.0), ("smoothing", "auto"),
-        ("anchor", "spline"), ("robust", True), ("rigid", "robust"), ("center", (160.0, 140.0)),
+        ("drop_suspects", True), ("rigid", "robust"), ("center", (160.0, 140.0)),  # (no anchor "spline":
+        # with the default's robust rigid part it is refused)
         ("landmarks", "LandmarkId"), ("glyph_sampling", "contour"), ("glyph_sampling", "grid"),
         ("grid_spacing", 0.0), ("grid_spacing", 5.0), ("glyph_geometry", True), ("scale_factor", 2.0)}
 #: How the moving section's data can be damaged.
