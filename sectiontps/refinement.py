@@ -16,7 +16,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.spatial import cKDTree
 
-from sectiontps.rigid import nearest_rotation_deg
+from sectiontps.rigid import MAD_TO_SIGMA, nearest_rotation_deg, tukey_weights
 
 #: Fewest samples on any structure (small outlines still match their shape).
 _MIN_SAMPLES = 16
@@ -307,8 +307,7 @@ def _area(z: np.ndarray) -> float:
 
 def _tukey(r: np.ndarray, floor: float) -> np.ndarray:
     """Tukey biweights of distances, scale from their median absolute size."""
-    c = 4.685 * max(1.4826 * float(np.median(r)), floor)
-    return np.where(r < c, (1 - (r / c) ** 2) ** 2, 0.0)
+    return tukey_weights(r, max(MAD_TO_SIGMA * float(np.median(r)), floor))
 
 
 def _refine(curves: _Curves, f, normals, state: State, model, max_iter, tol) -> tuple[State, bool]:

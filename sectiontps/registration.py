@@ -19,11 +19,13 @@ from .landmarks import checked_pairs
 from .lowrank import LowRankFit, fit_with_choice, plan_centres
 from .options import OPTIONS, PAIR_METHODS, refuse_renamed
 from .rigid import (
+    MAD_TO_SIGMA,
     LinearFit,
     RigidTransform,
     SimilarityTransform,
     _median,
     fit_similarity,
+    nearest_rotation_deg,
     nonsimilarity_chi2,
     polar_rotation,
     rigid_about_center,
@@ -432,7 +434,7 @@ def _register_in_units(caller_fixed, caller_moving, units, c, options, names, re
         in_units = float(np.sqrt(abs(np.linalg.det(lin * ratio))))
     # Where the caller's units overflow it, the scale in the working units times the ratio.
     scale = in_units if np.isfinite(in_units) else float(np.sqrt(abs(np.linalg.det(lin)))) * ratio
-    similarity = SimilarityTransform(scale, _similarity_angle(lin), off * unit_m)
+    similarity = SimilarityTransform(scale, nearest_rotation_deg(lin), off * unit_m)
     spline = spline_in_units(spline, unit_f, unit_m, caller_fixed)
     with np.errstate(over="ignore"):  # twice, so that 0 stays 0 where the square overflows
         influence = influence * ratio * ratio
@@ -507,11 +509,6 @@ def robust_linear_fit(fixed, moving, linear: str) -> LinearFit:
         if linear == "auto" and not folds and nonsimilarity_chi2(affine, fixed) > ANISOTROPY_CHI2:
             return affine
     return tukey_fit(fixed, moving, model="similarity")
-
-
-def _similarity_angle(linear) -> float:
-    """Angle of the nearest scaled rotation to ``linear``."""
-    return float(np.rad2deg(np.arctan2(linear[1, 0] - linear[0, 1], linear[0, 0] + linear[1, 1])))
 
 
 def _resolve(method, **explicit) -> dict:
@@ -704,7 +701,7 @@ def _suspects(drops: np.ndarray) -> np.ndarray:
 
     Drops are skewed (roughly a squared leave-one-out prediction error times a
     position-dependent factor), so the score is taken on their logarithm:
-    ``z = (log d - median) / (1.4826 MAD)``.
+    ``z = (log d - median) / (1.4826 MAD)`` (:data:`sectiontps.rigid.MAD_TO_SIGMA`).
     """
     finite = np.isfinite(drops)
     every = bool(finite.all())  # the usual case: the selections below would keep everything
@@ -717,7 +714,7 @@ def _suspects(drops: np.ndarray) -> np.ndarray:
     logs = np.log(np.maximum(drops if every else np.where(finite, drops, scale), 1e-12 * scale))
     finite_logs = logs if every else logs[finite]
     med = _median(finite_logs)
-    mad = 1.4826 * _median(np.abs(finite_logs - med))
+    mad = MAD_TO_SIGMA * _median(np.abs(finite_logs - med))
     z = (logs - med) / max(mad, 1e-12)
     if not every:
         z = np.where(finite, z, np.inf)

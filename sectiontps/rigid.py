@@ -14,6 +14,8 @@ import numpy as np
 from .errors import RegistrationError
 
 __all__ = [
+    "MAD_TO_SIGMA",
+    "TUKEY_C",
     "LinearFit",
     "RigidTransform",
     "SimilarityTransform",
@@ -24,6 +26,7 @@ __all__ = [
     "rigid_about_center",
     "tukey_fit",
     "tukey_rigid",
+    "tukey_weights",
 ]
 
 
@@ -359,6 +362,40 @@ def _inverse_2x2(m: np.ndarray) -> np.ndarray:
     return np.array([[d, -b], [-c, a]]) / det
 
 
+#: Tukey's biweight constant: 95 % asymptotic efficiency when the errors are Gaussian
+#: (Holland & Welsch 1977), the usual choice.
+TUKEY_C = 4.685
+#: The median absolute deviation times this estimates a Gaussian's standard deviation:
+#: ``1 / Phi^-1(3/4)``.
+MAD_TO_SIGMA = 1.482602218505602
+
+
+def tukey_weights(r: np.ndarray, scale: float, c: float = TUKEY_C) -> np.ndarray:
+    """Tukey biweights ``(1 - (r / (c scale))^2)^2`` of residual sizes ``r``, 0 from ``c scale`` on.
+
+    Parameters
+    ----------
+    r : numpy.ndarray
+        Residual sizes (non-negative).
+    scale : float
+        The residuals' scale (e.g. ``MAD_TO_SIGMA`` times their median).
+    c : float, default: TUKEY_C
+        Tuning constant, in units of ``scale``.
+
+    Returns
+    -------
+    numpy.ndarray
+        The weights, in [0, 1].
+
+    Examples
+    --------
+    >>> tukey_weights(np.array([0.0, 2.3425, 10.0]), 1.0, c=4.685).round(4).tolist()
+    [1.0, 0.5625, 0.0]
+    """
+    u = r / (c * scale)
+    return np.where(u < 1, np.square(1 - np.square(u)), 0.0)
+
+
 def _weighted_linear(fixed, moving, weights, model: str):
     if model == "affine":
         w, _, mf, mm, pf, pm = _centered(fixed, moving, weights)
@@ -371,13 +408,14 @@ def _weighted_linear(fixed, moving, weights, model: str):
     return scale * rotation, offset
 
 
-def tukey_fit(fixed, moving, *, model: str = "rigid", c: float = 4.685, max_iter: int = 50) -> LinearFit:
+def tukey_fit(fixed, moving, *, model: str = "rigid", c: float = TUKEY_C, max_iter: int = 50) -> LinearFit:
     """Robust linear fit by iteratively reweighted least squares (Tukey biweight).
 
     Starts from the unweighted least-squares fit of ``model`` ("rigid",
     "similarity" or "affine") and reweights the residuals
     ``r_i = |q_i - (L p_i + t)|`` by ``(1 - (r_i / (c s))^2)^2`` for
-    ``r_i < c s`` (zero beyond), with ``s = median(r) / 0.6745`` floored at
+    ``r_i < c s`` (zero beyond, :func:`tukey_weights`), with ``s = 1.4826 median(r)``
+    (:data:`MAD_TO_SIGMA`) floored at
     ``1e-9`` of the moving landmarks' extent (so an exact fit stays exact).
     Stops when the weights change by less than 1e-10 or when fewer than 4
     landmarks would keep a weight.
@@ -396,9 +434,8 @@ def tukey_fit(fixed, moving, *, model: str = "rigid", c: float = 4.685, max_iter
     spread = max(float(np.max(np.abs(moving - np.add.reduce(moving, axis=0) / len(moving)))), 1e-300)
     for _ in range(max_iter):
         res = _residual_norms(moving, fixed, linear, offset)
-        s = max(_median(res) / 0.6745, 1e-9 * spread)
-        u = res / (c * s)
-        new = np.where(u < 1, np.square(1 - np.square(u)), 0.0)
+        s = max(MAD_TO_SIGMA * _median(res), 1e-9 * spread)
+        new = tukey_weights(res, s, c)
         # np.allclose(new, weights, atol=1e-10) (its rtol 1e-5 included), minus its overhead.
         if np.count_nonzero(new) < 4 or (np.abs(new - weights) <= _IRLS_ATOL + _IRLS_RTOL * weights).all():
             break
@@ -450,7 +487,7 @@ def nonsimilarity_chi2(fit: LinearFit, fixed) -> float:
     return float(size / var)
 
 
-def tukey_rigid(fixed, moving, *, scaling=False, c: float = 4.685, max_iter: int = 50):
+def tukey_rigid(fixed, moving, *, scaling=False, c: float = TUKEY_C, max_iter: int = 50):
     """Robust rigid (or similarity) fit; returns ``(scale, angle_deg, translation, weights)``.
 
     See :func:`tukey_fit`.
