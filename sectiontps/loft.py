@@ -47,7 +47,7 @@ from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
 
 from .contours import area_centroid, as_contour, listed, resample, signed_area
-from .correspondence import cyclic_correlations
+from .cyclic import cyclic_correlations
 
 __all__ = [
     "RuledLoft",
