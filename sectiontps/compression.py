@@ -19,6 +19,22 @@ __all__ = ["check_compression", "decompress"]
 def check_compression(compression) -> tuple[float, float] | None:
     """``(factor, cutting_direction_deg)`` as floats, or None for no correction (also factor 1).
 
+    Parameters
+    ----------
+    compression : (float, float) or None
+        ``(factor, cutting_direction_deg)`` as the user gives it (any pair of
+        numbers, strings of numbers included): ``factor`` the section's
+        length over the block face's along the cutting direction, in (0, 1]
+        (1: none); ``cutting_direction_deg`` the knife's direction in
+        degrees from the x axis (of the reference section's frame, in
+        :func:`register_stack`), any finite angle. None: no correction.
+
+    Returns
+    -------
+    (float, float) or None
+        ``(factor, cutting_direction_deg)`` as floats, the angle as given
+        (not wrapped); None for None and for a factor of exactly 1.
+
     Raises
     ------
     ValueError

@@ -249,6 +249,29 @@ class Correspondence:
         Why ``failed``, one code per reason, in the order of ``reasons``
         (:data:`FAILURES`): the same facts for a program to decide on, where
         ``reasons`` words them for a person.
+
+    See Also
+    --------
+    match_sections, match_contours : What return it.
+
+    Examples
+    --------
+    An outline turned by 0.5 radians (28.65 degrees) and shifted: the pairs
+    are those of an exact similarity, and nothing is flagged:
+
+    >>> import numpy as np
+    >>> t = np.linspace(0, 2 * np.pi, 60, endpoint=False)
+    >>> organ = np.column_stack([20 * np.cos(t) + 3 * np.cos(2 * t), 12 * np.sin(t)])
+    >>> c, s = np.cos(0.5), np.sin(0.5)
+    >>> m = match_sections({"organ": organ}, {"organ": organ @ [[c, s], [-s, c]] + [4, -2]})
+    >>> m.names, m.pairs, m.fixed.shape, m.moving.shape
+    (('organ',), ((0, 0),), (128, 2), (128, 2))
+    >>> round(m.rotation_deg, 3), round(m.scale, 6), m.translation.round(6) + 0.0
+    (28.648, 1.0, array([ 4., -2.]))
+    >>> bool(np.allclose(m.moving, m.fixed @ m.linear.T + m.translation))
+    True
+    >>> m.failed, m.reasons, m.rotation_determined, m.translation_determined
+    (False, (), True, True)
     """
 
     fixed: np.ndarray
@@ -316,6 +339,8 @@ def match_sections(
         sample to the nearest point of the moving contour (within a window
         along it), until the pairs stop moving.
     max_iter : int, default: 30
+        The most refinement iterations of the answer chosen (at least 1);
+        every start is first refined for at most 8 of them.
     max_residual : float, default: 0.2
         Flag the pairs as failed when the final relative residual is larger.
     max_ambiguity : float, default: 0.75
@@ -764,7 +789,36 @@ def _reversed(corr: Correspondence) -> Correspondence:
 
 
 def check_max_rotation(value) -> float | None:
-    """``max_rotation`` as a float in (0, 180], or None (any turn); a clear error otherwise."""
+    """``max_rotation`` as a float in (0, 180], or None (any turn); a clear error otherwise.
+
+    Parameters
+    ----------
+    value : float or None
+        The largest turn, in degrees, of a section against its neighbour
+        (:func:`match_sections`' ``max_rotation``): a real number (not a
+        bool) in (0, 180]; None for any turn.
+
+    Returns
+    -------
+    float or None
+        ``value`` as a float, or None.
+
+    Raises
+    ------
+    sectiontps.validation.ArgumentTypeError
+        ``value`` is not a number (a bool, a string).
+    ValueError
+        It is not finite or not in (0, 180].
+
+    Examples
+    --------
+    >>> check_max_rotation(45), check_max_rotation(None)
+    (45.0, None)
+    >>> check_max_rotation(270)
+    Traceback (most recent call last):
+    ...
+    ValueError: max_rotation must be in (0, 180] degrees (or None: any turn), got 270
+    """
     if value is None:
         return None
     if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
@@ -784,6 +838,31 @@ def check_match_options(options: Mapping | None) -> dict:
     ``ValueError`` naming the option and the value.
     ``landmarks`` is not among them: a stack's come with its sections.
 
+    Parameters
+    ----------
+    options : mapping or None
+        Option names to values, any of ``count``, ``max_ambiguity``,
+        ``max_iter``, ``max_residual``, ``max_rotation``, ``model`` and
+        ``refine`` (see :func:`match_sections` for each); None for none.
+
+    Returns
+    -------
+    dict
+        The options given, each checked and converted: ``count`` (in [8,
+        4096], ``MAX_COUNT``) and ``max_iter`` (at least 1) as int, the
+        thresholds (positive) and ``max_rotation`` as float (or None),
+        ``model`` one of ``MODELS``, ``refine`` a bool. Options not given
+        are not filled in (empty for None).
+
+    Raises
+    ------
+    sectiontps.validation.ArgumentTypeError
+        ``options`` is not a mapping, or names an unknown option.
+    ValueError
+        A value out of its range or of the wrong kind.
+
+    Examples
+    --------
     >>> check_match_options({"count": 64, "max_rotation": 45})
     {'count': 64, 'max_rotation': 45.0}
     >>> check_match_options({"max_rotaton": 45})  # doctest: +ELLIPSIS
@@ -891,6 +970,41 @@ def match_contours(
     :func:`match_sections` for a single contour per section; ``landmarks``
     is then a ``(p, 2)`` integer array of (fixed vertex, moving vertex)
     index pairs.
+
+    Parameters
+    ----------
+    fixed, moving : (m, 2) array_like
+        The two closed contours (the structure's name in the result is
+        ``"#0"``); an ``(m, 3)`` contour with constant z is accepted. Checked
+        by :func:`sectiontps.contours.as_contour`: at least 3 finite vertices.
+    count : int, default: 128
+        Samples on the fixed contour, in [8, 4096] (see :func:`match_sections`).
+    landmarks : (p, 2) array_like of int, optional
+        Hand landmarks: rows of (fixed vertex index, moving vertex index),
+        kept exactly (see :func:`match_sections`' ``landmarks``).
+    refine : bool, default: True
+        Refine the global match by re-matching along the outline (see
+        :func:`match_sections`).
+    max_iter : int, default: 30
+        The most refinement iterations (see :func:`match_sections`).
+    max_residual : float, default: 0.2
+        Flag the pairs as failed above this relative residual (see
+        :func:`match_sections`).
+    max_ambiguity : float, default: 0.75
+        Flag the pairs as failed when a turn more than 10 degrees away fits
+        almost as well (see :func:`match_sections`).
+    model : {"similarity", "affine"}, default: "similarity"
+        The map fitted while refining (see :func:`match_sections`; with one
+        structure no affine alternative is tried).
+    max_rotation : float, optional
+        The largest turn, in degrees in (0, 180], of ``moving`` against
+        ``fixed``; default any turn (see :func:`match_sections`).
+
+    Returns
+    -------
+    Correspondence
+        The pairs (``fixed[i]`` onto ``moving[i]``) and their quality, as
+        :func:`match_sections` returns them.
 
     Examples
     --------

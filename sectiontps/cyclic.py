@@ -46,6 +46,29 @@ class CyclicMatch:
     residuals : numpy.ndarray
         ``(2, k)``: the relative residual for every offset, forward (row 0)
         and reversed (row 1), for ambiguity tests.
+
+    See Also
+    --------
+    cyclic_similarity_match : What returns it.
+
+    Examples
+    --------
+    ``b`` is ``a`` run the other way round from another start, turned by 30
+    degrees and shifted: point ``j`` of ``a`` is point ``(4 - j) mod 32`` of
+    ``b``, and the best fit is exact:
+
+    >>> import numpy as np
+    >>> t = np.linspace(0, 2 * np.pi, 32, endpoint=False)
+    >>> a = np.column_stack([3 * np.cos(t) + 0.4 * np.sin(3 * t), np.sin(t) + 0.3 * np.cos(2 * t)])
+    >>> c, s = np.cos(np.pi / 6), np.sin(np.pi / 6)
+    >>> turned = a @ [[c, s], [-s, c]]
+    >>> m = cyclic_similarity_match(a, np.roll(turned[::-1], 5, axis=0) + [2, -1])
+    >>> m.offset, m.reversed, m.reflected, round(m.scale, 6), round(m.rotation_deg, 6)
+    (4, True, False, 1.0, 30.0)
+    >>> m.translation.round(6) + 0.0, m.residual < 1e-12
+    (array([ 2., -1.]), True)
+    >>> bool(np.allclose(m.matched, turned + [2, -1])), m.residuals.shape
+    (True, (2, 32))
     """
 
     offset: int
@@ -69,6 +92,22 @@ def cyclic_correlations(za: np.ndarray, zb: np.ndarray) -> np.ndarray:
 
     Returns ``(2, k)`` complex: row 0 ``c[s] = sum_j conj(a_j) b_{j+s}``,
     row 1 ``c[s] = sum_j conj(a_j) b_{s-j}`` (indices mod ``k``), both by FFT.
+
+    Parameters
+    ----------
+    za, zb : (k,) complex ndarray
+        The two contours' points as ``x + iy``, the same number ``k`` of
+        each, resampled alike and centred on their means by the caller
+        (they are used as given; :func:`cyclic_similarity_match` centres
+        them).
+
+    Returns
+    -------
+    (2, k) complex ndarray
+        Row 0: the correlation for ``b`` run forward from offset ``s``;
+        row 1: run backward (reversed direction) from offset ``s``. Its
+        modulus is largest at the best offset: the least-squares misfit is
+        ``|b|^2 - |c[s]|^2 / |a|^2``.
 
     Examples
     --------

@@ -63,6 +63,27 @@ class PairResult:
         The rigid step composed into the stack when it is not the fit's own:
         a component the traces do not determine (the turn of a round
         outline) is kept at its prior, no relative change.
+
+    See Also
+    --------
+    register_pair : What returns it.
+
+    Examples
+    --------
+    A round outline does not tell its turn: the pair is trusted (``ok``), its
+    shift is used, its turn is kept at the prior (none), and the stack does
+    not compose further sections through it:
+
+    >>> import numpy as np
+    >>> from sectiontps.stack import as_stack
+    >>> t = np.linspace(0, 2 * np.pi, 90, endpoint=False)
+    >>> circle = np.column_stack([30 * np.cos(t), 30 * np.sin(t)])
+    >>> (s0, s1), _ = as_stack([(0.0, {"cell": circle}), (1.0, {"cell": circle + [2, 1]})])
+    >>> pair = register_pair(s0, s1, method="procrustes")
+    >>> pair.ok, pair.composable, [flag.value for flag in pair.flags]
+    (True, False, ['rotation-undetermined'])
+    >>> pair.transform.angle_deg, pair.transform.translation.round(6) + 0.0
+    (0.0, array([2., 1.]))
     """
 
     correspondence: Correspondence | None
@@ -137,6 +158,42 @@ def register_pair(
     flagged only mildly (residual up to ``BEST_GUESS_RESIDUAL`` times the
     limit, not ambiguous, not mirrored) are still fitted, as the section's
     best guess. Only the inlier pairs of the robust matching are fitted.
+
+    Parameters
+    ----------
+    fixed : StackSection
+        The neighbour towards the reference: the fixed side of the landmark
+        pairs and of the fit.
+    moving : StackSection
+        The section registered onto it. Hand landmarks are the vertices
+        with equal ``landmark_ids`` in a structure named once in each
+        section; they are passed to the matching as its ``landmarks``.
+    method : {"default", "paper", "procrustes"}, default: "default"
+        ``"default"`` and ``"paper"``: :func:`sectiontps.register` with that
+        method (the similarity-constrained thin-plate spline);
+        ``"procrustes"``: :func:`sectiontps.register_procrustes` (rigid,
+        least squares).
+    match_options : mapping, optional
+        Keyword arguments of :func:`sectiontps.correspondence.match_sections`
+        (not ``landmarks``, which come from the sections). Their
+        ``max_residual`` and ``max_ambiguity`` (defaults
+        ``DEFAULT_MAX_RESIDUAL``, ``DEFAULT_MAX_AMBIGUITY``) also decide
+        whether a flagged pair keeps a best guess.
+    register_options : mapping, optional
+        Keyword arguments of the fit (:func:`sectiontps.register` or
+        :func:`sectiontps.register_procrustes`), except ``center``, which is
+        the fixed section's centroid over its matched structures, and
+        ``method``.
+
+    Returns
+    -------
+    PairResult
+        The pairs, the fit (None when the pairs are mirrored, ambiguous,
+        fewer than 3, too poor for a best guess, or the fit was refused),
+        why it is not to be trusted (``error``), its flags and, where the
+        traces leave the turn or the shift open, the rigid step kept at no
+        change. A fit scaling outside ``SCALE_RANGE`` is kept but flagged
+        ``scale`` with an error.
 
     Examples
     --------

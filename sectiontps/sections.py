@@ -45,6 +45,23 @@ class StackSection:
         Position in the input (before sorting by z).
     name : str
         Label used in messages and tables.
+
+    See Also
+    --------
+    as_stack : Sections of this kind from any form of stack, checked and sorted.
+
+    Examples
+    --------
+    :func:`as_stack` makes them from what a user gives (and checks it); the
+    fields are the registration's input:
+
+    >>> import numpy as np
+    >>> square = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]])
+    >>> (section,), _ = as_stack([(2.5, {"organ": square})])
+    >>> section.z, section.index, section.name, [name for name, _ in section.structures]
+    (2.5, 0, 'section 0', ['organ'])
+    >>> section.centre   # of the structures' areas
+    array([2. , 1.5])
     """
 
     z: float
@@ -143,10 +160,56 @@ def as_stack(sections, *, stored: bool = False) -> tuple[list[StackSection], lis
     sections (:class:`sectiontps.io.series.Section`) give their traces in
     the series' aligned frame instead of their image frame.
 
+    Parameters
+    ----------
+    sections : iterable
+        The stack, in any order, each section one of: a ``(z, structures)``
+        pair, ``structures`` a mapping of names to ``(m, 2)`` contours, a
+        sequence of contours or of ``(name, contour)`` / ``(name, contour,
+        landmark_ids)`` entries (``name`` a str or None, ``landmark_ids``
+        ``m`` integers, -1 for none), or one ``(m, 2)`` array; a
+        :class:`StackSection` (taken as it is, checked again); or a
+        :class:`sectiontps.io.series.Section` (its closed traces; open ones
+        are left out). z in the contours' units along the cutting axis.
+    stored : bool, default: False
+        Series sections give their traces in the series' aligned frame (their
+        stored alignment applied) rather than in their image frame; other
+        inputs are taken as given either way.
+
+    Returns
+    -------
+    sections : list of StackSection
+        Sorted by z (stable), each with its input position (``index``) and
+        a name (``"section <i>"``, or the series section's index), the
+        contours as float ``(m, 2)`` arrays.
+    notes : list of str
+        The warnings, in words, about what was worked around (empty when
+        nothing was); the caller decides how to report them.
+
     Raises
     ------
     ValueError
-        An empty stack, a non-finite z, or two sections at the same z (named).
+        An empty stack, a non-finite z, two sections at the same z (named),
+        landmark ids that are not one integer per vertex, or a section whose
+        outline is more than ``UNITS_RATIO_MAX`` times longer or shorter
+        than the median section's (other units).
+    sectiontps.validation.ArgumentTypeError
+        A section of no accepted kind, a z that is not a number, or
+        structures that are neither a mapping, a sequence nor an array.
+
+    Examples
+    --------
+    Two sections given out of z order, one with a contour of two points:
+
+    >>> import numpy as np
+    >>> square = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]])
+    >>> stack = [(2.0, {"organ": square}), (1.0, [("organ", square + 1), ("cell", [[0, 0], [1, 1]])])]
+    >>> ordered, notes = as_stack(stack)
+    >>> [(s.z, s.index, [name for name, _ in s.structures]) for s in ordered]
+    [(1.0, 1, ['organ']), (2.0, 0, ['organ'])]
+    >>> notes
+    ['sections were not in z order: sorted by z',
+     "section 1, contour 'cell' has 2 points (fewer than 3): dropped"]
     """
     ordered, notes, _ = _checked_stack(sections, stored)
     return ordered, notes

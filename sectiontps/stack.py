@@ -161,6 +161,32 @@ class StackResult:
         sections that came in aligned: each corrected against where it
         was; for a series, the series' aligned frame), or that of the
         ``references``. The table's ``Frame`` column.
+    options : dict
+        The options the stack was registered with (``method``,
+        ``drift_sigma``, ``compression``, ``alignment``, the matching and
+        fitting options, ...), for the record.
+
+    See Also
+    --------
+    register_stack : What builds it.
+
+    Examples
+    --------
+    Three sections of an elliptic outline, each turned its own way; the
+    middle one is the reference and the others are registered onto it:
+
+    >>> import numpy as np
+    >>> t = np.linspace(0, 2 * np.pi, 60, endpoint=False)
+    >>> outline = np.column_stack([50 * np.cos(t) + 8 * np.cos(2 * t), 30 * np.sin(t)])
+    >>> def turned(p, deg):
+    ...     a = np.radians(deg)
+    ...     return p @ np.array([[np.cos(a), np.sin(a)], [-np.sin(a), np.cos(a)]])
+    >>> stack = [(float(z), {"body": turned(outline, a)}) for z, a in enumerate([4.0, -3.0, 0.0])]
+    >>> result = register_stack(stack, method="procrustes")
+    >>> result.reference, result.neighbours, result.flags, result.failed
+    (1, (1, -1, 1), ((), ('reference',), ()), ())
+    >>> [round(t.angle_deg, 3) for t in result.transforms]   # into the reference's frame
+    [-7.0, 0.0, -3.0]
     """
 
     sections: tuple[StackSection, ...]
@@ -191,6 +217,42 @@ class StackResult:
         section's contour centroid, as applied to its contours (the points
         unchanged without a compression). ``transforms[position]`` of the
         result is the corrected, aligned geometry.
+
+        Parameters
+        ----------
+        position : int
+            The section's position in :attr:`sections` (sorted by z, not the
+            input's order).
+        points : (m, 2) array_like
+            Points in that section's acquired frame, as cut (a hand
+            landmark, an image's pixel centres), in the contours' units.
+
+        Returns
+        -------
+        (m, 2) ndarray
+            The points stretched as the section's contours were (a float
+            copy of ``points``, unchanged, without a compression or for a
+            section without contours).
+
+        Examples
+        --------
+        Three sections cut at 80 % along the reference section's x axis; a
+        point of the first section, undone and aligned, lies ``1 / 0.8``
+        times as far along x as the reference's own point 0 (57.92, -3.04):
+
+        >>> import numpy as np
+        >>> t = np.linspace(0, 2 * np.pi, 60, endpoint=False)
+        >>> outline = np.column_stack([50 * np.cos(t) + 8 * np.cos(2 * t), 30 * np.sin(t)])
+        >>> def turned(p, deg):
+        ...     a = np.radians(deg)
+        ...     return p @ np.array([[np.cos(a), np.sin(a)], [-np.sin(a), np.cos(a)]])
+        >>> stack = [(float(z), {"body": turned(outline, a)}) for z, a in enumerate([4.0, -3.0, 0.0])]
+        >>> result = register_stack(stack, method="procrustes", compression=(0.8, 0.0))
+        >>> result.cutting_directions   # the reference's x axis, in each section's own frame
+        (7.0, 0.0, 3.0)
+        >>> point = stack[0][1]["body"][:1]
+        >>> result.transforms[0](result.decompressed(0, point)).round(2)
+        array([[72.4 , -3.04]])
         """
         points = np.asarray(points, dtype=float)
         section = self.sections[position]
@@ -202,7 +264,38 @@ class StackResult:
         return decompress(points, self.compression[0], direction, center=centre)
 
     def aligned(self, position: int) -> list[tuple[str | None, np.ndarray]]:
-        """The contours of section ``position`` in the reference frame, ``(m, 3)`` with z."""
+        """The contours of section ``position`` in the reference frame, ``(m, 3)`` with z.
+
+        Parameters
+        ----------
+        position : int
+            The section's position in :attr:`sections` (sorted by z, not the
+            input's order).
+
+        Returns
+        -------
+        list of (str or None, (m, 3) ndarray)
+            Per structure of the section, its name (None when unnamed) and
+            its contour moved by ``transforms[position]``, with the
+            section's z as third column (the corrected contours with a
+            compression); empty for a section without contours.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> t = np.linspace(0, 2 * np.pi, 60, endpoint=False)
+        >>> outline = np.column_stack([50 * np.cos(t) + 8 * np.cos(2 * t), 30 * np.sin(t)])
+        >>> def turned(p, deg):
+        ...     a = np.radians(deg)
+        ...     return p @ np.array([[np.cos(a), np.sin(a)], [-np.sin(a), np.cos(a)]])
+        >>> stack = [(float(z), {"body": turned(outline, a)}) for z, a in enumerate([4.0, -3.0, 0.0])]
+        >>> result = register_stack(stack, method="procrustes")
+        >>> [(name, points.shape) for name, points in result.aligned(2)]
+        [('body', (60, 3))]
+        >>> name, points = result.aligned(2)[0]   # turned back onto the reference section
+        >>> bool(np.allclose(points[:, :2], turned(outline, -3.0))), float(points[0, 2])
+        (True, 2.0)
+        """
         section = self.sections[position]
         out = []
         for name, pts in section.structures:
@@ -233,6 +326,28 @@ class StackResult:
         (:attr:`frame`).
         Values are never NaN: a section without a registration has step
         rotation 0, scale 1, energy and anisotropy 0 and says so in ``Flags``.
+
+        Returns
+        -------
+        dict of str to ndarray
+            The columns of :data:`TABLE_COLUMNS`, in that order, each an
+            array of one value per section (sorted by z): numbers, booleans
+            (``Failed``) or strings (``Name``, ``Flags``, ``Frame``).
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> t = np.linspace(0, 2 * np.pi, 60, endpoint=False)
+        >>> outline = np.column_stack([50 * np.cos(t) + 8 * np.cos(2 * t), 30 * np.sin(t)])
+        >>> def turned(p, deg):
+        ...     a = np.radians(deg)
+        ...     return p @ np.array([[np.cos(a), np.sin(a)], [-np.sin(a), np.cos(a)]])
+        >>> stack = [(float(z), {"body": turned(outline, a)}) for z, a in enumerate([4.0, -3.0, 0.0])]
+        >>> table = register_stack(stack, method="procrustes").table()
+        >>> list(table) == list(TABLE_COLUMNS)
+        True
+        >>> table["RotationDeg"].round(3) + 0.0, table["Landmarks"], table["Flags"]
+        (array([7., 0., 3.]), array([128,   0, 128]), array(['', 'reference', ''], dtype='<U9'))
         """
         rows = [self._row(i) for i in range(len(self.sections))]
         return {key: np.array([r[key] for r in rows]) for key in rows[0]}

@@ -97,8 +97,6 @@ numpydoc_validation_overrides = {"PR01": [r"(?m)^\s*Attributes\n\s*-{10}"]}
 # lists what their docstrings lack; other work is rewriting those modules now.
 numpydoc_validation_exclude = {
     r"^sectiontps\.Registration$",  # sectiontps/registration.py
-    r"^sectiontps\.stack\.",  # sectiontps/stack.py
-    r"^sectiontps\.correspondence\.",  # sectiontps/correspondence.py
     r"^sectiontps\.flags\.Flag$",  # an Enum: its constructor is Enum's
     r"^sectiontps\.filters\.SectionAlgorithm\.",  # filters/base.py
     r"^sectiontps\.filters\.SectionRegistration\.",  # filters/registration.py
