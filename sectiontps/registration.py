@@ -434,7 +434,8 @@ def _register_in_units(caller_fixed, caller_moving, units, c, options, names, re
         in_units = float(np.sqrt(abs(np.linalg.det(lin * ratio))))
     # Where the caller's units overflow it, the scale in the working units times the ratio.
     scale = in_units if np.isfinite(in_units) else float(np.sqrt(abs(np.linalg.det(lin)))) * ratio
-    similarity = SimilarityTransform(scale, nearest_rotation_deg(lin), off * unit_m)
+    similarity = SimilarityTransform(scale=scale, angle_deg=nearest_rotation_deg(lin),
+                                     translation=off * unit_m)
     spline = spline_in_units(spline, unit_f, unit_m, caller_fixed)
     with np.errstate(over="ignore"):  # twice, so that 0 stays 0 where the square overflows
         influence = influence * ratio * ratio
@@ -784,10 +785,10 @@ def _procrustes_in_units(caller_fixed, caller_moving, units, c, scaling: bool, r
             notes = (f"robust fit gave zero weight to landmarks {', '.join(map(str, low))}",)
     else:
         scale, angle, offset = fit_similarity(fixed, moving, scaling=scaling)
-    image = SimilarityTransform(scale, angle, offset)(c[None])[0]
+    image = SimilarityTransform(scale=scale, angle_deg=angle, translation=offset)(c[None])[0]
     # back in the caller's units, as in _register_in_units
     scale *= unit_m / unit_f
-    similarity = SimilarityTransform(scale, angle, offset * unit_m)
+    similarity = SimilarityTransform(scale=scale, angle_deg=angle, translation=offset * unit_m)
     c = c * unit_f
     rigid = rigid_about_center(angle, image * unit_m, c)
     options = {"method": "procrustes", "scaling": scaling, "robust": robust}

@@ -198,9 +198,14 @@ class RigidTransform:
         return RigidTransform.from_matrix(self.matrix @ other.matrix, center=other.center)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SimilarityTransform:
     """``S(x) = scale * R(angle) x + translation``: the TPS's linear part.
+
+    Built by keyword only: scikit-image's ``SimilarityTransform`` takes
+    ``(matrix=None, *, scale, rotation, translation)`` with the rotation in
+    radians, so a positional ``(scale, angle, translation)`` meant for one
+    would silently be misread by the other; here it is refused.
 
     Parameters
     ----------
@@ -213,7 +218,7 @@ class SimilarityTransform:
 
     Examples
     --------
-    >>> SimilarityTransform(2.0, 90.0, (1, 0))([[1.0, 0.0]]).round(12)
+    >>> SimilarityTransform(scale=2.0, angle_deg=90.0, translation=(1, 0))([[1.0, 0.0]]).round(12)
     array([[1., 2.]])
     """
 

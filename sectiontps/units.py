@@ -70,12 +70,10 @@ def registration_in_units(reg, unit: float):
     """
     if reg is None or unit == 1.0:
         return reg
-    from .rigid import SimilarityTransform
     from .tps import spline_in_units
 
     rigid = _rigid_in_units(reg.rigid, unit)
-    similarity = SimilarityTransform(reg.similarity.scale, reg.similarity.angle_deg,
-                                     reg.similarity.translation * unit)
+    similarity = replace(reg.similarity, translation=reg.similarity.translation * unit)
     spline = None if reg.tps is None else spline_in_units(reg.tps, unit, unit, reg.tps.landmarks * unit)
     return replace(reg, rigid=rigid, translation=rigid.translation, center=rigid.center,
                    similarity=similarity, tps=spline, rms_before=reg.rms_before * unit,
