@@ -193,11 +193,47 @@ def render_registration(
 
     plotter = pv.Plotter(off_screen=True, window_size=list(window_size))
     plotter.set_background("white")
-    names = {
-        "fixed": "fixed section",
-        "moving": "moving section, as acquired",
-        "aligned": "moving section, rigidly aligned (T^-1)",
-    }
+    _draw_layers(plotter, layers, arrows, landmarks, scale_factor, label_landmarks)
+    unit = length_unit(units)
+    _draw_legend(plotter, _parameter_text(params, unit), title, window_size, scale_factor)
+    plotter.view_xy()
+    plotter.enable_parallel_projection()
+    plotter.show_bounds(
+        grid=False,
+        location="outer",
+        ticks="outside",
+        xtitle=f"x ({unit})",
+        ytitle=f"y ({unit})",
+        ztitle="",
+        show_zaxis=False,
+        font_size=16,
+        color="black",
+        use_2d=True,
+        fmt="%.0f",
+    )
+    everything = [*layers.values(), arrows]
+    lows = np.min([d.bounds[::2] for d in everything if d.n_points], axis=0)
+    highs = np.max([d.bounds[1::2] for d in everything if d.n_points], axis=0)
+    _frame(plotter, (lows[0], highs[0], lows[1], highs[1]), *window_size)
+    path = Path(filename)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    plotter.screenshot(str(path))
+    plotter.close()
+    return path
+
+
+#: The layers' names in the picture's legend.
+_LAYER_NAMES = {
+    "fixed": "fixed section",
+    "moving": "moving section, as acquired",
+    "aligned": "moving section, rigidly aligned (T^-1)",
+}
+
+
+def _draw_layers(plotter, layers: dict, arrows, landmarks: str, scale_factor: float,
+                 label_landmarks: bool) -> None:
+    """The three sections (their landmarks as dots), the deformation arrows, the landmark ids."""
+    names = _LAYER_NAMES
     for name, data in layers.items():
         color = _hex(COLORS[name])
         width = 2.5 if name == "moving" else 4
@@ -224,6 +260,11 @@ def render_registration(
         marks = _landmark_points(layers["fixed"], landmarks)
         if marks is not None:
             _label_outside(plotter, marks, layers["fixed"], landmarks)
+
+
+def _draw_legend(plotter, text: str, title: str | None, window_size, scale_factor: float) -> None:
+    """The legend and the parameter block ``text`` in the right-hand panel, the title at the top."""
+    names = _LAYER_NAMES
     legend = [(names[name], COLORS[name]) for name in ("fixed", "moving", "aligned")]
     legend.append(
         (
@@ -236,44 +277,18 @@ def render_registration(
     width, height = window_size
     column = int(width * PANEL)
     top = height - 90
-    for i, (text, color) in enumerate(legend):
+    for i, (entry, color) in enumerate(legend):
         plotter.add_text(
-            ("\u2014 " if i < 4 else "") + text,
+            ("\u2014 " if i < 4 else "") + entry,
             position=(column, top - 34 * i),
             font_size=12,
             color=_hex(color),
         )
-    unit = length_unit(units)
-    text = _parameter_text(params, unit)
     # add_text anchors a block at its bottom-left corner: start it one blank
     # line below the legend whatever the number of rows.
     bottom = top - 34 * len(legend) - 24 * (text.count("\n") + 1)
     plotter.add_text(text, position=(column, max(bottom, 10)), font_size=12, color="black", font="courier")
     plotter.add_text(title or "Section registration", position=(24, height - 50), font_size=18, color="black")
-    plotter.view_xy()
-    plotter.enable_parallel_projection()
-    plotter.show_bounds(
-        grid=False,
-        location="outer",
-        ticks="outside",
-        xtitle=f"x ({unit})",
-        ytitle=f"y ({unit})",
-        ztitle="",
-        show_zaxis=False,
-        font_size=16,
-        color="black",
-        use_2d=True,
-        fmt="%.0f",
-    )
-    everything = [*layers.values(), arrows]
-    lows = np.min([d.bounds[::2] for d in everything if d.n_points], axis=0)
-    highs = np.max([d.bounds[1::2] for d in everything if d.n_points], axis=0)
-    _frame(plotter, (lows[0], highs[0], lows[1], highs[1]), width, height)
-    path = Path(filename)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    plotter.screenshot(str(path))
-    plotter.close()
-    return path
 
 
 def _frame(plotter, bounds, width: int, height: int) -> None:
