@@ -3,9 +3,9 @@
 One row of docs/errors.md per case, and one case per row (a test checks
 that the two lists agree). Each case runs the command line's ``main`` in
 this process, as the console script does (``sectiontps_cli``: the exit code
-is what ``main`` returns); a few cases of each kind run again as the
-installed ``sectiontps`` command in a new process, where VTK and Python
-print straight to its stderr. None may print a traceback, raw VTK error
+is what ``main`` returns); four of them (REAL_PROCESS: exit codes 2 and 1)
+run again as the installed ``sectiontps`` command in a new process, where
+VTK and Python print straight to its stderr. None may print a traceback, raw VTK error
 blocks, a pyvista warning or terminal escape codes (in this process an
 uncaught exception or a VTK message fails the test), and none may leave an
 output folder or a staging folder behind. Stopping a run and a second run
