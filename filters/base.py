@@ -541,6 +541,25 @@ def vtk_option(name: str, value, choices: Sequence[str] | None = None):
     return VTK_MIDDLE if option.kind == "reference" and checked == "middle" else checked
 
 
+def keyword_option(name: str, value):
+    """A pyvista keyword's automatic number for its VTK property: None -> 0, else checked as the keyword.
+
+    The keywords' "automatic" is None, the properties' 0
+    (:data:`~sectiontps.options.VTK_AUTOMATIC`); a 0 given to the keyword is
+    refused as the core refuses it, naming the keyword.
+
+    >>> keyword_option("max_rotation", None), keyword_option("max_rotation", 45)
+    (0, 45.0)
+    """
+    if value is None:
+        return VTK_AUTOMATIC
+    try:
+        return OPTIONS[name].check(value)
+    except (TypeError, ValueError) as exc:
+        msg = f"{name}={value!r}: {exc}"
+        raise FilterError(msg) from None
+
+
 def _real(value) -> bool:
     """A real number, not a bool."""
     return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)

@@ -40,7 +40,6 @@ from vtkmodules.vtkFiltersCore import (
 )
 
 from sectiontps import loft
-from sectiontps.options import VTK_AUTOMATIC
 
 from .base import (
     FilterError,
@@ -49,6 +48,7 @@ from .base import (
     check_bool,
     check_choice,
     check_number,
+    keyword_option,
     plane_z,
 )
 from .convert import (
@@ -835,7 +835,7 @@ def loft_sections(
         ("CellsAcross", cells_across),
         ("PreserveArea", preserve_area),
         ("GridZSpacing", grid_z_spacing),
-        ("Spacing", VTK_AUTOMATIC if spacing is None else spacing),
+        ("Spacing", keyword_option("spacing", spacing)),
         ("RingPoints", ring_points),
     ):
         getattr(algorithm, f"Set{setter}")(value)

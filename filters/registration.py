@@ -43,6 +43,7 @@ from .base import (
     check_number,
     check_point,
     format_ids,
+    keyword_option,
     set_options,
 )
 from .convert import (
@@ -864,7 +865,7 @@ def register_sections(fixed, moving, *, method: str = "default", linear=None, sm
         ("center", "Center", center), ("glyph_sampling", "GlyphSampling", glyph_sampling),
         ("grid_spacing", "GridSpacing", grid_spacing), ("glyph_geometry", "GlyphGeometry", glyph_geometry),
         ("scale_factor", "ScaleFactor", scale_factor), ("pair_by_order", "PairByOrder", pair_by_order),
-        ("max_rotation", "MaxRotation", 0.0 if max_rotation is None else max_rotation),
+        ("max_rotation", "MaxRotation", keyword_option("max_rotation", max_rotation)),
     ))
     for port, data in enumerate((fixed, moving)):
         if not isinstance(data, vtkPolyData):

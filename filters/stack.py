@@ -23,7 +23,7 @@ from vtkmodules.vtkCommonDataModel import (
     vtkTable,
 )
 
-from sectiontps.options import OPTIONS, VTK_AUTOMATIC, refuse_renamed
+from sectiontps.options import OPTIONS, refuse_renamed
 from sectiontps.rigid import RigidTransform
 from sectiontps.stack import (
     StackSection,
@@ -36,6 +36,7 @@ from .base import (
     InputPort,
     SectionAlgorithm,
     check_bool,
+    keyword_option,
     plane_z,
     set_options,
 )
@@ -231,7 +232,12 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
         """
         if factor is None:
             factor = (1.0, 0.0)
-        value = tuple(factor) if isinstance(factor, tuple | list | np.ndarray) else (factor, direction_deg)
+        if isinstance(factor, str):  # refused by the model as a pair
+            value = factor
+        elif isinstance(factor, tuple | list | np.ndarray):
+            value = tuple(factor)
+        else:
+            value = (factor, direction_deg)
         self.set_option("compression", value)  # None for factor 1
 
     def GetCompression(self):
@@ -566,7 +572,7 @@ def reconstruct(
         of ``landmarks``, is refused naming it).
     spacing : float, optional
         The sections' z-spacing: section k at z = k x spacing (default: z
-        from the points; 0 means the same).
+        from the points).
     samples : int, default: 128
         Matching: samples on the longest structure of a section, in [8, 4096].
     max_rotation : float, optional
@@ -669,15 +675,14 @@ def reconstruct(
         if not isinstance(loft, str) or loft.lower() not in LOFT_METHODS:
             msg = f"loft must be None or one of {', '.join(map(repr, LOFT_METHODS))}, got {loft!r}"
             raise FilterError(msg)
-    automatic = VTK_AUTOMATIC  # the properties' "automatic", the keywords' None
     set_options(algorithm, (
         ("reference", "Reference", reference),
         ("drift", "Drift", drift), ("method", "Method", method), ("rigid", "Rigid", rigid),
         ("linear", "Linear", linear), ("smoothing", "Smoothing", smoothing), ("anchor", "Anchor", anchor),
         ("drop_suspects", "DropSuspects", drop_suspects), ("samples", "Samples", samples),
-        ("max_rotation", "MaxRotation", automatic if max_rotation is None else max_rotation),
-        ("spacing", "Spacing", automatic if spacing is None else spacing),
-        ("drift_sigma", "DriftSigma", automatic if drift_sigma is None else drift_sigma),
+        ("max_rotation", "MaxRotation", keyword_option("max_rotation", max_rotation)),
+        ("spacing", "Spacing", keyword_option("spacing", spacing)),
+        ("drift_sigma", "DriftSigma", keyword_option("drift_sigma", drift_sigma)),
         ("executor", "Executor", executor), ("compression", "Compression", compression),
         ("alignment", "Alignment", alignment),
     ))

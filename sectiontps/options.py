@@ -256,6 +256,8 @@ def _reference(option: Option, value, spelled: str):
 def _compression(option: Option, value, spelled: str):
     """``(factor, cutting_direction_deg)`` as floats; None (also factor 1) for none."""
     try:
+        if isinstance(value, str | bytes):  # (its characters would read as numbers)
+            raise TypeError
         factor, direction = (float(v) for v in value)
     except (TypeError, ValueError):
         msg = f"{spelled} must be None or (factor, cutting_direction_deg), got {_short(value)}"

@@ -285,6 +285,7 @@ def test_stack_registration_compression_in_a_vtk_pipeline(tmp_path):
     with pytest.raises(ValueError, match="Compression cutting direction must be a finite angle"):
         registration.SetCompression(FACTOR, float("nan"))
     assert registration.GetCompression() == (FACTOR, direction)
+    registration.SetCompression(FACTOR, direction)  # a refused value fails the runs until set right
     loft.Update()
     volume = loft.GetOutput().GetFieldData().GetArray("Volume").GetValue(0)
     print(f"lofted volume with / without the correction: {volume / plain_volume:.4f}")

@@ -262,7 +262,7 @@ def test_max_rotation_reaches_the_matching_and_refuses_turns_beyond_it(expect_vt
             assert all("max_rotation 30" in s.error for s in steps), [s.error for s in steps]
         else:
             assert recovered_error(pv.wrap(algorithm.GetOutputDataObject(0)), mounts) < 0.5
-    with pytest.raises(ValueError, match=r"max_rotation must be in \(0, 180\] degrees"):
+    with pytest.raises(ValueError, match=r"max_rotation must be a number of degrees in \(0, 180\]"):
         reconstruct(sections, max_rotation=0, loft=None)
 
 
