@@ -14,6 +14,8 @@ from vtkmodules.util import numpy_support
 from vtkmodules.vtkCommonCore import VTK_DOUBLE, vtkDataArray, vtkPoints, vtkStringArray
 from vtkmodules.vtkCommonDataModel import vtkPointSet, vtkTable
 
+from sectiontps.contours import listed
+
 __all__ = [
     "array_from_numpy",
     "array_to_numpy",
@@ -25,20 +27,16 @@ __all__ = [
 
 
 def format_ids(ids, limit: int = 10) -> str:
-    """Return ``"3, 7, 12"`` for a message, eliding after `limit` ids.
+    """Return ``"3, 7, 12"`` for a message, eliding after `limit` ids (:func:`sectiontps.contours.listed`).
 
     Examples
     --------
     >>> format_ids([3, 7, 12])
     '3, 7, 12'
     >>> format_ids(range(14), limit=3)
-    '0, 1, 2 ... (14 in all)'
+    '0, 1, 2 (and 11 more)'
     """
-    ids = [int(i) for i in ids]
-    text = ", ".join(str(i) for i in ids[:limit])
-    if len(ids) > limit:
-        text += f" ... ({len(ids)} in all)"
-    return text
+    return listed((int(i) for i in ids), limit)
 
 
 def points_to_numpy(dataset: vtkPointSet, what: str = "input") -> np.ndarray:

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sectiontps.contours import listed
 from sectiontps.io.images import IMAGE_SUFFIXES, read_folder_sidecar, read_image_folder, read_series_images
 from sectiontps.resample import (
     ResampleWarning,
@@ -177,21 +178,16 @@ def check_images(found: SectionImages) -> tuple[int, np.dtype]:
     grey = [k for k, im in present if im.channels == 1]
     colour = [k for k, im in present if im.channels > 1]
     if grey and colour:
-        msg = (f"{found.source}: grey and colour (RGB) images are mixed: sections {_ids(grey)} are grey, "
-               f"sections {_ids(colour)} colour ({found.images[colour[0]].path.name}); convert them "
-               "to one kind")
+        msg = (f"{found.source}: grey and colour (RGB) images are mixed: sections {listed(grey, limit=8)} "
+               f"are grey, sections {listed(colour, limit=8)} colour ({found.images[colour[0]].path.name}); "
+               "convert them to one kind")
         raise ValueError(msg)
     kinds = {(im.channels, np.dtype(im.dtype)) for _, im in present}
     if len(kinds) > 1:
-        listed = ", ".join(f"{c} channel(s) of {d}" for c, d in sorted(kinds, key=str))
-        msg = f"{found.source}: the images differ in kind ({listed}); convert them to one"
+        kinds_text = ", ".join(f"{c} channel(s) of {d}" for c, d in sorted(kinds, key=str))
+        msg = f"{found.source}: the images differ in kind ({kinds_text}); convert them to one"
         raise ValueError(msg)
     return kinds.pop()
-
-
-def _ids(ids, limit: int = 8) -> str:
-    ids = list(ids)
-    return ", ".join(map(str, ids[:limit])) + (f" and {len(ids) - limit} more" if len(ids) > limit else "")
 
 
 def are_labels(found: SectionImages, labels: bool | None = None) -> bool:
@@ -360,8 +356,8 @@ def deformation_transforms(aligned) -> list[SectionWarp]:
         decompression = _field_matrix(fields, "DecompressionMatrix", (3, 3), what)
         frames.append((np.linalg.inv(rigid), np.linalg.inv(decompression @ stored)))
     if lacking:
-        msg = (f"aligned sections {_ids(lacking)} have no {', '.join(PAIR_FIELDS)}: the deformation needs "
-               "the aligned.vtm of sectiontps reconstruct (run it again to write them)")
+        msg = (f"aligned sections {listed(lacking, limit=8)} have no {', '.join(PAIR_FIELDS)}: the "
+               "deformation needs the aligned.vtm of sectiontps reconstruct (run it again to write them)")
         raise ValueError(msg)
     deformation = StackDeformation(neighbours, steps, splines)
     return [SectionWarp(deformation, k, before, after) for k, (before, after) in enumerate(frames)]

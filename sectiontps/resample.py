@@ -49,6 +49,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .contours import listed
+
 __all__ = [
     "INTERPOLATIONS",
     "MEMORY_BUDGET",
@@ -516,16 +518,10 @@ def _pixel_size(images, pixel_size) -> tuple[float, float]:
         msg = "no section has an image: nothing to resample"
         raise ValueError(msg)
     if len(sizes) > 1:
-        listed = "; ".join(f"{size[0]:g} x {size[1]:g} (sections {_ids(ks)})" for size, ks in sizes.items())
-        msg = f"the images have different pixel sizes: {listed}; state the output pixel_size"
+        shown = "; ".join(f"{size[0]:g} x {size[1]:g} (sections {listed(ks)})" for size, ks in sizes.items())
+        msg = f"the images have different pixel sizes: {shown}; state the output pixel_size"
         raise ValueError(msg)
     return next(iter(sizes))
-
-
-def _ids(ids, limit: int = 10) -> str:
-    ids = list(ids)
-    shown = ", ".join(str(i) for i in ids[:limit])
-    return shown + (f" and {len(ids) - limit} more" if len(ids) > limit else "")
 
 
 def _section_spacing(z: np.ndarray, section_spacing) -> float:
@@ -808,13 +804,13 @@ def resample_sections(images, transforms, z=None, *, grid: VolumeGrid | None = N
         if progress is not None:
             progress((k + 1) / grid.shape[0])
     if missing:
-        notes.append(f"sections {_ids(missing)} have no image: their slices hold the background")
+        notes.append(f"sections {listed(missing)} have no image: their slices hold the background")
     if uncovered:
-        notes.append(f"the images of sections {_ids(uncovered)} do not cover their contours "
+        notes.append(f"the images of sections {listed(uncovered)} do not cover their contours "
                      "(wrong image, pixel size or origin?)")
     outside = [s for s, k in enumerate(slices) if k < 0]
     if outside:
-        notes.append(f"sections {_ids(outside)} lie outside the output box in z: skipped")
+        notes.append(f"sections {listed(outside)} lie outside the output box in z: skipped")
     for note in notes:
         warnings.warn(note, ResampleWarning, stacklevel=2)
     return ResampledStack(volume, grid, tuple(slices), tuple(missing), tuple(uncovered), tuple(notes))
@@ -836,8 +832,8 @@ def _image_kind(images) -> tuple[int, np.dtype]:
     grey = [k for k, im in present if im.channels == 1]
     colour = [k for k, im in present if im.channels > 1]
     if grey and colour:
-        msg = (f"grey and colour images are mixed: sections {_ids(grey)} are grey, sections "
-               f"{_ids(colour)} have {sorted({images[k].channels for k in colour})} channels; "
+        msg = (f"grey and colour images are mixed: sections {listed(grey)} are grey, sections "
+               f"{listed(colour)} have {sorted({images[k].channels for k in colour})} channels; "
                "convert them to one kind")
         raise ValueError(msg)
     counts = {im.channels for _, im in present}
@@ -846,8 +842,8 @@ def _image_kind(images) -> tuple[int, np.dtype]:
         raise ValueError(msg)
     dtypes = {np.dtype(im.dtype) for _, im in present}
     if len(dtypes) > 1:
-        listed = ", ".join(f"{d} (sections {_ids(k for k, im in present if im.dtype == d)})" for d in dtypes)
-        msg = f"the images have different dtypes: {listed}; convert them to one"
+        shown = ", ".join(f"{d} (sections {listed(k for k, im in present if im.dtype == d)})" for d in dtypes)
+        msg = f"the images have different dtypes: {shown}; convert them to one"
         raise ValueError(msg)
     return counts.pop(), dtypes.pop()
 
@@ -1238,7 +1234,7 @@ class StackDeformation:
         while self.neighbours[chain[-1]] >= 0:
             nb = self.neighbours[chain[-1]]
             if nb in seen:
-                msg = f"the neighbours of sections {_ids(sorted(seen))} form a loop"
+                msg = f"the neighbours of sections {listed(sorted(seen))} form a loop"
                 raise ValueError(msg)
             chain.append(nb)
             seen.add(nb)
