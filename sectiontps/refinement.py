@@ -38,6 +38,16 @@ _MIN_PIECE_SCALE = 0.5
 _NEIGHBOURS = 8
 #: Cosine of the largest angle between a predicted and a matched normal.
 _FACING = 0.34
+#: A refinement has converged when no match moves further along its dense contour than
+#: this share of the dense spacing (and the reweighted phase has begun).
+_CONVERGED = 1e-3
+#: The Tukey weights' scale is at least this share of the RMS radius: an exact match (all
+#: distances zero) keeps its weights.
+_SCALE_FLOOR = 1e-3
+#: Weight of the point-to-point term against the point-to-line one in the fit
+#: (:func:`_fit_to_curve`): small, so pairs slide along the outline, and not zero, so a
+#: circle's turn stays determined.
+_PAIR_WEIGHT = 0.05
 
 
 @dataclass
@@ -268,7 +278,7 @@ def _fit_pairs(f, m, model: str, w=None) -> tuple[np.ndarray, np.ndarray]:
     return _unpack(np.linalg.lstsq(rows, rhs, rcond=None)[0], model)
 
 
-def _fit_to_curve(f, m, normal, model: str, w, weight: float = 0.05):
+def _fit_to_curve(f, m, normal, model: str, w, weight: float = _PAIR_WEIGHT):
     """Weighted fit minimising normal distances to the contour, plus a little of the pairs.
 
     Point-to-line distances let pairs slide along the contour, so the fit
@@ -310,7 +320,7 @@ def _tukey(r: np.ndarray, floor: float) -> np.ndarray:
     return tukey_weights(r, max(MAD_TO_SIGMA * float(np.median(r)), floor))
 
 
-def _refine(curves: _Curves, f, normals, state: State, model, max_iter, tol) -> tuple[State, bool]:
+def _refine(curves: _Curves, f, normals, state: State, model, max_iter) -> tuple[State, bool]:
     """Register, re-match by proximity along the contours, repeat until stable.
 
     ``normals`` are the fixed samples' (:func:`_sample_normals`); returns the
@@ -325,7 +335,7 @@ def _refine(curves: _Curves, f, normals, state: State, model, max_iter, tol) -> 
     transform.
     """
     u, linear, shift, done = state
-    floor = 1e-3 * np.sqrt(_spread(curves.split(curves.at(u))) / len(f))
+    floor = _SCALE_FLOOR * np.sqrt(_spread(curves.split(curves.at(u))) / len(f))
     w = np.ones(len(f))
     converged = False
     while done < max_iter:
@@ -341,7 +351,7 @@ def _refine(curves: _Curves, f, normals, state: State, model, max_iter, tol) -> 
         if done > _PLAIN_ITERATIONS:
             w = _tukey(np.abs(m - _apply(linear, shift, f)), floor)
         linear, shift = _fit_to_curve(f, m, curves.normals(u), model, w)
-        if moved <= tol and done > _PLAIN_ITERATIONS:
+        if moved <= _CONVERGED and done > _PLAIN_ITERATIONS:
             converged = True
             break
     return State(u, linear, shift, done), converged
@@ -375,13 +385,14 @@ def _rescore(outcomes, best, pairs, reflected) -> None:
 def _score(curves: _Curves, f, state: State, model, converged, start: float) -> Answer:
     """Fit the pairs of a refinement state and score them by their trimmed relative residual."""
     m = curves.at(state.u)
-    floor = 1e-3 * np.sqrt(_spread(curves.split(m)) / len(f))
+    spread = _spread(curves.split(m))
+    floor = _SCALE_FLOOR * np.sqrt(spread / len(f))
     w = _tukey(np.abs(m - _apply(state.linear, state.shift, f)), floor) if state.done else np.ones(len(f))
     linear, shift = _fit_pairs(f, m, model, w)
     d2 = np.abs(m - _apply(linear, shift, f)) ** 2
     r2 = np.sort(d2)
     kept = max(1, int(np.ceil(_TRIM * len(r2))))
-    residual = float(np.sqrt(r2[:kept].mean() / (_spread(curves.split(m)) / len(r2))))
+    residual = float(np.sqrt(r2[:kept].mean() / (spread / len(r2))))
     # truncated quadratic with a scale per structure: any share of outline
     # without a counterpart costs a bounded amount, whatever its distance
     radius = np.repeat(
@@ -417,13 +428,13 @@ def _refined(pairs, starts: list[Start], reflected, model, refine, max_iter,
         converged = not refine
         if refine:
             state, converged = _refine(
-                curves, f, normals, state, model, min(max_iter, scout + _SCOUT_ITERATIONS), 1e-3
+                curves, f, normals, state, model, min(max_iter, scout + _SCOUT_ITERATIONS)
             )
         outcomes.append(_score(curves, f, state, model, converged, float(np.degrees(np.angle(alpha)))))
     best = min(range(len(outcomes)), key=lambda i: outcomes[i].robust)
     if refine and not outcomes[best].converged:
         state, converged = _refine(
-            curves, f, normals, outcomes[best].state, model, max_iter, 1e-3
+            curves, f, normals, outcomes[best].state, model, max_iter
         )
         outcomes[best] = _score(curves, f, state, model, converged, outcomes[best].start)
     return outcomes
@@ -437,7 +448,7 @@ def _finished(pairs, outcome: Answer, reflected, model, max_iter, curves: _Curve
     curves = _Curves.of(pairs, reflected) if curves is None else curves
     f = np.concatenate([np.conj(p.a) if reflected else p.a for p in pairs])
     state, converged = _refine(
-        curves, f, _sample_normals(f, curves.sizes), outcome.state, model, max_iter, 1e-3
+        curves, f, _sample_normals(f, curves.sizes), outcome.state, model, max_iter
     )
     return _score(curves, f, state, model, converged, outcome.start)
 
