@@ -22,8 +22,8 @@ def check_compression(compression) -> tuple[float, float] | None:
     Parameters
     ----------
     compression : (float, float) or None
-        ``(factor, cutting_direction_deg)`` as the user gives it (any pair of
-        numbers, strings of numbers included): ``factor`` the section's
+        ``(factor, cutting_direction_deg)`` as the user gives it, a pair of
+        numbers: ``factor`` the section's
         length over the block face's along the cutting direction, in (0, 1]
         (1: none); ``cutting_direction_deg`` the knife's direction in
         degrees from the x axis (of the reference section's frame, in
