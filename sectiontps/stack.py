@@ -691,17 +691,16 @@ def register_stack(
         first = _align(
             ordered, targets, ref, drift, sigma, notes, kwargs, executor, _share(progress, 0.0, 0.5),
             input_aligned,
-        )[3]
+        ).transforms
         directions = tuple(_wrapped(compression[1] - t.angle_deg) for t in first)
         ordered = [
             _decompressed(s, compression[0], d) for s, d in zip(ordered, directions, strict=True)
         ]
         progress = _share(progress, 0.5, 1.0)
-    neighbours, steps, composed, transforms, shares, unplaced, anchored = _align(
-        ordered, targets, ref, drift, sigma, notes, kwargs, executor, progress, input_aligned
-    )
-    flags = _flags(ordered, steps, ref, earned, _reported(ordered, neighbours, steps, transforms, unplaced,
-                                                         anchored, notes))
+    found = _align(ordered, targets, ref, drift, sigma, notes, kwargs, executor, progress, input_aligned)
+    neighbours, steps, transforms, anchored = found.neighbours, found.steps, found.transforms, found.anchored
+    extra = _reported(ordered, neighbours, steps, transforms, found.unplaced, anchored, notes)
+    flags = _flags(ordered, steps, ref, earned, extra)
     if drift == "anchored":
         drift = "none"
     return StackResult(
@@ -710,7 +709,7 @@ def register_stack(
         drift=drift,
         steps=tuple(steps),
         neighbours=tuple(neighbours),
-        composed=tuple(composed),
+        composed=tuple(found.composed),
         transforms=tuple(transforms),
         flags=tuple(flags),
         warnings=tuple(notes),
@@ -725,7 +724,7 @@ def register_stack(
         },
         compression=compression,
         cutting_directions=directions,
-        drift_shares=shares,
+        drift_shares=found.shares,
         frame="references" if targets is not None else ("input" if anchored else "reference"),
     )
 
@@ -830,16 +829,33 @@ def _reported(ordered, neighbours, steps, transforms, unplaced, anchored, notes)
     return extra
 
 
-def _align(ordered, targets, ref, drift, sigma, notes, kwargs, executor, progress, input_aligned=None):
-    """``(neighbours, steps, composed, transforms, shares, unplaced, anchored)`` of one registration.
+@dataclass(frozen=True)
+class _Alignment:
+    """One registration of the stack (:func:`_align`)."""
 
-    ``unplaced``: the sections whose registration onto their reference
-    outline failed, with why (they are registered onto a neighbour instead).
-    ``anchored``: the sections were corrected against where they were
-    (``drift="anchored"``, or they came in aligned), not chained.
+    neighbours: list[int]  # per section, the one it was registered onto (-1: a root, or none)
+    steps: list  # per section, its PairResult (None: a root, or no contours)
+    composed: list[RigidTransform]  # per section, composed towards the roots
+    transforms: list[RigidTransform]  # the alignment: composed, less the trend with drift="trend"
+    shares: tuple = ()  # with drift="trend": the trend's share removed (sectiontps.drift)
+    unplaced: dict = field(default_factory=dict)  # onto their reference failed: why, by section
+    anchored: bool = False  # corrected against where they came in, not chained
+
+
+def _align(ordered, targets, ref, drift, sigma, notes, kwargs, executor, progress,
+           input_aligned=None) -> _Alignment:
+    """One registration of the stack: chained (with the trend removed), anchored, or onto references.
+
+    The sections are corrected against where they came in (``anchored``)
+    with ``drift="anchored"`` (alignment refine), or when they came in
+    aligned; ``unplaced`` are the sections whose registration onto their
+    reference outline failed (they are registered onto a neighbour instead).
     """
     if targets is not None:
-        return (*_align_to_references(ordered, targets, ref, kwargs, executor, progress), False)
+        neighbours, steps, composed, _, _, unplaced = _align_to_references(
+            ordered, targets, ref, kwargs, executor, progress
+        )
+        return _Alignment(neighbours, steps, composed, composed, unplaced=unplaced)
     roots = {ref: RigidTransform()}
     neighbours, steps = _register_chain(ordered, roots, kwargs, executor, progress)
     came = _came_aligned(ordered, neighbours, steps) if input_aligned is None else input_aligned
@@ -855,16 +871,16 @@ def _align(ordered, targets, ref, drift, sigma, notes, kwargs, executor, progres
         drift = "anchored"
     if drift == "anchored":
         anchored = _anchored(ordered, neighbours, steps, ref)
-        return neighbours, steps, anchored, anchored, (), {}, True
+        return _Alignment(neighbours, steps, anchored, anchored, anchored=True)
     composed = _compose(ordered, neighbours, steps, roots)
     if drift != "trend":
-        return neighbours, steps, composed, composed, (), {}, False
+        return _Alignment(neighbours, steps, composed, composed)
     trusted = np.array(
         [bool(s.structures) and (step is None or step.ok) for s, step in zip(ordered, steps, strict=True)],
         dtype=float,
     )
     transforms, shares = _remove_trend(ordered, composed, ref, sigma, trusted)
-    return neighbours, steps, composed, transforms, shares, {}, False
+    return _Alignment(neighbours, steps, composed, transforms, shares=shares)
 
 
 def _stored_result(ordered, ref, notes, earned, kwargs) -> StackResult:
