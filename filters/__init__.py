@@ -21,8 +21,8 @@ handling.
 from .base import FilterAborted, FilterError, SectionAlgorithm
 from .export import export_structures, structure_colours
 from .loft import LoftSections, LoftSectionsWarning, loft_sections
+from .pair_picture import render_registration
 from .registration import SectionRegistration, SectionRegistrationWarning, register_sections
-from .render import render_registration
 from .resample import ResampleSections, ResampleSectionsWarning, resample_images
 from .stack import StackRegistration, StackRegistrationWarning, reconstruct
 

@@ -226,8 +226,8 @@ def run_reconstruction(
     from concurrent.futures import ProcessPoolExecutor
 
     from .export import export_structures
-    from .pictures import plot_parameters, render_stack, render_surface
     from .stack import reconstruct
+    from .stack_pictures import plot_parameters, render_stack, render_surface
 
     out = Path(out_dir)
     sections = read_stack(stack_path, alignment_name=alignment_name)

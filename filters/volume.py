@@ -678,7 +678,7 @@ def render_volume(before, after, filename, *, labels: bool = False, units=None) 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .render import length_unit
+    from .offscreen import length_unit
 
     unit = length_unit(units)
     colour = after[0].xy.ndim == 3

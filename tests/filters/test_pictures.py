@@ -16,7 +16,7 @@ matplotlib = pytest.importorskip("matplotlib")
 from matplotlib.figure import Figure  # noqa: E402
 
 from sectiontps.filters.export import structure_colours  # noqa: E402
-from sectiontps.filters.pictures import (  # noqa: E402
+from sectiontps.filters.stack_pictures import (  # noqa: E402
     plot_parameters,
     render_stack,
     render_surface,

@@ -10,7 +10,8 @@ from vtkmodules.vtkIOImage import vtkPNGReader
 
 from sectiontps.data import SAMPLE_FIXED, SAMPLE_MOVING
 from sectiontps.filters import register_sections, render_registration
-from sectiontps.filters.render import COLORS, _parameter_text, length_unit
+from sectiontps.filters.offscreen import length_unit
+from sectiontps.filters.pair_picture import COLORS, _parameter_text
 
 
 def read_png(path) -> np.ndarray:

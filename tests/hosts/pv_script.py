@@ -38,7 +38,7 @@ from paraview.simple import (
 ROOT = Path(__file__).resolve().parents[2]
 PLUGIN = ROOT / "plugin" / "paraview" / "sectiontps_plugin.py"
 DATA = ROOT / "data"
-#: Layer colours of sectiontps.filters.render (Okabe-Ito), RGB 0-1.
+#: Layer colours of sectiontps.filters.pair_picture (Okabe-Ito), RGB 0-1.
 COLORS = {"fixed": (0.0, 0.62, 0.45), "moving": (0.90, 0.62, 0.0),
           "aligned": (0.0, 0.45, 0.70), "deformation": (0.80, 0.0, 0.40)}
 

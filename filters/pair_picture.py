@@ -1,4 +1,4 @@
-"""Offscreen picture of one registration: a figure for the lab notebook.
+"""Offscreen picture of one registration (a pair of sections): a figure for the lab notebook.
 
 :func:`render_registration` draws, seen from +z in parallel projection, the
 fixed section, the moving section as acquired, the moving section rigidly
@@ -9,13 +9,13 @@ axes. No display is needed (pyvista ``off_screen=True``).
 
 from __future__ import annotations
 
-import os
-import sys
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["COLORS", "length_unit", "render_registration"]
+from .offscreen import length_unit, prefer_egl
+
+__all__ = ["COLORS", "render_registration"]
 
 #: Layer colours (RGB 0-255), from the Okabe-Ito colour-blind-safe palette
 #: plus a deep magenta for the arrows; the picture test looks for them.
@@ -29,65 +29,6 @@ COLORS = {
 
 #: Share of the width on the left for the drawing; legend and parameters to its right.
 PANEL = 0.68
-
-
-def _prefer_egl() -> None:
-    """Without a display, ask VTK for EGL at once.
-
-    Otherwise VTK tries X first and warns "bad X server connection" before
-    falling back; the variable only matters before the first render window.
-    """
-    if sys.platform.startswith("linux") and not (
-        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
-    ):
-        os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
-
-
-#: Unit names as a series spells them -> as an axis writes them.
-_UNIT_SYMBOLS = {
-    "micron": "µm",
-    "microns": "µm",
-    "micrometer": "µm",
-    "micrometers": "µm",
-    "micrometre": "µm",
-    "micrometres": "µm",
-    "um": "µm",
-    "nanometer": "nm",
-    "nanometers": "nm",
-    "nanometre": "nm",
-    "nanometres": "nm",
-    "millimeter": "mm",
-    "millimeters": "mm",
-    "millimetre": "mm",
-    "millimetres": "mm",
-    "pixel": "px",
-    "pixels": "px",
-}
-
-
-def length_unit(units: str | None = None) -> str:
-    """The length unit as a picture writes it: ``units`` (a series' own, abbreviated), else "units".
-
-    Parameters
-    ----------
-    units : str, optional
-        A length unit as the data name it (RECONSTRUCT's ``units="microns"``);
-        None or empty when unknown (a ``.vtp``'s coordinates).
-
-    Returns
-    -------
-    str
-        The symbol for the common names ("µm", "nm", "mm", "px"), `units`
-        itself otherwise, "units" when unknown.
-
-    Examples
-    --------
-    >>> length_unit("microns"), length_unit("cm"), length_unit(None)
-    ('µm', 'cm', 'units')
-    """
-    if units is None or not str(units).strip():
-        return "units"
-    return _UNIT_SYMBOLS.get(str(units).strip().lower(), str(units).strip())
 
 
 def _hex(rgb) -> str:
@@ -178,7 +119,7 @@ def render_registration(
     >>> render_registration(fixed, moving, aligned, glyphs, params, out).exists()
     True
     """
-    _prefer_egl()
+    prefer_egl()
     import pyvista as pv
 
     from .registration import arrow_glyphs

@@ -16,7 +16,7 @@ import numpy as np
 from sectiontps.contours import area_centroid, signed_area
 
 from .export import structure_colours
-from .render import _prefer_egl, length_unit
+from .offscreen import length_unit, prefer_egl
 
 __all__ = ["plot_parameters", "render_stack", "render_surface", "shown_sections", "true_misalignment"]
 
@@ -224,7 +224,7 @@ def shown_sections(blocks, count: int = 4) -> list[int]:
 def _plotter(window_size):
     import pyvista as pv
 
-    _prefer_egl()
+    prefer_egl()
     p = pv.Plotter(off_screen=True, window_size=list(window_size), border=False)
     p.set_background("white")
     return p
