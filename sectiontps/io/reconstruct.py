@@ -363,25 +363,13 @@ def _fit_affine(source: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.vstack([coef.T, [0.0, 0.0, 1.0]])
 
 
-def _read_section(path: Path, index: int, data: bytes | None = None) -> tuple[Section, list[str]]:
-    """One section; ``z`` is filled in by the caller. Returns skipped-trace notes."""
-    root = _parse_xml(path, data)
-    if root.tag != "Section":
-        msg = f"{_where(path, root)} is not a RECONSTRUCT section (root must be <Section>)"
-        raise ValueError(msg)
-    thickness = _float(path, root, "thickness")
-    if thickness < 0:
-        msg = f"{_where(path, root)} attribute thickness={thickness} is negative"
-        raise ValueError(msg)
-    stored = _attr(path, root, "index")
-    if stored.strip() != str(index):
-        warnings.warn(
-            f"{path}: <Section index={stored!r}> differs from the file number {index}; "
-            "using the file number, as RECONSTRUCT does",
-            SeriesWarning,
-            stacklevel=3,
-        )
+def _transform_nodes(path: Path, root: _Node):
+    """A section's ``<Transform>`` nodes: the image's transform, the image domain, the raw traces.
 
+    Returns ``(image transform or None, domain or None, [(name, section-frame
+    points, closed, node)])``; the traces' points are mapped into the section
+    frame by their own transform's inverse.
+    """
     image_poly, domain, raw = None, None, []
     for tnode in (n for n in root.children if n.tag == "Transform"):
         poly = _transform(path, tnode)
@@ -393,7 +381,7 @@ def _read_section(path: Path, index: int, data: bytes | None = None) -> tuple[Se
                     f"{_where(path, tnode)} holds a second <Image>; the first one defines "
                     "the section's image frame",
                     SeriesWarning,
-                    stacklevel=3,
+                    stacklevel=4,
                 )
                 continue
             image_poly = poly
@@ -413,6 +401,51 @@ def _read_section(path: Path, index: int, data: bytes | None = None) -> tuple[Se
             closed = _bool(path, c, "closed", "true")
             section_pts = _mapped(path, c, poly.inverse, pts, "its transform's inverse") if len(pts) else pts
             raw.append((name, section_pts, closed, c))
+    return image_poly, domain, raw
+
+
+def _stored_transform(image_poly, domain, traces) -> tuple[np.ndarray, PolynomialTransform | None]:
+    """:attr:`Section.transform` (the inverse of the image's ``<Transform>``, 3x3) and the polynomial.
+
+    A nonlinear image transform is kept as ``polynomial``; the matrix is then
+    the best affine fit of its inverse over the image domain (else over the
+    traces).
+    """
+    if image_poly.is_affine:
+        transform, polynomial = np.linalg.inv(image_poly.affine), None
+    else:
+        polynomial = image_poly
+        extent = domain if domain is not None else (np.vstack([t.points for t in traces]) if traces else None)
+        if extent is None:
+            transform = np.linalg.inv(image_poly.affine)
+        else:
+            lo, hi = extent.min(axis=0), extent.max(axis=0)
+            gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], 9), np.linspace(lo[1], hi[1], 9))
+            grid = np.column_stack([gx.ravel(), gy.ravel()])
+            transform = _fit_affine(grid, image_poly.inverse(grid))
+    return transform, polynomial
+
+
+def _read_section(path: Path, index: int, data: bytes | None = None) -> tuple[Section, list[str]]:
+    """One section; ``z`` is filled in by the caller. Returns skipped-trace notes."""
+    root = _parse_xml(path, data)
+    if root.tag != "Section":
+        msg = f"{_where(path, root)} is not a RECONSTRUCT section (root must be <Section>)"
+        raise ValueError(msg)
+    thickness = _float(path, root, "thickness")
+    if thickness < 0:
+        msg = f"{_where(path, root)} attribute thickness={thickness} is negative"
+        raise ValueError(msg)
+    stored = _attr(path, root, "index")
+    if stored.strip() != str(index):
+        warnings.warn(
+            f"{path}: <Section index={stored!r}> differs from the file number {index}; "
+            "using the file number, as RECONSTRUCT does",
+            SeriesWarning,
+            stacklevel=3,
+        )
+
+    image_poly, domain, raw = _transform_nodes(path, root)
 
     identity = PolynomialTransform([0, 1, 0, 0, 0, 0], [0, 0, 1, 0, 0, 0])
     image_poly = image_poly or identity
@@ -426,18 +459,7 @@ def _read_section(path: Path, index: int, data: bytes | None = None) -> tuple[Se
         image_pts = _mapped(path, node, image_poly, section_pts, "the image transform")
         traces.append(Trace(name, image_pts, closed))
 
-    if image_poly.is_affine:
-        transform, polynomial = np.linalg.inv(image_poly.affine), None
-    else:
-        polynomial = image_poly
-        extent = domain if domain is not None else (np.vstack([t.points for t in traces]) if traces else None)
-        if extent is None:
-            transform = np.linalg.inv(image_poly.affine)
-        else:
-            lo, hi = extent.min(axis=0), extent.max(axis=0)
-            gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], 9), np.linspace(lo[1], hi[1], 9))
-            grid = np.column_stack([gx.ravel(), gy.ravel()])
-            transform = _fit_affine(grid, image_poly.inverse(grid))
+    transform, polynomial = _stored_transform(image_poly, domain, traces)
     section = Section(
         index,
         0.0,
