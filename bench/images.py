@@ -360,8 +360,8 @@ def _registered(sections, truth, faces):
     import pyvista as pv
     from vtkmodules.vtkCommonDataModel import vtkDataObject
 
+    from sectiontps.app.reconstruction import _table_rows
     from sectiontps.filters import StackRegistration
-    from sectiontps.filters.reconstruction import _table_rows
     from sectiontps.filters.volume import aligned_transforms
     from sectiontps.resample import stack_transforms
 

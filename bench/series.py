@@ -59,8 +59,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from sectiontps.contours import area_centroid, signed_area  # noqa: E402
-from sectiontps.filters.reconstruction import read_series, series_to_stack  # noqa: E402
 from sectiontps.filters.stack import reconstruct  # noqa: E402
+from sectiontps.filters.stack_files import read_series, series_to_stack  # noqa: E402
 
 TOLERANCE_DEG = 10.0
 

@@ -83,7 +83,7 @@ class StackRegistration(RegistrationOptions, SectionAlgorithm):
     ``Alignment`` says where the alignment comes from: ``auto`` (default)
     registers the sections from their points; ``stored`` and ``refine`` start
     from each section's stored alignment (a series read by
-    :func:`sectiontps.filters.reconstruction.read_stack`: the point array
+    :func:`sectiontps.filters.stack_files.read_stack`: the point array
     ``StoredPoints``, exact, else the field data ``StoredTransform``, 3x3
     row-major image -> aligned; a section with neither is an error) and
     ``stored`` keeps it as it is, ``refine`` corrects it where the traces
@@ -602,7 +602,7 @@ def reconstruct(
         Where the alignment comes from (``Alignment`` of
         :class:`StackRegistration`): ``stored`` and ``refine`` need sections
         that carry their stored alignment, as a series read by
-        :func:`sectiontps.filters.reconstruction.read_stack` does.
+        :func:`sectiontps.filters.stack_files.read_stack` does.
     drift_sigma : float, optional
         Width of the drift filter of ``drift="trend"`` in z units; default
         five section spacings.

@@ -434,7 +434,7 @@ def read_transforms(path, transform: str = "rigid"):
         ``"deformation"`` from a series or a ``sections.csv`` alone (no pairwise
         splines).
     """
-    from .reconstruction import is_series, read_series, read_stack
+    from .stack_files import is_series, read_series, read_stack
 
     _check_transform(transform)
     p = Path(path)

@@ -19,18 +19,15 @@ from sectiontps.contours import listed
 from sectiontps.flags import Flag
 from sectiontps.pairwise import PairResult, _run_pairs
 from sectiontps.rigid import RigidTransform
-from sectiontps.sections import StackSection, as_stack
+from sectiontps.sections import StackSection, as_stack, middle_section
 
 __all__: list[str] = []
 
 
 def _reference_position(reference, sections: list[StackSection]) -> int:
-    filled = [i for i, s in enumerate(sections) if s.structures]
-    if not filled:
-        msg = "no section of the stack has a contour"
-        raise ValueError(msg)
+    middle = middle_section([bool(s.structures) for s in sections])  # also: no contour at all is refused
     if reference == "middle":
-        return filled[(len(filled) - 1) // 2]
+        return middle
     if isinstance(reference, bool) or not isinstance(reference, int | np.integer):
         msg = f"reference must be 'middle' or a section index, got {reference!r}"
         raise ValueError(msg)

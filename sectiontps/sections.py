@@ -20,7 +20,7 @@ from sectiontps.contours import arc_length, area_centroid, as_contour, self_inte
 from sectiontps.flags import Flag
 from sectiontps.validation import ArgumentTypeError, as_real_array, power_of_two_scale
 
-__all__ = ["UNITS_RATIO_MAX", "StackSection", "StackWarning", "as_stack"]
+__all__ = ["UNITS_RATIO_MAX", "StackSection", "StackWarning", "as_stack", "middle_section"]
 
 
 class StackWarning(UserWarning):
@@ -213,6 +213,44 @@ def as_stack(sections, *, stored: bool = False) -> tuple[list[StackSection], lis
     """
     ordered, notes, _ = _checked_stack(sections, stored)
     return ordered, notes
+
+
+def middle_section(has_contours: Sequence[bool]) -> int:
+    """The position of the stack's ``"middle"`` reference section (``reference="middle"``).
+
+    The middle one of the sections with contours, in z order; of an even
+    number of them the lower of the two middle ones. The stack registration
+    (:func:`sectiontps.stack.register_stack`) picks its reference so; what
+    else has to name that section (the demo's nominal values on the command
+    line) asks here, so that the rule is written once.
+
+    Parameters
+    ----------
+    has_contours : sequence of bool
+        Per section, in z order, whether it has a contour.
+
+    Returns
+    -------
+    int
+        The position of the middle section in ``has_contours``.
+
+    Raises
+    ------
+    ValueError
+        No section has a contour.
+
+    Examples
+    --------
+    >>> middle_section([False, True, True, True, True, False])
+    2
+    >>> middle_section([True, False, True])
+    0
+    """
+    filled = [i for i, has in enumerate(has_contours) if has]
+    if not filled:
+        msg = "no section of the stack has a contour"
+        raise ValueError(msg)
+    return filled[(len(filled) - 1) // 2]
 
 
 def _checked_stack(sections, stored: bool = False):

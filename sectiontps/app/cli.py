@@ -70,7 +70,14 @@ def _parser() -> argparse.ArgumentParser:
         "(Castanho & Tozzi 1997) and reconstruct them in 3D.",
     )
     sub = parser.add_subparsers(dest="command")
+    _add_register(sub)
+    _add_reconstruct(sub)
+    _add_resample(sub)
+    return parser
 
+
+def _add_register(sub) -> None:
+    """``sectiontps register``: its flags and help."""
     reg = sub.add_parser(
         "register",
         help="register one moving section onto a fixed one",
@@ -96,6 +103,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="grid step of displacement.mha (default: 1/100 of the section's size)")
     reg.set_defaults(run=_run_register)
 
+
+def _add_reconstruct(sub) -> None:
+    """``sectiontps reconstruct``: its flags and help."""
     rec = sub.add_parser(
         "reconstruct",
         help="align a stack of sections and loft it into a 3D surface",
@@ -155,6 +165,9 @@ def _parser() -> argparse.ArgumentParser:
                    "images when they exist; the bundled demo's stain images on the demo)")
     rec.set_defaults(run=_run_reconstruct)
 
+
+def _add_resample(sub) -> None:
+    """``sectiontps resample``: its flags and help."""
     res = sub.add_parser(
         "resample",
         help="resample section images with an alignment already computed into a volume",
@@ -177,7 +190,6 @@ def _parser() -> argparse.ArgumentParser:
     res.add_argument("--no-png", action="store_true", help="skip the picture")
     res.add_argument("--quiet", action="store_true", help="no summary")
     res.set_defaults(run=_run_resample)
-    return parser
 
 
 def _image_options(p: argparse.ArgumentParser, default: str) -> None:
@@ -675,9 +687,9 @@ def _read_pair(fixed_path: Path, moving_path: Path, landmarks: str):
         raise UsageError(msg)
     if kinds[0]:
         return (*_landmark_sections(fixed_path, moving_path), "LandmarkId")
-    from ..filters.reconstruction import read_polydata
+    from ..filters.readers import read_polydata_file
 
-    sections = [read_polydata(path) for path in (fixed_path, moving_path)]
+    sections = [read_polydata_file(path) for path in (fixed_path, moving_path)]
     return sections[0], sections[1], False, landmarks or DEFAULT_LANDMARKS
 
 
@@ -805,7 +817,7 @@ def _max_rotation(args) -> float | None:
 
 def _alignment(args, stack: Path) -> tuple[str, str | None]:
     """``(alignment, PyReconstruct alignment name or None)`` for the stack from the command line."""
-    from ..filters.reconstruction import is_series
+    from ..filters.stack_files import is_series
     from ..stack import ALIGNMENTS
 
     series = args.stack is not None and is_series(stack)
@@ -828,7 +840,7 @@ def _alignment(args, stack: Path) -> tuple[str, str | None]:
             )
             raise UsageError(msg)
         chosen, name = "stored", chosen
-        from ..filters.reconstruction import read_series
+        from ..filters.stack_files import read_series
 
         try:
             known = read_series(stack).alignment_names()
@@ -856,7 +868,7 @@ def _alignment(args, stack: Path) -> tuple[str, str | None]:
 
 def _check_stack_path(path: Path, missing: str) -> None:
     """A stack path that exists and is of a kind read_stack reads, else a usage error."""
-    from ..filters.reconstruction import STACK_SUFFIXES
+    from ..filters.stack_files import STACK_SUFFIXES
 
     if not path.exists():
         raise UsageError(missing)
@@ -876,7 +888,7 @@ def _check_stack_path(path: Path, missing: str) -> None:
 
 def _check_reference(stack: Path, reference: int) -> None:
     """``--reference N``: a section of the stack (counted from 0, in file order) with contours."""
-    from ..filters.reconstruction import read_stack
+    from ..filters.stack_files import read_stack
 
     if reference < 0:
         msg = f"--reference must be 'middle' or a section index >= 0, got {reference}"
@@ -898,26 +910,19 @@ def _compression(args, demo: bool, reference) -> tuple[float, float] | None:
     """(factor, direction) from the command line; on the demo its nominal values fill the gaps."""
     factor, direction = args.compression, args.cutting_direction
     if demo and (factor is None or direction is None):
-        from ..data import DEMO_TRUTH
+        from .reconstruction import demo_compression
 
-        sections = json.loads(Path(DEMO_TRUTH).read_text())["sections"]
+        try:  # the references are in the block's frame, the aligned output in the reference section's
+            nominal = demo_compression(reference, block_frame=args.references is not None)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
         filled = []
         if factor is None:
-            factor = float(np.mean([s["compression"] for s in sections]))
-            filled.append(f"compression {factor:.4f} (mean of its sections)")
+            factor = nominal["factor"]
+            filled.append(nominal["factor_source"])
         if direction is None:
-            # stored = T(D(true)) with T turning by rotation_deg: the block's
-            # direction turns with the reference section's mounting
-            ref = _demo_reference(sections, reference)
-            block = float(ref["cutting_direction_deg"])
-            if args.references is not None:  # the references are in the block's frame
-                direction = block
-                filled.append(f"cutting direction {block:.2f} deg (the block's)")
-            else:
-                direction = block + float(ref["rotation_deg"])
-                filled.append(f"cutting direction {direction:.2f} deg (the block's {block:.2f} "
-                              f"deg turned by the {ref['rotation_deg']:.2f} deg mounting of the "
-                              f"reference {ref['name']})")
+            direction = nominal["direction"]
+            filled.append(nominal["direction_source"])
         if not args.quiet and factor != 1.0:
             print(f"the demo: using its nominal {' and '.join(filled)}, as a user enters their "
                   "measured compression (--compression 1 turns the correction off)")
@@ -936,21 +941,9 @@ def _compression(args, demo: bool, reference) -> tuple[float, float] | None:
     return check_option("compression", (factor, direction))
 
 
-def _demo_reference(sections: list[dict], reference) -> dict:
-    """The demo truth's entry of the reference section (as the stack registration picks it)."""
-    if reference == "middle":
-        filled = sorted((s for s in sections if s["structures"]), key=lambda s: s["z"])
-        return filled[(len(filled) - 1) // 2]
-    if not 0 <= reference < len(sections) or not sections[reference]["structures"]:
-        msg = (f"--reference {reference} is not a section of the demo with contours "
-               f"(0 to {len(sections) - 1})")
-        raise UsageError(msg)
-    return sections[reference]
-
-
 def _reconstruct(args, stack: Path, reference, options, demo: bool, out: _Output, images=None,
                  notes=()) -> int:
-    from ..filters.reconstruction import run_reconstruction
+    from .reconstruction import run_reconstruction
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -979,7 +972,7 @@ def _reconstruct(args, stack: Path, reference, options, demo: bool, out: _Output
 
 def _section_names(stack: Path):
     """The block names and z of a stack, as read_stack reads it (the images are matched to them)."""
-    from ..filters.reconstruction import read_stack
+    from ..filters.stack_files import read_stack
 
     sections = read_stack(stack)
     names, z = [], []
@@ -998,7 +991,7 @@ def _section_names(stack: Path):
 def _stack_images(args, stack: Path, demo: bool):
     """The section images of ``reconstruct`` (None: no volume) and notes; checked before any work."""
     from ..filters import volume
-    from ..filters.reconstruction import is_series
+    from ..filters.stack_files import is_series
 
     series = not demo and is_series(stack)
     if args.images is None and not series and not demo:
@@ -1069,14 +1062,14 @@ def _aligned_volume(args, found, folder: Path) -> str:
     import pyvista as pv
 
     from ..filters import volume
+    from ..filters.stack_files import stack_units
 
     aligned = pv.read(folder / "aligned.vtm")
     transform = _image_transform(args)
     transforms, z, _ = volume.aligned_transforms(aligned, volume.read_rows(folder / "sections.csv"),
                                                  transform)
     contours = volume.aligned_contours(aligned)
-    units = next((str(aligned[k].field_data["Units"][0]) for k in range(aligned.n_blocks)
-                  if aligned[k] is not None and "Units" in aligned[k].field_data), None)
+    units = stack_units(aligned)
     try:
         made = volume.write_volume_files(found, transforms, z, folder, labels=args.labels,
                                          pixel_size=args.pixel_size, contours=contours,
@@ -1113,7 +1106,7 @@ def _volume_line(made: dict) -> str:
 
 def _run_resample(args) -> int:
     from ..filters import volume
-    from ..filters.reconstruction import is_series
+    from ..filters.stack_files import is_series
 
     source = args.transforms
     if not source.exists():

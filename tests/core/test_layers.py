@@ -270,11 +270,13 @@ def test_no_import_of_the_repository_goes_against_the_layers():
 
 def test_the_static_check_sees_the_clis_lazy_relative_imports_of_the_filters():
     # sectiontps/app/cli.py imports the filters only inside functions, relatively
-    # (``from ..filters.reconstruction import run_reconstruction``): the collector
+    # (``from ..filters.stack_files import read_stack``): the collector
     # must see those as sectiontps.filters.*, or the check above proves nothing.
     rel = "sectiontps/app/cli.py"
     names = {name for _, name in imports_of((ROOT / rel).read_text(encoding="utf-8"), rel)}
-    assert "sectiontps.filters.reconstruction.run_reconstruction" in names
+    assert "sectiontps.filters.stack_files.read_stack" in names
+    # and its sibling of the application layer (``from .reconstruction import run_reconstruction``)
+    assert "sectiontps.app.reconstruction.run_reconstruction" in names
     assert "pyvista" in names
     assert "sectiontps.registration" in names
     # and in the core, the same lines would be reported

@@ -291,8 +291,8 @@ def test_captured_vtk_messages_keep_a_readers_errors_off_the_output_window(tmp_p
         broken.Update()
 
 
-def test_read_polydata_names_the_file_and_what_is_wrong(tmp_path):
-    from sectiontps.filters.reconstruction import read_polydata
+def test_read_polydata_file_names_the_file_and_what_is_wrong(tmp_path):
+    from sectiontps.filters.readers import read_polydata_file
 
     cases = {
         "garbage.vtp": (b"\x00\x01 not a VTK file", "not a VTK XML PolyData file"),
@@ -306,7 +306,7 @@ def test_read_polydata_names_the_file_and_what_is_wrong(tmp_path):
     for name, (content, words) in cases.items():
         (tmp_path / name).write_bytes(content)
         with pytest.raises(ValueError, match="cannot read .*" + name) as raised:
-            read_polydata(tmp_path / name)
+            read_polydata_file(tmp_path / name)
         assert words in str(raised.value)
 
 

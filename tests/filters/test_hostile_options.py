@@ -6,9 +6,9 @@ import pyvista as pv
 
 from sectiontps.data import DEMO_STACK, SAMPLE_FIXED, SAMPLE_MOVING
 from sectiontps.filters import FilterError
-from sectiontps.filters.reconstruction import read_stack
 from sectiontps.filters.registration import register_sections
 from sectiontps.filters.stack import reconstruct
+from sectiontps.filters.stack_files import read_stack
 
 
 @pytest.fixture

@@ -235,7 +235,7 @@ def test_a_damaged_appended_binary_vtp_section(budget):
 
 @pytest.mark.parametrize("budget", BUDGETS)
 def test_a_damaged_vtm_stack_or_one_of_its_blocks(budget):
-    from sectiontps.filters.reconstruction import read_stack
+    from sectiontps.filters.stack_files import read_stack
 
     blocks = sorted(p.name for p in (DATA / "demo_stack").glob("*.vtp"))
 

@@ -15,9 +15,9 @@ import pyvista as pv
 from hypothesis import strategies as st
 
 from sectiontps.data import SAMPLE_FIXED, SAMPLE_MOVING
-from sectiontps.filters.reconstruction import read_stack
 from sectiontps.filters.registration import register_sections
 from sectiontps.filters.stack import reconstruct
+from sectiontps.filters.stack_files import read_stack
 
 from .fuzzing import BUDGETS, fuzz, run_and_judge
 from .mutations import DATA

@@ -27,9 +27,9 @@ import pytest
 import pyvista as pv
 
 import sectiontps.filters.readers
-import sectiontps.filters.reconstruction
 import sectiontps.filters.registration
 import sectiontps.filters.stack
+import sectiontps.filters.stack_files
 import sectiontps.io
 from sectiontps.data import SAMPLE_FIXED, SAMPLE_MOVING
 
@@ -348,7 +348,7 @@ def _legacy(change: Callable[[bytes], bytes]):
 
 def _vtm(change: Callable[[bytes], bytes]):
     def setup(tmp: Path):
-        from sectiontps.filters.reconstruction import read_stack
+        from sectiontps.filters.stack_files import read_stack
 
         shutil.copytree(DATA / "demo_stack", tmp / "demo_stack")
         path = tmp / "demo_stack.vtm"
@@ -466,7 +466,7 @@ def _huge_points(moving):
 
 
 def _demo_sections(count: int = 3):
-    blocks = sectiontps.filters.reconstruction.read_stack(DATA / "demo_stack.vtm")
+    blocks = sectiontps.filters.stack_files.read_stack(DATA / "demo_stack.vtm")
     return [blocks[i] for i in range(count)]
 
 
@@ -896,8 +896,8 @@ def test_bad_input(case: Case, tmp_path):
 
 def test_the_unsorted_z_warning_is_given_once():
     """A stack handed over in reverse z order is sorted, and the user is told so once."""
-    from sectiontps.filters.reconstruction import read_stack
     from sectiontps.filters.stack import reconstruct
+    from sectiontps.filters.stack_files import read_stack
 
     blocks = read_stack(DATA / "demo_stack.vtm")
     few = [blocks[i] for i in (2, 1, 0)]  # the user's list, last section first

@@ -335,7 +335,7 @@ def test_a_name_too_long_for_the_file_system_is_a_value_error_naming_it(tmp_path
 
 @pytest.mark.parametrize("suffix", [".ser", ".jser", ".vtm", ".vtp", ""])
 def test_read_stack_of_a_name_too_long_is_a_value_error(tmp_path, suffix):
-    from sectiontps.filters.reconstruction import read_stack
+    from sectiontps.filters.stack_files import read_stack
 
     with pytest.raises(ValueError, match=r"x{40}"):
         read_stack(tmp_path / ("x" * 5000 + suffix))

@@ -14,8 +14,8 @@ from sectiontps.stack import ALIGNMENTS, register_stack
 
 pv = pytest.importorskip("pyvista")
 
-from sectiontps.filters.reconstruction import read_series, series_to_stack  # noqa: E402
 from sectiontps.filters.stack import StackRegistration, reconstruct  # noqa: E402
+from sectiontps.filters.stack_files import read_series, series_to_stack  # noqa: E402
 
 DATASETS = Path(__file__).resolve().parents[3] / "shared" / "datasets"
 MYSTERY = DATASETS / "mystery-object" / "mystery2.ser"

@@ -1,9 +1,16 @@
-"""The whole reconstruction job behind ``sectiontps reconstruct``.
+"""The whole job behind ``sectiontps reconstruct``: a stack's files in, the reconstruction's files out.
 
-Reads a stack in any supported format into a ``pyvista.MultiBlock`` of
-sections, aligns it (:func:`sectiontps.filters.stack.reconstruct`), lofts it
-and writes the aligned stack, the surface, a per-section table and the
-pictures. Lives in the VTK layer; the command line only parses arguments.
+:func:`run_reconstruction` reads a stack in any supported format
+(:func:`sectiontps.filters.stack_files.read_stack`), aligns it and lofts it
+(:func:`sectiontps.filters.stack.reconstruct`), and writes the aligned stack,
+the surface and its per-structure files, a per-section table with its
+sidecar, a summary and the pictures; a series aligned from its traces is also
+written back as a copy with the new alignment (:func:`write_back`). On the
+bundled demo it scores the result against the demo's ground truth
+(:func:`truth_errors`, :func:`demo_volume_ratios`) and gives the demo's
+nominal compression (:func:`demo_compression`, :func:`demo_reference_section`).
+The command line (:mod:`sectiontps.app.cli`) parses and checks the arguments
+and calls it.
 """
 
 from __future__ import annotations
@@ -11,166 +18,23 @@ from __future__ import annotations
 import csv
 import json
 import os
-import re
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-from .convert import string_array
-from .readers import read_multiblock_file, read_polydata_file
+from ..filters.stack_files import is_series, read_stack, stack_units
+from ..sections import middle_section
 
-__all__ = ["is_series", "read_polydata", "read_series", "read_stack", "run_reconstruction", "series_to_stack"]
-
-STACK_SUFFIXES = (".vtm", ".ser", ".jser")
-
-
-def read_stack(path, *, alignment_name=None):
-    """Read a stack of sections as a ``pyvista.MultiBlock``, one block per section.
-
-    Parameters
-    ----------
-    path : str or Path
-        A ``.vtm`` multiblock, a folder of ``.vtp`` sections (in natural name
-        order), a RECONSTRUCT series (``.ser`` beside its numbered section
-        files) or a PyReconstruct ``.jser``.
-    alignment_name : str, optional
-        Which named alignment of a PyReconstruct series is the stored one
-        (default: the series' current ``alignment``); see :func:`read_series`.
-
-    Returns
-    -------
-    pyvista.MultiBlock
-        Sections as polydata in their own (unaligned) frames: one polyline
-        cell per trace, the cell array ``StructureName``, points at the
-        section's z. Series keep each section's stored alignment
-        (:func:`series_to_stack`: the point array ``StoredPoints``, the field
-        data ``StoredTransform``).
-
-    Raises
-    ------
-    ValueError
-        An unknown format or an unreadable file, naming it.
-    """
-    import pyvista as pv
-
-    p = Path(path)
-    if is_series(p):
-        return series_to_stack(read_series(p, alignment_name=alignment_name))
-    if _is_dir(p):
-        files = sorted(p.glob("*.vtp"), key=_natural)
-        if not files:
-            msg = f"folder {p} holds no .vtp sections and no single .ser series"
-            raise ValueError(msg)
-        blocks = pv.MultiBlock()
-        for f in files:
-            blocks.append(read_polydata(f), f.stem)
-        return blocks
-    suffix = p.suffix.lower()
-    if suffix == ".vtm":
-        blocks = read_multiblock_file(p)
-        if not isinstance(blocks, pv.MultiBlock) or blocks.n_blocks == 0:
-            msg = f"{p} holds no sections"
-            raise ValueError(msg)
-        return blocks
-    msg = f"{p}: unknown stack format {suffix!r} (expected a folder of .vtp, {', '.join(STACK_SUFFIXES)})"
-    raise ValueError(msg)
-
-
-def read_series(path, *, alignment_name=None):
-    """The :class:`sectiontps.io.Series` of a ``.ser``, a ``.jser`` or a folder holding one ``.ser``.
-
-    ``alignment_name`` picks a PyReconstruct series' named alignment as each
-    section's stored one (an error naming the ones there are when a section
-    lacks it); a RECONSTRUCT series has one alignment, and no names.
-    """
-    from sectiontps.io import read_pyreconstruct, read_reconstruct_series
-
-    p = Path(path)
-    if p.suffix.lower() == ".jser":
-        return read_pyreconstruct(p, alignment=alignment_name)
-    if alignment_name is not None:
-        msg = f"{p}: a RECONSTRUCT series has one stored alignment, no named ones ({alignment_name!r})"
-        raise ValueError(msg)
-    return read_reconstruct_series(p)
-
-
-def is_series(path) -> bool:
-    """True for a RECONSTRUCT or PyReconstruct series: a ``.ser``, a ``.jser``, or a folder
-    with one ``.ser`` and no ``.vtp`` sections (what :func:`read_stack` reads as a series)."""
-    p = Path(path)
-    if _is_dir(p):
-        return not any(p.glob("*.vtp")) and len(list(p.glob("*.ser"))) == 1
-    return p.suffix.lower() in (".ser", ".jser")
-
-
-def _is_dir(p: Path) -> bool:
-    try:
-        return p.is_dir()
-    except OSError:  # a name the file system refuses (too long): not a folder; its reader names it
-        return False
-
-
-def _natural(path: Path):
-    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", path.name)]
-
-
-def read_polydata(path: Path):
-    """Read one section file; ``ValueError`` "cannot read FILE: ..." when unreadable or not polydata.
-
-    VTK's own error output is captured, not printed (:mod:`sectiontps.filters.readers`).
-    """
-    return read_polydata_file(path)
-
-
-def series_to_stack(series):
-    """A :class:`sectiontps.io.Series` as a MultiBlock of section polydata.
-
-    Points are in each section's image frame (what ``Alignment`` auto
-    registers), one polyline cell per trace, the cell arrays ``StructureName``
-    and ``Closed`` (0 for an open trace: kept, never registered or lofted as
-    a contour); the point array ``StoredPoints`` holds the same points in the
-    series' aligned frame, mapped exactly by the stored alignment (also a
-    RECONSTRUCT polynomial), and the field data ``StoredTransform`` its 3x3
-    matrix (row-major, image -> aligned; a polynomial's affine fit),
-    ``SectionZ`` and ``SectionIndex`` the section's z and number, ``Units``
-    the series' length unit when it names one. A section
-    without traces is one point at the origin of its image frame and no
-    cells (VTK's ``.vtm`` writer drops a block without points).
-    """
-    import pyvista as pv
-
-    blocks = pv.MultiBlock()
-    for section in series.sections:
-        points, stored, lines, names = [], [], [], []
-        start = 0
-        closed = []
-        for trace in section.traces:
-            m = len(trace.points)
-            points.append(np.column_stack([trace.points, np.full(m, section.z)]))
-            stored.append(section.to_section(trace.points))
-            ids = list(range(start, start + m)) + ([start] if trace.closed else [])
-            lines.append([len(ids), *ids])
-            names.append(trace.name)
-            closed.append(trace.closed)
-            start += m
-        if points:
-            poly = pv.PolyData(np.vstack(points), lines=np.concatenate(lines))
-            # by VTK itself: pyvista refuses names beyond ASCII (Zellkern_ü, 线粒体), VTK keeps UTF-8
-            poly.GetCellData().AddArray(string_array("StructureName", names))
-            poly.cell_data["Closed"] = np.asarray(closed, dtype=np.uint8)
-            poly.point_data["StoredPoints"] = np.vstack(stored)
-        else:
-            poly = pv.PolyData()  # points only, no vertex cells: still a section without contours
-            poly.points = np.array([[0.0, 0.0, section.z]])
-            poly.point_data["StoredPoints"] = section.to_section(np.zeros((1, 2)))
-        poly.field_data["SectionZ"] = np.array([section.z])
-        poly.field_data["SectionIndex"] = np.array([section.index])
-        poly.field_data["StoredTransform"] = np.asarray(section.transform, float).reshape(-1)
-        if getattr(series, "units", None):
-            poly.field_data["Units"] = np.array([str(series.units)])
-        blocks.append(poly, f"section_{section.index:03d}")
-    return blocks
+__all__ = [
+    "demo_compression",
+    "demo_reference_section",
+    "demo_volume_ratios",
+    "format_summary",
+    "run_reconstruction",
+    "truth_errors",
+    "write_back",
+]
 
 
 def _usable_cores() -> int:
@@ -225,9 +89,9 @@ def run_reconstruction(
     """
     from concurrent.futures import ProcessPoolExecutor
 
-    from .export import export_structures
-    from .stack import reconstruct
-    from .stack_pictures import plot_parameters, render_stack, render_surface
+    from ..filters.export import export_structures
+    from ..filters.stack import reconstruct
+    from ..filters.stack_pictures import plot_parameters, render_stack, render_surface
 
     out = Path(out_dir)
     sections = read_stack(stack_path, alignment_name=alignment_name)
@@ -255,7 +119,7 @@ def run_reconstruction(
         on_surface = _SurfaceTasks(surface, executor)
         if surface.n_cells:  # per structure, never one mesh of nested shells
             on_surface.run(export_structures, out / "surfaces", stem="surface")
-        units = _units(sections)
+        units = stack_units(sections)
         if pictures:
             on_surface.run(render_surface, out / "surface.png", units=units)
         aligned.save(out / "aligned.vtm")
@@ -310,7 +174,7 @@ class _SurfaceTasks:
             task(self._surface, *args, **kwargs)
             return
         if self._arrays is None:
-            from .plain import polydata_arrays
+            from ..filters.plain import polydata_arrays
 
             self._arrays = polydata_arrays(self._surface)
         self._futures.append(self._executor.submit(_surface_task, task, self._arrays, args, kwargs))
@@ -326,7 +190,7 @@ class _SurfaceTasks:
 def _warm_up(pictures: bool) -> None:
     """Import in a worker what its jobs use (lofting, exports and, with ``pictures``, matplotlib and
     pyvista's plotting), while the parent process reads and aligns the stack."""
-    from . import export, loft, plain  # noqa: F401
+    from ..filters import export, loft, plain  # noqa: F401
 
     if pictures:
         import matplotlib
@@ -335,14 +199,14 @@ def _warm_up(pictures: bool) -> None:
         import matplotlib.pyplot
         import pyvista.plotting  # noqa: F401
 
-        from . import pictures as _pictures  # noqa: F401
+        from ..filters import stack_pictures  # noqa: F401
 
 
 def _surface_task(task, arrays, args, kwargs) -> list[tuple[type, str]]:
     """``task(surface, *args, **kwargs)`` in a worker, the surface rebuilt from ``arrays``; its warnings."""
     import pyvista as pv
 
-    from .plain import polydata_from_arrays
+    from ..filters.plain import polydata_from_arrays
 
     with warnings.catch_warnings(record=True) as caught:
         task(pv.wrap(polydata_from_arrays(arrays)), *args, **kwargs)
@@ -404,15 +268,6 @@ def write_back(series_path, aligned, out_dir) -> Path:
     if source.suffix.lower() == ".jser":
         return write_pyreconstruct(source, out / source.name, transforms, name=WRITE_BACK_ALIGNMENT)
     return write_reconstruct_series(source, out / "series", transforms)
-
-
-def _units(sections) -> str | None:
-    """The stack's length unit: the field data ``Units`` that :func:`series_to_stack` writes, else None."""
-    for k in range(sections.n_blocks):
-        block = sections[k]
-        if block is not None and "Units" in block.field_data:
-            return str(block.field_data["Units"][0])
-    return None
 
 
 def _table_rows(table) -> list[dict]:
@@ -506,14 +361,62 @@ def _summary(surface, rows) -> dict:
     }
 
 
-def demo_volume_ratios(structures: dict) -> dict:
-    """Lofted volume / the volume of the demo's label-volume surface, per structure."""
+def _demo_truth() -> dict:
+    """The bundled demo's ground truth (``sectiontps.data.DEMO_TRUTH``, data/README.md)."""
     from sectiontps.data import DEMO_TRUTH
 
-    reference = json.loads(Path(DEMO_TRUTH).read_text())["reference_surfaces"]
+    return json.loads(Path(DEMO_TRUTH).read_text())
+
+
+def demo_volume_ratios(structures: dict) -> dict:
+    """Lofted volume / the volume of the demo's label-volume surface, per structure."""
+    reference = _demo_truth()["reference_surfaces"]
     return {
         name: s["volume"] / reference[name]["volume"] for name, s in structures.items() if name in reference
     }
+
+
+def demo_reference_section(reference="middle") -> dict:
+    """The demo truth's entry of the reference section, as the stack registration picks it.
+
+    ``"middle"`` is the stack's rule (:func:`sectiontps.sections.middle_section`,
+    the sections in z order); an index is the section at that position. A
+    ``ValueError`` when it is not a section of the demo with contours.
+    """
+    sections = _demo_truth()["sections"]
+    if reference == "middle":
+        ordered = sorted(sections, key=lambda s: s["z"])
+        return ordered[middle_section([bool(s["structures"]) for s in ordered])]
+    if not 0 <= reference < len(sections) or not sections[reference]["structures"]:
+        msg = (f"reference {reference} is not a section of the demo with contours "
+               f"(0 to {len(sections) - 1})")
+        raise ValueError(msg)
+    return sections[reference]
+
+
+def demo_compression(reference="middle", *, block_frame: bool = False) -> dict:
+    """The bundled demo's nominal microtome compression, as a user enters their measured one.
+
+    Returns ``{"factor", "direction", "factor_source", "direction_source"}``:
+    the mean compression of its sections; the cutting direction in degrees in
+    the aligned output's frame, the reference section's (the block's
+    direction turned by that section's mounting: stored = T(D(true)), T
+    turning by its ``rotation_deg``), or with ``block_frame`` the block's own
+    (the frame of block-face references); and each value's provenance in
+    words. ``reference`` as for :func:`demo_reference_section`.
+    """
+    sections = _demo_truth()["sections"]
+    factor = float(np.mean([s["compression"] for s in sections]))
+    ref = demo_reference_section(reference)
+    block = float(ref["cutting_direction_deg"])
+    if block_frame:
+        direction, source = block, f"cutting direction {block:.2f} deg (the block's)"
+    else:
+        direction = block + float(ref["rotation_deg"])
+        source = (f"cutting direction {direction:.2f} deg (the block's {block:.2f} deg turned by the "
+                  f"{ref['rotation_deg']:.2f} deg mounting of the reference {ref['name']})")
+    return {"factor": factor, "direction": direction,
+            "factor_source": f"compression {factor:.4f} (mean of its sections)", "direction_source": source}
 
 
 def truth_errors(aligned, reference: int | None = None) -> dict:
@@ -523,8 +426,10 @@ def truth_errors(aligned, reference: int | None = None) -> dict:
     misalignment applied, true frame -> acquired, 4x4 row-major) and the stack
     filter writes ``AlignedRigidMatrix`` (acquired -> aligned). Their product
     is what the alignment leaves over; it is measured relative to the
-    reference section (whose own placement is arbitrary), at each section's
-    centroid.
+    reference section (whose own placement is arbitrary; by default the
+    middle one of those scored, as the stack's ``"middle"`` rule picks it,
+    :func:`sectiontps.sections.middle_section`; else ``reference``, a position
+    among them), at each section's centroid.
     """
     left, centres = [], []
     for i in range(aligned.n_blocks):
@@ -540,7 +445,7 @@ def truth_errors(aligned, reference: int | None = None) -> dict:
         centres.append(np.asarray(block.points)[:, :2].mean(axis=0))
     if not left:
         return {}
-    ref = left[len(left) // 2 if reference is None else reference]
+    ref = left[middle_section([True] * len(left)) if reference is None else reference]
     ref_inv = np.linalg.inv(ref)
     rot, trans = [], []
     for m, centre in zip(left, centres, strict=True):
