@@ -5,6 +5,7 @@ Run from the checkout (sectiontps installed, e.g. ``pip install -e .[vtk,fast]``
     python bench/speed.py                 # everything (~4 min + ~40 s VTK fit)
     python bench/speed.py --no-vtk-fit    # skip VTK's 1000-landmark fit (~37 s)
     python bench/speed.py --quick         # smoke run, well under a minute
+    python bench/speed.py --fit-ratios    # only fit_tps against scipy, n = 31 ... 3000 (~1 min)
 
 Every figure is the median of interleaved repeats (method A, B, C, A, B, C, ...)
 so that a burst of load elsewhere hits all methods alike; ratios are taken
@@ -13,6 +14,11 @@ printed as markdown tables.
 
 What is measured
 ----------------
+(r) With ``--fit-ratios`` only this: ``fit_tps`` against scipy's
+    ``RBFInterpolator(kernel="thin_plate_spline")`` (fit only, same
+    landmarks, scipy's default BLAS threads) at n = 31, 100, 300, 1000 and
+    3000, side by side in one run, with ``fit_tps / scipy`` (the target of
+    issue 15: at most 1 at every n) and the load average before and after.
 (0) Section-sized systems, n = 31, 100, 300: ``fit_tps`` against scipy's
     ``RBFInterpolator`` and ``register()`` (default and ``method="paper"``)
     as multiples of one ``fit_tps``, wall and CPU time, once on an idle
@@ -66,6 +72,9 @@ from sectiontps.tps import _fit, leave_one_out_drop, normalise
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     print_machine(args)
+    if args.fit_ratios:
+        fit_ratios(args)
+        return
     small_systems(args)
     fits(args)
     evaluation(args)
@@ -80,6 +89,9 @@ def parse_args(argv):
         action="store_true",
         help="skip vtkThinPlateSplineTransform at n = 1000 (~37 s); VTK's evaluation then "
         "uses its n = 200 transform",
+    )
+    parser.add_argument(
+        "--fit-ratios", action="store_true", help="only fit_tps against scipy at n = 31 ... 3000 (~1 min)"
     )
     parser.add_argument("--seed", type=int, default=20260)
     args = parser.parse_args(argv)
@@ -287,6 +299,45 @@ def small_row(n, condition, wall, cpu) -> str:
         f"| {pair('register()')} | {rel('register()', 'fit_tps')} | {pair(SMALL_METHODS[3])} "
         f"| {rel(SMALL_METHODS[3], 'fit_tps')} |"
     )
+
+
+# --------------------------------------------------------------------------
+# (r) fit_tps against scipy only, n = 31 ... 3000
+
+RATIO_SIZES = {31: 600, 100: 300, 300: 60, 1000: 9, 3000: 3}  # n: interleaved repeats
+
+
+def fit_ratios(args) -> None:
+    """fit_tps against scipy's RBFInterpolator at n = 31, 100, 300, 1000, 3000: one table, one run."""
+    print("\n## (r) fit_tps against scipy RBFInterpolator (thin_plate_spline), fit only\n")
+    print(
+        "Medians of interleaved repeats (fit_tps, scipy, fit_tps, ...) on the same landmark pairs; "
+        "scipy with its default BLAS threads. `fit_tps / scipy` at most 1 is the target.\n"
+    )
+    print("| n | repeats | fit_tps wall / CPU | scipy RBF wall / CPU | fit_tps / scipy (wall, CPU) |")
+    print("|---|---|---|---|---|")
+    for n, repeats in RATIO_SIZES.items():
+        fixed, moving = landmark_pairs(n, args.seed)
+        methods = {
+            "fit_tps": lambda fixed=fixed, moving=moving: fit_tps(fixed, moving),
+            "scipy": lambda fixed=fixed, moving=moving: RBFInterpolator(
+                fixed, moving, kernel="thin_plate_spline"
+            ),
+        }
+        for run in methods.values():
+            run()  # warm-up: numba's cache, threadpoolctl's library scan, page faults
+        repeats = max(3, repeats // 10) if args.quick else repeats
+        cpu: dict[str, float] = {}
+        wall = interleaved(methods, repeats, cpu=cpu)
+        print(
+            f"| {n} | {repeats} | {fmt_ms(wall['fit_tps'])} / {fmt_ms(cpu['fit_tps'])} "
+            f"| {fmt_ms(wall['scipy'])} / {fmt_ms(cpu['scipy'])} "
+            f"| {ratio(wall['fit_tps'], wall['scipy'])}, {ratio(cpu['fit_tps'], cpu['scipy'])} |",
+            flush=True,
+        )
+    load = os.getloadavg() if hasattr(os, "getloadavg") else ()
+    loads = ", ".join(f"{x:.2f}" for x in load)
+    print(f"\nload average at the end {loads}; kernel backend {kernel.backend()}.")
 
 
 # --------------------------------------------------------------------------
@@ -516,7 +567,8 @@ def print_machine(args) -> None:
     print("# sectiontps speed benchmark\n")
     print(f"command: python bench/speed.py {' '.join(sys.argv[1:])}".rstrip())
     print(
-        f"sectiontps {sectiontps.__version__}, numpy {np.__version__}, "
+        f"sectiontps {sectiontps.__version__} ({os.path.dirname(sectiontps.__file__)}), "
+        f"numpy {np.__version__}, "
         f"scipy {__import__('scipy').__version__}, Python {platform.python_version()}, "
         f"{cores} cores, load average at start {', '.join(f'{x:.2f}' for x in load)}"
     )

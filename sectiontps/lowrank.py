@@ -48,6 +48,7 @@ energy drops.
 
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import dataclass
 
@@ -138,10 +139,7 @@ def memory_budget() -> int:
     >>> memory_budget() > 0
     True
     """
-    try:
-        budget = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") // 2
-    except (ValueError, OSError, AttributeError):  # not on every platform
-        budget = _DEFAULT_BUDGET
+    budget = _physical_half()
     try:
         import resource
 
@@ -153,6 +151,15 @@ def memory_budget() -> int:
     except (ImportError, OSError, ValueError, AttributeError):
         pass
     return int(budget)
+
+
+@functools.lru_cache(maxsize=1)
+def _physical_half() -> int:
+    """Half the physical memory in bytes (asked once: it does not change while the process runs)."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") // 2
+    except (ValueError, OSError, AttributeError):  # not on every platform
+        return _DEFAULT_BUDGET
 
 
 def dense_need(n: int) -> tuple[float, float]:

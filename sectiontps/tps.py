@@ -13,11 +13,15 @@ Bookstein TPS, one ``n + 3`` system per coordinate.
 
 How it is solved. Both point sets are first normalised by the fixed
 landmarks' centroid and RMS radius (the kernel is not scale-invariant, so
-this makes the answer independent of units and origin). Then one symmetric
-indefinite factorisation ``K = L D L^T`` (LAPACK ``sytrf``) of the kernel
-matrix, shared by both coordinates, gives ``X = K^-1 R`` for the five
+this makes the answer independent of units and origin). Then one
+factorisation of the kernel matrix (symmetric indefinite ``K = L D L^T``,
+LAPACK ``sytrf``; LU below ``LU_BELOW`` and above ``SINGLE_THREAD_BELOW``
+landmarks), shared by both coordinates, gives ``X = K^-1 R`` for the five
 columns ``R = [1, x, y, u, v]``; every linear part is a small system on the
 Gram matrix ``R^T X`` (the Schur complement on the 4 or 3 linear unknowns).
+With numba installed, :func:`fit_tps` runs the steps around the
+factorisation compiled (:mod:`sectiontps._compiled_fit`), the same
+arithmetic in a few calls instead of some sixty.
 For ``smoothing="auto"`` one tridiagonal reduction ``K = Q T Q^T`` gives
 ``(K + lambda I)^-1 R`` for every lambda of a generalised cross-validation
 grid in ``O(n)`` each.
@@ -34,9 +38,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import eigvalsh_tridiagonal, lapack
 
+from . import _compiled_fit
 from .errors import RegistrationError
 from .kernel import kernel_apply, landmark_kernel
-from .landmarks import checked_pairs
+from .landmarks import _plain_points, checked_pairs
 from .lowrank import fit_lowrank, plan_centres
 from .validation import ArgumentTypeError, power_of_two_scale
 
@@ -56,6 +61,15 @@ SINGLE_THREAD_BELOW = 1500
 # 250), so these fits need no thread limit and never wait for one. Not so
 # eigh: see _blas_threads.
 BLAS_SERIAL_BELOW = 200
+# Below this many landmarks K is factorised by LU (``gesv``) rather than
+# ``L D L^T`` (``sysv``): at these sizes the unblocked ``sytrs`` that the
+# condition estimate ``sycon`` runs five times costs as much as the
+# factorisation (14 us at n = 31, against 6.5 us for ``gecon``); measured on
+# one thread, gesv + gecon against sysv + sycon: 21 against 34 us at
+# n = 31, 96 against 145 us at 100; even at 200 to 400, slower from 600 on.
+# (From 200 on, where the factors change with BLAS_SERIAL_BELOW anyway, the
+# answers stay LDL^T's bit for bit.)
+LU_BELOW = 200
 _RCOND_MIN = 1e-13
 
 # Column selections of R = [1, x, y, u, v] (normalised coordinates).
@@ -376,16 +390,23 @@ def _blas_threads(n: int, *, spectral: bool = False):
 class _Factor:
     """``(K + lambda I) X = R`` solved once, its factorisation kept.
 
-    Below ``SINGLE_THREAD_BELOW`` landmarks: LAPACK ``sysv``, Bunch-Kaufman
-    ``L D L^T`` (``sytrf``) plus the solve in one call (scipy 1.10, Debian's
-    for ParaView 5.11, has no ``sytrs``), on one BLAS thread. Above it: LU
-    (``gesv``), twice the flops but OpenBLAS's own parallel ``getrf``, where
-    reference ``sytrf`` (level-2 panels, a thread sync per panel) collapses
-    when the other core is busy (2.6 s against 0.44 s at n = 3000, measured).
+    From ``LU_BELOW`` to ``SINGLE_THREAD_BELOW`` landmarks: LAPACK ``sysv``,
+    Bunch-Kaufman ``L D L^T`` (``sytrf``) plus the solve in one call (scipy
+    1.10, Debian's for ParaView 5.11, has no ``sytrs``), on one BLAS thread.
+    Above it: LU (``gesv``), twice the flops but OpenBLAS's own parallel
+    ``getrf``, where reference ``sytrf`` (level-2 panels, a thread sync per
+    panel) collapses when the other core is busy (2.6 s against 0.44 s at
+    n = 3000, measured). Below ``LU_BELOW`` LU too: there the fixed costs of
+    the level-2 calls decide, and ``gecon`` has fewer of them than ``sycon``.
     The factors serve the reciprocal condition number and the inverse diagonal.
     """
 
-    def __init__(self, kernel: np.ndarray, smoothing: float, rhs: np.ndarray, *, overwrite: bool = False):
+    def __init__(
+        self, kernel: np.ndarray, smoothing: float, rhs: np.ndarray, *, overwrite: bool = False,
+        kernel_bound=None, lu_rcond=None,
+    ):
+        """``kernel_bound``: a bound on max|K_ij| known to the caller; ``lu_rcond``:
+        the compiled estimate of :mod:`sectiontps._compiled_fit` for the LU factors."""
         n = len(kernel)
         # ``overwrite``: the caller needs K no more (fit_tps), so the factors take its place.
         self.n, self.kernel, self.smoothing = n, None if overwrite else kernel, smoothing
@@ -396,8 +417,13 @@ class _Factor:
             a.flat[:: n + 1] += smoothing
         # n max|a_ij| bounds the 1-norm (by at most a factor n) without an
         # n x n temporary; the condition estimate only has to catch singularity.
-        anorm = n * max(float(a.max()), -float(a.min()))
-        self.symmetric = n < SINGLE_THREAD_BELOW
+        # ``kernel_bound``: the caller's bound on max|K_ij| instead of the scan
+        # (larger, so the verdict "regular" can only be more cautious).
+        if kernel_bound is None:
+            anorm = n * max(float(a.max()), -float(a.min()))
+        else:
+            anorm = n * max(kernel_bound, smoothing)
+        self.symmetric = LU_BELOW <= n < SINGLE_THREAD_BELOW
         if self.symmetric:
             # The default lwork makes sytrf run unblocked (3.6x slower at n = 3000).
             lwork = int(lapack.dsysv_lwork(n, lower=1)[0])
@@ -414,7 +440,12 @@ class _Factor:
             if self.symmetric:
                 rcond, _ = lapack.dsycon(self.lu, self.ipiv, anorm, lower=1)
             else:
-                rcond, _ = lapack.dgecon(self.lu, anorm)
+                # gecon's estimate, compiled, where it is clear (its fixed costs are half
+                # of gecon's at n = 31); LAPACK's own near the threshold.
+                rcond = -1.0 if lu_rcond is None else lu_rcond(self.lu, anorm)
+                clear = _compiled_fit.RCOND_CLEAR
+                if not (rcond > clear * _RCOND_MIN or 0.0 <= rcond < _RCOND_MIN / clear):
+                    rcond, _ = lapack.dgecon(self.lu, anorm)
         self.ok = info == 0 and rcond > _RCOND_MIN
 
     def inverse_diagonal(self) -> np.ndarray:
@@ -560,6 +591,9 @@ def fit_tps(fixed, moving, *, linear: str = "similarity", smoothing=0.0, centres
     >>> np.allclose(tps(fixed), moving), abs(tps.bending_energy) < 1e-20
     (True, True)
     """
+    compiled = _fit_compiled(fixed, moving, linear, smoothing, centres)
+    if compiled is not None:
+        return compiled
     fixed, moving, *scales = checked_pairs(fixed, moving)
     kind = check_linear(linear)
     lam = check_smoothing(smoothing)
@@ -574,6 +608,68 @@ def fit_tps(fixed, moving, *, linear: str = "similarity", smoothing=0.0, centres
     else:
         spline = _fit(normalise(unit_fixed, unit_moving), unit_fixed, kind, lam, scratch_kernel=True).spline
     return spline_in_units(spline, unit_f, unit_m, fixed)
+
+
+#: fit_tps takes the compiled steps (:mod:`sectiontps._compiled_fit`) up to
+#: this many landmarks; above it the fixed costs they save are lost in the
+#: factorisation.
+COMPILED_UP_TO = 1000
+
+
+def _fit_compiled(fixed, moving, linear, smoothing, centres) -> ThinPlateSpline | None:
+    """:func:`fit_tps` through the compiled steps, or None: the plain path then decides.
+
+    Taken for two float64 ``(n, 2)`` arrays, ``3 <= n <= COMPILED_UP_TO``,
+    with numba installed, where the checks pass clearly and the dense fit
+    applies (a numeric smoothing, no low-rank centres). The options are
+    checked here in the order of the plain path (their messages are its
+    own); the kernel and its factorisation are the plain path's, and a
+    singular one goes back to it (the dense fallback).
+    """
+    n = len(fixed)
+    if not (3 <= n <= COMPILED_UP_TO and _plain_points(fixed) and _plain_points(moving) and len(moving) == n):
+        return None
+    steps = _compiled_fit.steps()
+    if steps is None:
+        return None
+    kernels, prepare, finish, lu_rcond = steps
+    f, m = np.ascontiguousarray(fixed), np.ascontiguousarray(moving)
+    origin, moving_origin, columns, xy = np.empty(2), np.empty(2), np.empty((5, n)).T, np.empty((2, n))
+    ok, unit_f, unit_m, radius, kernel_bound = prepare(f, m, origin, moving_origin, columns, xy)
+    if not ok:
+        return None
+    kind = check_linear(linear)
+    # A float takes check_smoothing's path in two comparisons (NaN and inf fail them).
+    plain_float = type(smoothing) is float and 0.0 <= smoothing < math.inf
+    lam = smoothing if plain_float else check_smoothing(smoothing)
+    landmark_units(f, m, scales=(unit_f, unit_m))  # its size check
+    if plan_centres(n, centres) is not None or lam == "auto":
+        return None
+    kernel = np.empty((n, n))
+    kernels.matrix(xy[0], xy[1], kernel)  # kernel.landmark_kernel without its second look-up
+    options = {"overwrite": True, "kernel_bound": kernel_bound, "lu_rcond": lu_rcond}
+    if n < BLAS_SERIAL_BELOW:  # _blas_threads(n) is then a null context
+        factor = _Factor(kernel, lam, columns, **options)
+    else:
+        with _blas_threads(n):
+            factor = _Factor(kernel, lam, columns, **options)
+    if not factor.ok:  # perhaps only by the bound: the plain path decides
+        return None
+    weights, lin, offset = np.empty((n, 2)), np.empty((2, 2)), np.empty(2)
+    ok, energy = finish(
+        columns, factor.solution, kind == "similarity", lam, origin, moving_origin, radius, unit_f, unit_m,
+        weights, lin, offset,
+    )
+    if not ok:
+        return None
+    # The frozen dataclass's __init__ sets its nine fields one object.__setattr__
+    # at a time (2 us, a twentieth of this fit): the same instance, filled at once.
+    spline = object.__new__(ThinPlateSpline)
+    spline.__dict__.update(
+        landmarks=f, weights=weights, linear=lin, offset=offset, bending_energy=energy, smoothing=lam,
+        linear_kind=kind, origin=origin, radius=radius * unit_f,
+    )
+    return spline
 
 
 #: Two landmark sets whose sizes differ by more than this factor have no map

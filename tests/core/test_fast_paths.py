@@ -3,17 +3,19 @@
 Each shortcut taken for speed is checked against the code it replaces:
 the batched landmark checks against the one-at-a-time ones (verdicts,
 messages and the units), the direct LAPACK calls against numpy's and
-scipy's wrappers, and fit_tps's overwritten kernel against a kept one,
-including the dense fallback that has to build K again.
+scipy's wrappers, fit_tps's overwritten kernel against a kept one,
+including the dense fallback that has to build K again, and fit_tps's
+compiled steps (numba) against its plain path: the same verdicts and
+messages, the same spline to ~1e-12, LAPACK's condition estimate.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.linalg import eigvalsh_tridiagonal
+from scipy.linalg import eigvalsh_tridiagonal, lapack
 
-from sectiontps import fit_tps, register, registration, rigid, tps
+from sectiontps import _compiled_fit, fit_tps, kernel, register, registration, rigid, tps
 from sectiontps import landmarks as lm
 from sectiontps.errors import RegistrationError
 from sectiontps.validation import power_of_two_scale
@@ -76,15 +78,137 @@ def test_batched_checks_agree_with_the_slow_ones(name, fixed, moving):
     assert (scale_f, scale_m) == slow[1][2:]
 
 
-def test_fit_tps_with_its_kernel_overwritten_equals_a_kept_one():
+def _plain_fit_tps(monkeypatch, *args, **kwargs):
+    """fit_tps without its compiled steps (what it computes without numba)."""
+    with monkeypatch.context() as patch:
+        patch.setattr(_compiled_fit, "steps", lambda: None)
+        return fit_tps(*args, **kwargs)
+
+
+def test_fit_tps_with_its_kernel_overwritten_equals_a_kept_one(monkeypatch):
     fixed, moving = _pairs(40, 3)
     for kind in tps.LINEAR_PARTS:
         for lam in (0.0, 0.01):
-            spline = fit_tps(fixed, moving, linear=kind, smoothing=lam)
+            spline = _plain_fit_tps(monkeypatch, fixed, moving, linear=kind, smoothing=lam)
             kept = tps._fit(tps.normalise(fixed, moving), fixed, kind, lam)
             np.testing.assert_array_equal(spline.weights, kept.spline.weights)
             np.testing.assert_array_equal(spline.linear, kept.spline.linear)
             assert spline.bending_energy == kept.spline.bending_energy
+
+
+def _same_spline(a, b, rtol=1e-12):
+    # Weights and the linear part share their units (moving over fixed); an
+    # exactly affine fit has weights of rounding size only.
+    scale = max(np.abs(b.weights).max(), np.abs(b.linear).max())
+    np.testing.assert_allclose(a.weights, b.weights, rtol=0, atol=rtol * scale)
+    np.testing.assert_allclose(a.linear, b.linear, rtol=rtol, atol=rtol * np.abs(b.linear).max())
+    # The offset is what is left of L origin after the moving centroid: its scale is theirs.
+    shifts = max(np.abs(b.offset).max(), np.abs(b.linear).max() * np.abs(b.origin).max())
+    np.testing.assert_allclose(a.offset, b.offset, rtol=rtol, atol=rtol * shifts)
+    np.testing.assert_allclose(a.origin, b.origin, rtol=rtol, atol=rtol * np.abs(b.origin).max())
+    assert a.radius == pytest.approx(b.radius, rel=rtol)
+    assert a.bending_energy == pytest.approx(b.bending_energy, rel=1e-10, abs=1e-12 * scale**2)
+    assert (a.smoothing, a.linear_kind) == (b.smoothing, b.linear_kind)
+    np.testing.assert_array_equal(a.landmarks, b.landmarks)
+    points = np.random.default_rng(0).random((200, 2)) * np.ptp(b.landmarks, axis=0) + b.landmarks.min(axis=0)
+    np.testing.assert_allclose(a(points), b(points), rtol=0, atol=rtol * np.abs(b(points)).max())
+
+
+def _rounding_level(fixed, moving, kind, lam):
+    """How much the plain fit's linear part moves when only its 5 x 5 Gram matrix is summed in another order.
+
+    Interpolating noisy random landmarks makes K ill-conditioned, and then
+    ~1e-11 of the linear part is rounding (n = 1000 here): what any other
+    order of the same sums gives, the compiled steps' included.
+    """
+    fixed, moving = fixed / power_of_two_scale(fixed), moving / power_of_two_scale(moving)  # as fit_tps does
+    norm = tps.normalise(fixed, moving)
+    fit = tps._fit(norm, fixed, kind, lam)
+    other = tps._linear_part(np.einsum("ia,ib->ab", norm.columns, fit.columns_solved), kind)
+    return np.abs(other.linear - fit.solution.linear).max() / np.abs(fit.solution.linear).max()
+
+
+@pytest.mark.skipif(kernel.backend() != "numba", reason="the compiled steps need numba")
+@pytest.mark.parametrize("n", [3, 5, 31, 100, 300, tps.COMPILED_UP_TO])
+def test_compiled_fit_equals_the_plain_one(n, monkeypatch):
+    for seed, scale, shift in ((1, 1.0, 0.0), (2, 3e4, 1e6), (3, 1e-200, 0.0), (4, 1e200, -1e201)):
+        fixed, moving = _pairs(n, seed, scale, shift)
+        for kind in tps.LINEAR_PARTS:
+            for lam in (0.0, 0.01, 2):
+                assert tps._fit_compiled(fixed, moving, kind, lam, "auto") is not None
+                compiled = fit_tps(fixed, moving, linear=kind, smoothing=lam)
+                plain = _plain_fit_tps(monkeypatch, fixed, moving, linear=kind, smoothing=lam)
+                rtol = max(1e-12, 20 * _rounding_level(fixed, moving, kind, lam))
+                assert rtol < 1e-8
+                _same_spline(compiled, plain, rtol=rtol)
+
+
+@pytest.mark.skipif(kernel.backend() != "numba", reason="the compiled steps need numba")
+@pytest.mark.parametrize(("name", "fixed", "moving"), list(_bad_sets()), ids=[c[0] for c in _bad_sets()])
+def test_compiled_fit_refuses_what_the_plain_one_refuses(name, fixed, moving, monkeypatch):
+    compiled = _outcome(lambda: fit_tps(fixed, moving))
+    plain = _outcome(lambda: _plain_fit_tps(monkeypatch, fixed, moving))
+    assert compiled[0] == plain[0], name
+    if compiled[0] != "ok":
+        assert compiled[1] == plain[1]
+    else:
+        _same_spline(compiled[1], plain[1], rtol=1e-10)
+
+
+@pytest.mark.skipif(kernel.backend() != "numba", reason="the compiled steps need numba")
+def test_compiled_fit_checks_the_options_as_the_plain_one(monkeypatch):
+    fixed, moving = _pairs(20, 5)
+    for options in (
+        {"linear": "rigid"}, {"linear": 3}, {"smoothing": -1.0}, {"smoothing": float("nan")},
+        {"smoothing": float("inf")}, {"smoothing": "gcv"}, {"smoothing": True}, {"smoothing": 10**400},
+        {"centres": "some"}, {"centres": 2}, {"centres": 1.5}, {"linear": "rigid", "smoothing": -1.0},
+    ):
+        compiled = _outcome(lambda options=options: fit_tps(fixed, moving, **options))
+        plain = _outcome(lambda options=options: _plain_fit_tps(monkeypatch, fixed, moving, **options))
+        assert compiled == plain, options
+    # Taken elsewhere by the plain path: GCV, low-rank centres, other array types.
+    for options in ({"smoothing": "auto"}, {"centres": 16}):
+        assert tps._fit_compiled(fixed, moving, options.get("linear", "similarity"),
+                                 options.get("smoothing", 0.0), options.get("centres", "auto")) is None
+        _same_spline(fit_tps(fixed, moving, **options), _plain_fit_tps(monkeypatch, fixed, moving, **options))
+    assert tps._fit_compiled(fixed.tolist(), moving, "similarity", 0.0, "auto") is None
+    assert tps._fit_compiled(fixed.astype(np.float32), moving, "similarity", 0.0, "auto") is None
+
+
+@pytest.mark.skipif(kernel.backend() != "numba", reason="the compiled steps need numba")
+def test_compiled_fit_leaves_a_singular_kernel_to_the_plain_path(monkeypatch):
+    # Four corners of a square of side 1: every kernel entry is U(1) = 0 or U(sqrt 2),
+    # and K alone is singular; the saddle system is not (the dense fallback solves it).
+    fixed = np.array([[0.0, 0.0], [1, 0], [1, 1], [0, 1], [0.5, 0.5]])
+    moving = fixed @ [[0.9, -0.2], [0.2, 0.9]] + [[0, 0], [0, 0], [0.01, 0], [0, 0], [0, 0.02]]
+    calls = []
+    original = tps.solve_dense
+
+    def spy(*args):
+        calls.append(1)
+        return original(*args)
+
+    monkeypatch.setattr(tps, "solve_dense", spy)
+    norm = tps.normalise(fixed, moving)
+    factor = tps._Factor(tps._kernel_of(norm), 0.0, norm.columns)
+    spline = fit_tps(fixed, moving)
+    assert len(calls) == (0 if factor.ok else 1)
+    _same_spline(spline, _plain_fit_tps(monkeypatch, fixed, moving), rtol=1e-9)
+
+
+@pytest.mark.skipif(kernel.backend() != "numba", reason="the compiled steps need numba")
+def test_compiled_condition_estimate_equals_lapacks():
+    _, _, _, lu_rcond = _compiled_fit.steps()
+    rng = np.random.default_rng(11)
+    for n in (1, 2, 3, 10, 31, 100, 399):
+        for spread in (0, 8, 16):
+            u, _ = np.linalg.qr(rng.normal(size=(n, n)))
+            v, _ = np.linalg.qr(rng.normal(size=(n, n)))
+            a = (u * np.logspace(0, -spread, n)) @ v.T
+            lu, _, info = lapack.dgetrf(a)
+            assert info == 0
+            anorm = np.abs(a).sum(axis=0).max()
+            assert lu_rcond(lu, anorm) == pytest.approx(lapack.dgecon(lu, anorm)[0], rel=1e-6)
 
 
 def test_dense_fallback_builds_the_overwritten_kernel_again(monkeypatch):
