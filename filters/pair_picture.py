@@ -35,6 +35,12 @@ def _hex(rgb) -> str:
     return "#{:02x}{:02x}{:02x}".format(*rgb)
 
 
+def _linear_parts(params: dict) -> str:
+    """The spline's linear part, and the rigid fit's model where it is another."""
+    spline, rigid = params["LinearUsed"], params.get("RigidLinearUsed", params["LinearUsed"])
+    return spline if rigid == spline else f"{spline} (rigid part from {rigid})"
+
+
 def _parameter_text(params: dict, unit: str = "units") -> str:
     tx, ty = params["Translation"]
     cx, cy = params["Center"]
@@ -48,7 +54,7 @@ def _parameter_text(params: dict, unit: str = "units") -> str:
         ("landmark RMS", f"{params['RMSBefore']:.1f} -> {params['RMSAfter']:.1f} {unit}"),
         ("landmarks", f"{params['NumberOfLandmarks']}"),
         ("method", f"{params['Method']}"),
-        ("linear part", f"{params['LinearUsed']}"),
+        ("linear part", _linear_parts(params)),
         ("anchor", f"{params['Anchor']}"),
         ("smoothing", f"{params['SmoothingUsed']:.2g}"),
     ]

@@ -192,8 +192,9 @@ class SectionRegistration(RegistrationOptions, SectionAlgorithm):
         One row: ``RotationDeg``, ``Scale``, ``Translation``, ``Center``,
         ``BendingEnergy``, ``Anisotropy``, ``RMSBefore``, ``RMSAfter``,
         ``NumberOfLandmarks``, ``SuspectLandmarkIds``, ``DroppedLandmarkIds``
-        (space-separated ids), ``Method``, ``Linear``, ``LinearUsed``,
-        ``Smoothing``, ``SmoothingUsed``, ``Anchor``, ``DropSuspects``, ``Rigid``,
+        (space-separated ids), ``Method``, ``Linear``, ``LinearUsed`` (the
+        spline's linear part), ``RigidLinearUsed`` (the model of the rigid
+        part's fit), ``Smoothing``, ``SmoothingUsed``, ``Anchor``, ``DropSuspects``, ``Rigid``,
         ``CenterSource``, ``Pairing`` (the landmark array's name,
         ``"contours"`` or ``"point order"``), ``Warnings``.
 
@@ -731,6 +732,7 @@ def _parameters(registration, ids, center_source, pairing, notes) -> dict:
         "Method": options["method"],
         "Linear": options["linear"],
         "LinearUsed": options["linear_used"],
+        "RigidLinearUsed": options["rigid_linear_used"],
         "Smoothing": str(options["smoothing"]),
         "SmoothingUsed": float(options["smoothing_used"]),
         "Anchor": options["anchor"],

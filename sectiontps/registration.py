@@ -259,12 +259,16 @@ def register(
     linear : {"similarity", "affine", "auto"}, optional
         The spline's linear part. ``"affine"`` is the plain Bookstein TPS with
         the rotation of the polar decomposition of its linear part; ``"auto"``
-        uses the affine part where it is warranted, decided once, before the
-        spline is fitted, and used for both the spline and the rigid part
-        (``options["linear_used"]``): with ``rigid="robust"`` when the robust
-        affine fit's non-similarity part is significant (chi-squared above
-        ``ANISOTROPY_CHI2``), with ``rigid="spline"`` when the anisotropy
-        exceeds ``ANISOTROPY_AFFINE``.
+        uses the affine part where it is warranted. It decides two things,
+        each by its own test, and reports each: the spline's linear part
+        (``options["linear_used"]``) is affine when the plain spline's
+        anisotropy exceeds ``ANISOTROPY_AFFINE``, so that the small
+        non-similarity a local bend leaves keeps out of the global linear
+        part (the similarity constraint's purpose); the model the rigid part
+        is taken from (``options["rigid_linear_used"]``) is, with
+        ``rigid="robust"``, affine when the robust affine fit's
+        non-similarity part is significant (chi-squared above
+        ``ANISOTROPY_CHI2``), and with ``rigid="spline"`` the spline's.
     smoothing : float >= 0 or "auto", optional
         ``lambda`` in normalised coordinates; ``"auto"`` chooses it by
         generalised cross-validation.
@@ -376,19 +380,15 @@ def _register_in_units(caller_fixed, caller_moving, units, c, options, names, re
     unit_f, unit_m = units
     fixed, moving = caller_fixed / unit_f, caller_moving / unit_m
     report(0.0)
-    decided, linear_asked = None, options["linear"]
-    if options["rigid"] == "robust" and options["linear"] == "auto":
-        # linear="auto" decided once, by the robust fit's test, for the spline and the rigid part
-        decided = robust_linear_fit(fixed, moving, "auto")
-        options = {**options, "linear": decided.model}
     with _blas_group(len(fixed), options):
-        keep, dropped, fit, aniso, kind, drops, flagged = _fit_dropping(fixed, moving, options, report)
+        keep, dropped, fit, aniso, spline_kind, drops, flagged = _fit_dropping(fixed, moving, options, report)
     spline = fit.spline
     notes: list[str] = []
     weights = None
+    kind = spline_kind  # the linear model the rigid part is taken from
     if options["rigid"] == "robust":
-        every = decided is not None and len(keep) == len(fixed)  # (nothing dropped: the fit made)
-        linear_fit = decided if every else robust_linear_fit(fixed[keep], moving[keep], kind)
+        # linear="auto": the robust fit's own significance test (docs/method.md#the-anisotropy-test)
+        linear_fit = robust_linear_fit(fixed[keep], moving[keep], options["linear"])
         kind, lin, off = linear_fit.model, linear_fit.linear, linear_fit.offset
         weights = np.zeros(len(fixed))
         weights[keep] = linear_fit.weights
@@ -423,7 +423,8 @@ def _register_in_units(caller_fixed, caller_moving, units, c, options, names, re
             "assumption does not hold and the rigid estimate may be biased; "
             "consider linear='affine' or 'auto'"
         )
-    options = {**options, "linear": linear_asked, "linear_used": kind, "smoothing_used": spline.smoothing}
+    options = {**options, "linear_used": spline_kind, "rigid_linear_used": kind,
+               "smoothing_used": spline.smoothing}
     report(1.0)
     # Back in the caller's units: lengths of the fixed frame times unit_f, of
     # the moving frame times unit_m; the map's scale and its spline's

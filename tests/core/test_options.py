@@ -18,7 +18,8 @@ import pytest
 import sectiontps
 from sectiontps import correspondence, registration, stack, tps
 from sectiontps.options import OPTIONS, PAIR_METHODS, RENAMED, check_option, cli_flag, vtk_name
-from sectiontps.registration import anisotropy, register
+from sectiontps.registration import anisotropy, register, robust_linear_fit
+from sectiontps.rigid import nearest_rotation_deg
 from sectiontps.stack import register_stack
 
 #: A value each option refuses, the same text in every layer (repr equal everywhere).
@@ -212,22 +213,26 @@ def test_samples_and_max_rotation_are_the_matchings_count_and_max_rotation():
         np.testing.assert_array_equal(a.matrix, b.matrix)
 
 
-def test_linear_auto_is_decided_once_so_linear_used_is_the_splines():
-    """On noisy ellipses the reported choice is the linear part of the spline returned (issue 14)."""
+def test_linear_auto_reports_each_decision_under_its_own_name():
+    """On noisy ellipses ``linear_used`` is the linear part of the spline returned, ``rigid_linear_used``
+    the model of the rigid part's robust fit (issue 14: one name, one meaning)."""
     rng = np.random.default_rng(14)
     t = np.linspace(0, 2 * np.pi, 24, endpoint=False)
-    kinds = set()
+    kinds, rigid_kinds = set(), set()
     for _ in range(200):
         a, b = rng.uniform(20, 60, 2)
         fixed = np.column_stack([a * np.cos(t), b * np.sin(t)])
         stretch = np.diag([1.0, rng.uniform(0.8, 1.0)])
         moving = fixed @ stretch + rng.normal(0, 0.6, fixed.shape)
         reg = register(fixed, moving)
-        used = reg.options["linear_used"]
+        used, rigid_used = reg.options["linear_used"], reg.options["rigid_linear_used"]
         kinds.add(used)
+        rigid_kinds.add(rigid_used)
         splines_kind = "similarity" if anisotropy(reg.tps.linear) < 1e-9 else "affine"
         assert used == splines_kind
         assert reg.options["linear"] == "auto"
-        if used == "similarity":  # the rigid part is a similarity's: no polar decomposition
-            np.testing.assert_allclose(reg.similarity.angle_deg, reg.rotation_deg, atol=1e-9)
+        robust = robust_linear_fit(fixed, moving, "auto")
+        assert rigid_used == robust.model
+        np.testing.assert_allclose(reg.similarity.angle_deg, nearest_rotation_deg(robust.linear), atol=1e-9)
+    assert kinds == rigid_kinds == {"similarity", "affine"}  # both answers of both decisions on this set
     assert kinds == {"similarity", "affine"}  # both decisions taken on this set

@@ -210,6 +210,7 @@ def test_parity_with_the_core(fixed, moving, method):
     assert params["NumberOfLandmarks"] == 31
     assert params["Method"] == method
     assert params["LinearUsed"] == core.options["linear_used"]
+    assert params["RigidLinearUsed"] == core.options["rigid_linear_used"]
     assert params["SmoothingUsed"] == core.options["smoothing_used"]
     assert params["CenterSource"] == "area centroid of the fixed contour"
     assert params["Pairing"] == "LandmarkId"
