@@ -25,6 +25,7 @@ bit-for-bit equality.
 from __future__ import annotations
 
 import argparse
+import os
 import time
 import warnings
 
@@ -51,6 +52,11 @@ def demo_sections(count: int):
     return out
 
 
+def _warm_up() -> None:
+    """Import what a pair's registration needs (a worker's first task would pay for it)."""
+    import sectiontps.pairwise  # noqa: F401
+
+
 def timed(sections, executor=None):
     start = time.perf_counter()
     table = register_stack(sections, executor=executor).table()
@@ -72,11 +78,12 @@ def main() -> None:
                          dashboard_address=None) as cluster,
             Client(cluster) as client,
         ):
-            client.submit(sum, [1]).result()  # workers up before the clock starts
+            client.run(_warm_up)  # every worker up, with the package imported, before the clock starts
             times[workers], table = timed(sections, client.get_executor())
         same = all(np.array_equal(table[k], reference[k]) for k in reference)
         print(f"| dask, {workers} worker(s) | {times[workers]:.2f} s | {same} |")
-    print(f"\nspeed-up from 1 to 2 workers: {times[1] / times[2]:.2f}x ({len(sections)} sections)")
+    print(f"\nspeed-up from 1 to 2 workers: {times[1] / times[2]:.2f}x ({len(sections)} sections;"
+          f" load average at the end {os.getloadavg()[0]:.2f})")
 
 
 if __name__ == "__main__":
