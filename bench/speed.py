@@ -304,7 +304,7 @@ def small_row(n, condition, wall, cpu) -> str:
 # --------------------------------------------------------------------------
 # (r) fit_tps against scipy only, n = 31 ... 3000
 
-RATIO_SIZES = {31: 600, 100: 300, 300: 60, 1000: 9, 3000: 3}  # n: interleaved repeats
+RATIO_SIZES = {31: 600, 100: 300, 300: 60, 1000: 9, 3000: 5}  # n: interleaved repeats
 
 
 def fit_ratios(args) -> None:

@@ -15,7 +15,9 @@ margin, and :func:`finish` only where the Schur complement is clearly
 regular; everything else (a bad input, its message, a borderline verdict,
 a singular system) goes through the plain path of ``tps.fit_tps``, which
 decides as before. The compiled functions are cached on disk
-(``cache=True``), like those of :mod:`sectiontps.kernel`.
+(``cache=True``), like those of :mod:`sectiontps.kernel`: the first fit in
+a fresh environment compiles them (5 to 10 s, once), later processes load
+them in a fraction of a second.
 """
 
 from __future__ import annotations
@@ -35,9 +37,9 @@ _MARGIN = 1e-3
 #: The plain path's bound on the Schur complement's 2-norm condition (tps._SCHUR_COND_MAX).
 _SCHUR_COND_MAX = 1e12
 
-#: An estimate of :func:`_py_lu_rcond` decides the threshold test of
-#: ``tps._Factor`` only when it is this factor clear of it; LAPACK's
-#: ``gecon`` decides the rest.
+#: An estimate of :func:`_py_lu_rcond` lets the compiled fit go on only when
+#: it is this factor above ``tps._RCOND_MIN``; below, the plain path's
+#: ``tps._Factor`` decides with LAPACK's ``gecon``.
 RCOND_CLEAR = 100.0
 
 _COMPILED: list = []
@@ -314,6 +316,7 @@ def _py_prepare(f, m, origin, moving_origin, columns, xy):
         both[i, 3] = m[i, 1] / scale_m
         for k in range(4):
             mean[k] += both[i, k]
+    units = both.copy()  # the landmarks in units, for the normalisation below
     size = np.zeros(4)
     for k in range(4):
         mean[k] /= n
@@ -345,30 +348,30 @@ def _py_prepare(f, m, origin, moving_origin, columns, xy):
     origin[:] = 0.0
     moving_origin[:] = 0.0
     for i in range(n):
-        origin[0] += f[i, 0] / scale_f
-        origin[1] += f[i, 1] / scale_f
-        moving_origin[0] += m[i, 0] / scale_m
-        moving_origin[1] += m[i, 1] / scale_m
+        origin[0] += units[i, 0]
+        origin[1] += units[i, 1]
+        moving_origin[0] += units[i, 2]
+        moving_origin[1] += units[i, 3]
     origin /= n
     moving_origin /= n
     # The sums in numpy's order, so that the normalisation has normalise's bits: the
     # centroids row by row (a reduction over the outer axis), the squared radii pairwise.
     square = np.empty(n)
     for i in range(n):
-        cx = f[i, 0] / scale_f - origin[0]
-        cy = f[i, 1] / scale_f - origin[1]
+        cx = units[i, 0] - origin[0]
+        cy = units[i, 1] - origin[1]
         square[i] = cx * cx + cy * cy
     radius = math.sqrt(_nb_pairwise_sum(square) / n)
     farthest = 0.0
     for i in range(n):
-        xy[0, i] = (f[i, 0] / scale_f - origin[0]) / radius
-        xy[1, i] = (f[i, 1] / scale_f - origin[1]) / radius
+        xy[0, i] = (units[i, 0] - origin[0]) / radius
+        xy[1, i] = (units[i, 1] - origin[1]) / radius
         farthest = max(farthest, xy[0, i] * xy[0, i] + xy[1, i] * xy[1, i])
         columns[i, 0] = 1.0
         columns[i, 1] = xy[0, i]
         columns[i, 2] = xy[1, i]
-        columns[i, 3] = (m[i, 0] / scale_m - moving_origin[0]) / radius
-        columns[i, 4] = (m[i, 1] / scale_m - moving_origin[1]) / radius
+        columns[i, 3] = (units[i, 2] - moving_origin[0]) / radius
+        columns[i, 4] = (units[i, 3] - moving_origin[1]) / radius
     # |p_i - p_j|^2 <= 4 max |p|^2 =: d; |U| = |r^2 log r^2| / 2 is at most 1 / (2e)
     # for r^2 <= 1 and grows with r^2 beyond; the factor covers rounding.
     d = 4.0 * farthest

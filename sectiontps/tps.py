@@ -403,10 +403,8 @@ class _Factor:
 
     def __init__(
         self, kernel: np.ndarray, smoothing: float, rhs: np.ndarray, *, overwrite: bool = False,
-        kernel_bound=None, lu_rcond=None,
+        kernel_bound=None,
     ):
-        """``kernel_bound``: a bound on max|K_ij| known to the caller; ``lu_rcond``:
-        the compiled estimate of :mod:`sectiontps._compiled_fit` for the LU factors."""
         n = len(kernel)
         # ``overwrite``: the caller needs K no more (fit_tps), so the factors take its place.
         self.n, self.kernel, self.smoothing = n, None if overwrite else kernel, smoothing
@@ -440,12 +438,7 @@ class _Factor:
             if self.symmetric:
                 rcond, _ = lapack.dsycon(self.lu, self.ipiv, anorm, lower=1)
             else:
-                # gecon's estimate, compiled, where it is clear (its fixed costs are half
-                # of gecon's at n = 31); LAPACK's own near the threshold.
-                rcond = -1.0 if lu_rcond is None else lu_rcond(self.lu, anorm)
-                clear = _compiled_fit.RCOND_CLEAR
-                if not (rcond > clear * _RCOND_MIN or 0.0 <= rcond < _RCOND_MIN / clear):
-                    rcond, _ = lapack.dgecon(self.lu, anorm)
+                rcond, _ = lapack.dgecon(self.lu, anorm)
         self.ok = info == 0 and rcond > _RCOND_MIN
 
     def inverse_diagonal(self) -> np.ndarray:
@@ -647,17 +640,17 @@ def _fit_compiled(fixed, moving, linear, smoothing, centres) -> ThinPlateSpline 
         return None
     kernel = np.empty((n, n))
     kernels.matrix(xy[0], xy[1], kernel)  # kernel.landmark_kernel without its second look-up
-    options = {"overwrite": True, "kernel_bound": kernel_bound, "lu_rcond": lu_rcond}
-    if n < BLAS_SERIAL_BELOW:  # _blas_threads(n) is then a null context
-        factor = _Factor(kernel, lam, columns, **options)
+    if n < LU_BELOW and n < BLAS_SERIAL_BELOW:  # no thread limit to take
+        solution = _solved_small(kernel, lam, columns, kernel_bound, lu_rcond)
     else:
         with _blas_threads(n):
-            factor = _Factor(kernel, lam, columns, **options)
-    if not factor.ok:  # perhaps only by the bound: the plain path decides
+            factor = _Factor(kernel, lam, columns, overwrite=True, kernel_bound=kernel_bound)
+        solution = factor.solution if factor.ok else None
+    if solution is None:  # singular, or not clearly regular: the plain path decides
         return None
     weights, lin, offset = np.empty((n, 2)), np.empty((2, 2)), np.empty(2)
     ok, energy = finish(
-        columns, factor.solution, kind == "similarity", lam, origin, moving_origin, radius, unit_f, unit_m,
+        columns, solution, kind == "similarity", lam, origin, moving_origin, radius, unit_f, unit_m,
         weights, lin, offset,
     )
     if not ok:
@@ -670,6 +663,25 @@ def _fit_compiled(fixed, moving, linear, smoothing, centres) -> ThinPlateSpline 
         linear_kind=kind, origin=origin, radius=radius * unit_f,
     )
     return spline
+
+
+def _solved_small(kernel, smoothing, rhs, kernel_bound, lu_rcond):
+    """:class:`_Factor`'s LU branch for :func:`_fit_compiled`: ``X``, or None for the plain path to decide.
+
+    ``gesv`` overwrites ``kernel``; the condition is the compiled ``gecon``
+    estimate (:func:`sectiontps._compiled_fit._py_lu_rcond`) on the bound
+    ``n max(kernel_bound, lambda)`` of the 1-norm, and only a clear "regular"
+    passes: whatever else, the plain path's own ``_Factor`` decides.
+    """
+    n = len(kernel)
+    a = kernel.T  # K is symmetric: the Fortran-ordered array LAPACK wants, no copy
+    if smoothing:
+        a.flat[:: n + 1] += smoothing
+    lu, _, solution, info = lapack.dgesv(a, rhs, overwrite_a=1)
+    if info != 0:
+        return None
+    rcond = lu_rcond(lu, n * max(kernel_bound, smoothing))
+    return solution if rcond > _compiled_fit.RCOND_CLEAR * _RCOND_MIN else None
 
 
 #: Two landmark sets whose sizes differ by more than this factor have no map

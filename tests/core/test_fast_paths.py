@@ -176,24 +176,34 @@ def test_compiled_fit_checks_the_options_as_the_plain_one(monkeypatch):
 
 
 @pytest.mark.skipif(kernel.backend() != "numba", reason="the compiled steps need numba")
-def test_compiled_fit_leaves_a_singular_kernel_to_the_plain_path(monkeypatch):
-    # Four corners of a square of side 1: every kernel entry is U(1) = 0 or U(sqrt 2),
-    # and K alone is singular; the saddle system is not (the dense fallback solves it).
-    fixed = np.array([[0.0, 0.0], [1, 0], [1, 1], [0, 1], [0.5, 0.5]])
-    moving = fixed @ [[0.9, -0.2], [0.2, 0.9]] + [[0, 0], [0, 0], [0.01, 0], [0, 0], [0, 0.02]]
+@pytest.mark.parametrize(
+    ("n", "rcond"),
+    # The compiled LU's estimate: singular, below the threshold, too close to it;
+    # sycon's (from LU_BELOW on): singular, below the threshold.
+    [(25, 0.0), (25, 1e-13), (25, 1e-12), (250, 0.0), (250, 1e-13)],
+)
+def test_compiled_fit_leaves_an_ill_conditioned_kernel_to_the_plain_path(n, rcond, monkeypatch):
+    fixed, moving = _pairs(n, 4)
+    plain = _plain_fit_tps(monkeypatch, fixed, moving)
+    kernels, prepare, finish, _ = _compiled_fit.steps()
+    monkeypatch.setattr(_compiled_fit, "steps", lambda: (kernels, prepare, finish, lambda lu, anorm: rcond))
+    monkeypatch.setattr(tps.lapack, "dsycon", lambda *args, **kwargs: (rcond, 0))
     calls = []
-    original = tps.solve_dense
+    original = tps._Factor.__init__
 
-    def spy(*args):
-        calls.append(1)
-        return original(*args)
+    def spy(self, *args, **kwargs):
+        calls.append(kwargs.get("kernel_bound"))
+        original(self, *args, **kwargs)
 
-    monkeypatch.setattr(tps, "solve_dense", spy)
-    norm = tps.normalise(fixed, moving)
-    factor = tps._Factor(tps._kernel_of(norm), 0.0, norm.columns)
-    spline = fit_tps(fixed, moving)
-    assert len(calls) == (0 if factor.ok else 1)
-    _same_spline(spline, _plain_fit_tps(monkeypatch, fixed, moving), rtol=1e-9)
+    monkeypatch.setattr(tps._Factor, "__init__", spy)
+    assert tps._fit_compiled(fixed, moving, "similarity", 0.0, "auto") is None
+    calls.clear()
+    again = fit_tps(fixed, moving)  # the plain path's _Factor decides (without the bound)
+    assert calls[-1] is None
+    if n > 200:  # sycon (patched) says singular there too: the dense fallback
+        _same_spline(again, plain, rtol=1e-9)
+    else:
+        _same_spline(again, plain, rtol=0)
 
 
 @pytest.mark.skipif(kernel.backend() != "numba", reason="the compiled steps need numba")
@@ -214,6 +224,9 @@ def test_compiled_condition_estimate_equals_lapacks():
 def test_dense_fallback_builds_the_overwritten_kernel_again(monkeypatch):
     fixed, moving = _pairs(25, 4)
     reference = fit_tps(fixed, moving)
+    # The plain path's fallback (the compiled one hands a singular K to it: see
+    # test_compiled_fit_leaves_an_ill_conditioned_kernel_to_the_plain_path).
+    monkeypatch.setattr(_compiled_fit, "steps", lambda: None)
     # Every factorisation of K now counts as singular: the saddle system is solved densely.
     original_init = tps._Factor.__init__
 
