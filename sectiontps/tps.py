@@ -396,8 +396,12 @@ class _Factor:
     Above it: LU (``gesv``), twice the flops but OpenBLAS's own parallel
     ``getrf``, where reference ``sytrf`` (level-2 panels, a thread sync per
     panel) collapses when the other core is busy (2.6 s against 0.44 s at
-    n = 3000, measured). Below ``LU_BELOW`` LU too: there the fixed costs of
-    the level-2 calls decide, and ``gecon`` has fewer of them than ``sycon``.
+    n = 3000, measured). Below ``LU_BELOW`` LU too when only the solution is
+    wanted (``overwrite``, :func:`fit_tps`): there the fixed costs of the
+    level-2 calls decide, and ``gecon`` has fewer of them than ``sycon``;
+    the leave-one-out drops keep ``L D L^T``, whose ``sytri`` runs on the
+    calling thread at these sizes where OpenBLAS's ``getri`` starts threads
+    (6 ms instead of 0.1 ms at n = 100 with the other core busy).
     The factors serve the reciprocal condition number and the inverse diagonal.
     """
 
@@ -421,7 +425,8 @@ class _Factor:
             anorm = n * max(float(a.max()), -float(a.min()))
         else:
             anorm = n * max(kernel_bound, smoothing)
-        self.symmetric = LU_BELOW <= n < SINGLE_THREAD_BELOW
+        # A factorisation that is overwritten serves no inverse diagonal: LU below LU_BELOW.
+        self.symmetric = (n >= LU_BELOW or not overwrite) and n < SINGLE_THREAD_BELOW
         if self.symmetric:
             # The default lwork makes sytrf run unblocked (3.6x slower at n = 3000).
             lwork = int(lapack.dsysv_lwork(n, lower=1)[0])

@@ -85,15 +85,21 @@ def _plain_fit_tps(monkeypatch, *args, **kwargs):
         return fit_tps(*args, **kwargs)
 
 
-def test_fit_tps_with_its_kernel_overwritten_equals_a_kept_one(monkeypatch):
-    fixed, moving = _pairs(40, 3)
+@pytest.mark.parametrize("n", [40, 250])
+def test_fit_tps_with_its_kernel_overwritten_equals_a_kept_one(n, monkeypatch):
+    # From LU_BELOW on both are L D L^T: the same bits. Below, the overwritten
+    # K is factorised by LU (no drops are asked of it), the kept one by L D L^T.
+    fixed, moving = _pairs(n, 3)
     for kind in tps.LINEAR_PARTS:
         for lam in (0.0, 0.01):
             spline = _plain_fit_tps(monkeypatch, fixed, moving, linear=kind, smoothing=lam)
             kept = tps._fit(tps.normalise(fixed, moving), fixed, kind, lam)
-            np.testing.assert_array_equal(spline.weights, kept.spline.weights)
-            np.testing.assert_array_equal(spline.linear, kept.spline.linear)
-            assert spline.bending_energy == kept.spline.bending_energy
+            if n >= tps.LU_BELOW:
+                np.testing.assert_array_equal(spline.weights, kept.spline.weights)
+                np.testing.assert_array_equal(spline.linear, kept.spline.linear)
+                assert spline.bending_energy == kept.spline.bending_energy
+            else:
+                _same_spline(spline, kept.spline)
 
 
 def _same_spline(a, b, rtol=1e-12):

@@ -314,15 +314,17 @@ def test_gcv_scores_equal_the_dense_formula(linear, backend):
 
 
 def test_the_lu_path_for_large_systems_gives_the_same_fit_and_drops(monkeypatch):
-    """Below LU_BELOW and above SINGLE_THREAD_BELOW landmarks K is factorised by LU; same answers as LDL^T."""
+    """Above SINGLE_THREAD_BELOW landmarks K is factorised by LU; same answers as LDL^T.
+
+    (Below LU_BELOW too when the factors overwrite K: fit_tps, which needs no drops.)
+    """
     import sectiontps.tps as tps_module
 
     rng = np.random.default_rng(12)
     p = pepper(60) + rng.normal(0, 2, (60, 2))
     q = rotate(bump(p, 10, 12), 25, (4, 4)) + rng.normal(0, 1, p.shape)
     norm = normalise(p, q)
-    assert not _fit(norm, p, "similarity", 0.01).factor.symmetric  # 60 < LU_BELOW
-    monkeypatch.setattr(tps_module, "LU_BELOW", 10)
+    assert not _fit(norm, p, "similarity", 0.01, scratch_kernel=True).factor.symmetric  # 60 < LU_BELOW
     ldl = _fit(norm, p, "similarity", 0.01)
     monkeypatch.setattr(tps_module, "SINGLE_THREAD_BELOW", 10)
     lu = _fit(norm, p, "similarity", 0.01)
