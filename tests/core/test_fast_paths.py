@@ -98,8 +98,8 @@ def test_fit_tps_with_its_kernel_overwritten_equals_a_kept_one(n, monkeypatch):
                 np.testing.assert_array_equal(spline.weights, kept.spline.weights)
                 np.testing.assert_array_equal(spline.linear, kept.spline.linear)
                 assert spline.bending_energy == kept.spline.bending_energy
-            else:
-                _same_spline(spline, kept.spline)
+            else:  # two factorisations: rounding of order cond(K) eps (7e-12 with Debian's LAPACK)
+                _same_spline(spline, kept.spline, rtol=1e-10)
 
 
 def _same_spline(a, b, rtol=1e-12):
