@@ -12,7 +12,10 @@ Both take the new alignment as a mapping section number -> (3, 3) matrix
 mapping the section's **image frame** to the aligned frame, the convention
 of :attr:`sectiontps.io.Section.transform`: reading the copy back gives
 ``Section.transform`` equal to the matrices given (to rounding, 1e-9 and
-better). Neither ever writes into the series it reads: an output equal to
+better). :func:`write_reconstruct_series` also takes, with
+``frame="stored"``, corrections applied after each section's stored
+transform, which keeps a RECONSTRUCT polynomial exactly (the copy's traces
+then read back where the correction puts the stored ones, to 1e-9). Neither ever writes into the series it reads: an output equal to
 the input, or inside the input series' folder, is a ``ValueError``.
 """
 
@@ -278,15 +281,22 @@ def _compose_affine(poly: PolynomialTransform, a: np.ndarray) -> tuple[np.ndarra
     return poly.xcoef @ basis, poly.ycoef @ basis
 
 
-def _retransform(path: Path, data: bytes, matrix: np.ndarray) -> bytes:
+def _retransform(path: Path, data: bytes, matrix: np.ndarray, frame: str = "image") -> bytes:
     """The section file ``data`` with its image transform mapping the image frame by ``matrix``.
 
-    The image ``<Transform>`` (section -> image) becomes ``matrix^-1``
-    (dim 3). The traces keep their image-frame position: every contour
-    transform ``P_c`` becomes ``P_c o P_img^-1 o matrix^-1`` (exact, dim 3
-    or 6) when the old image transform ``P_img`` is affine; under a
+    ``frame="image"``: ``matrix`` maps the image frame to the new aligned
+    frame; the image ``<Transform>`` (section -> image) becomes
+    ``matrix^-1`` (dim 3). The traces keep their image-frame position: every
+    contour transform ``P_c`` becomes ``P_c o P_img^-1 o matrix^-1`` (exact,
+    dim 3 or 6) when the old image transform ``P_img`` is affine; under a
     nonlinear ``P_img`` (not expressible that way) the contour points are
     rewritten in the new section frame under the identity (dim 0).
+
+    ``frame="stored"``: ``matrix`` (``C``) maps the stored alignment's
+    section frame to the new one, after the stored transform: the image
+    transform becomes ``P_img o C^-1`` and every contour transform
+    ``P_c o C^-1``, both exact (an affine map after a quadratic is a
+    quadratic), so a RECONSTRUCT polynomial is kept, not approximated.
     """
     root = _parse_xml(path, data)
     nodes = [n for n in root.children if n.tag == "Transform"]
@@ -301,6 +311,12 @@ def _retransform(path: Path, data: bytes, matrix: np.ndarray) -> bytes:
         raise ValueError(msg)
     p_img = _transform(path, image)
     inverse = np.linalg.inv(matrix)
+    if frame == "stored":
+        edits = _attr_edits(path, data, image, _poly_attrs(*_compose_affine(p_img, inverse)))
+        for node in (n for n in nodes if n is not image):
+            composed = _compose_affine(_transform(path, node), inverse)
+            edits += _attr_edits(path, data, node, _poly_attrs(*composed))
+        return _edited(data, edits)
     edits = _attr_edits(path, data, image, _affine_attrs(inverse))
     for node in nodes:
         if node is image:
@@ -319,30 +335,55 @@ def _retransform(path: Path, data: bytes, matrix: np.ndarray) -> bytes:
                 new = img @ matrix[:2, :2].T + matrix[:2, 2]
                 text = "".join(f"{x!r} {y!r}, " for x, y in new.tolist()).rstrip()
                 edits += _attr_edits(path, data, contour, {"points": text})
+    return _edited(data, edits)
+
+
+def _edited(data: bytes, edits: list[tuple[int, int, bytes]]) -> bytes:
     out = bytearray(data)
     for start, end, value in sorted(edits, reverse=True):
         out[start:end] = value
     return bytes(out)
 
 
-def _check_copy(path: Path, number: int, data: bytes, matrix: np.ndarray) -> None:
-    """The rewritten section reads back with ``matrix`` (before anything is written)."""
+def _check_copy(path: Path, before, data: bytes, matrix: np.ndarray, frame: str) -> None:
+    """The rewritten section reads back as asked (before anything is written).
+
+    Its traces keep their image-frame points, and they and the stored
+    transform land where ``matrix`` puts them: ``matrix`` itself (``frame``
+    "image"), or ``matrix`` after the section's stored alignment ``before``
+    (``frame`` "stored": ``Section.transform`` is ``matrix @ before.transform``,
+    the traces ``matrix`` of where ``before`` put them, a polynomial kept).
+    """
+    number = before.index
     try:
         section, _ = _read_section(path, number, data)
     except ValueError as exc:
         msg = f"{path}: section {number}: the new transform gives a section file that does not read: {exc}"
         raise ValueError(msg) from None
-    scale = max(1.0, float(np.abs(matrix).max()))
-    close = np.allclose(section.transform, matrix, rtol=0.0, atol=1e-9 * scale)
-    if section.polynomial is not None or not close:
-        msg = (
-            f"{path}: section {number}: the rewritten file reads back with transform "
-            f"{section.transform[:2].tolist()}, not {matrix[:2].tolist()}"
-        )
+    expected = matrix @ before.transform if frame == "stored" else matrix
+    scale = max(1.0, float(np.abs(expected).max()))
+    problems = []
+    if not np.allclose(section.transform, expected, rtol=0.0, atol=1e-9 * scale):
+        problems.append(f"transform {section.transform[:2].tolist()}, not {expected[:2].tolist()}")
+    if frame == "image" and section.polynomial is not None:
+        problems.append("a polynomial transform where an affine one was written")
+    if before.traces:
+        image_old = np.vstack([t.points for t in before.traces])
+        image_new = np.vstack([t.points for t in section.traces]) if section.traces else np.zeros((0, 2))
+        size = max(1.0, float(np.abs(image_old).max()))
+        placed_old = before.to_section(image_old) if frame == "stored" else image_old
+        aligned = placed_old @ matrix[:2, :2].T + matrix[:2, 2]
+        if image_new.shape != image_old.shape or not np.allclose(image_new, image_old, rtol=0.0,
+                                                                 atol=1e-9 * size):
+            problems.append("traces that moved in the image frame")
+        elif not np.allclose(section.to_section(image_new), aligned, rtol=0.0, atol=1e-9 * size * scale):
+            problems.append("traces that the new transform does not place where it was asked to")
+    if problems:
+        msg = f"{path}: section {number}: the rewritten file reads back with {'; '.join(problems)}"
         raise ValueError(msg)
 
 
-def write_reconstruct_series(source, output, transforms) -> Path:
+def write_reconstruct_series(source, output, transforms, *, frame: str = "image") -> Path:
     """Write a copy of a RECONSTRUCT series into another folder with new section transforms.
 
     Parameters
@@ -357,8 +398,15 @@ def write_reconstruct_series(source, output, transforms) -> Path:
         are an error (they would be read as part of the copy).
     transforms : mapping of int to (3, 3) array_like
         Section number -> affine matrix, image frame -> aligned frame (as
-        :attr:`Section.transform`). Sections not in the mapping are copied
-        unchanged.
+        :attr:`Section.transform`), or with ``frame="stored"`` the stored
+        alignment's frame -> the new one. Sections not in the mapping are
+        copied unchanged.
+    frame : {"image", "stored"}, optional
+        What the matrices start from. ``"stored"``: they are applied after
+        each section's stored transform, exactly, a RECONSTRUCT polynomial
+        (``dim`` 4-6) included, which ``"image"`` replaces by an affine map
+        (what ``--alignment refine`` needs: its corrections are of the
+        stored alignment; ``auto`` registers the image frame).
 
     Returns
     -------
@@ -407,6 +455,9 @@ def write_reconstruct_series(source, output, transforms) -> Path:
     >>> bool(np.allclose(s.transform, turn)), s.traces[0].points[0].tolist()
     (True, [1.0, 2.0])
     """
+    if frame not in ("image", "stored"):
+        msg = f"frame must be 'image' or 'stored', got {frame!r}"
+        raise ValueError(msg)
     ser = series_file(Path(source))
     out_dir = Path(output)
     if _inside(out_dir, ser.parent):
@@ -417,8 +468,9 @@ def write_reconstruct_series(source, output, transforms) -> Path:
         raise ValueError(msg)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SeriesWarning)
-        read_reconstruct_series(ser)  # validates everything the copy will hold
+        series = read_reconstruct_series(ser)  # validates everything the copy will hold
         files = _section_files(ser)
+    sections = {section.index: section for section in series.sections}
     matrices = _matrices(transforms, list(files), what=str(ser), every=False)
     if out_dir.is_dir():
         stale = sorted(
@@ -440,8 +492,8 @@ def write_reconstruct_series(source, output, transforms) -> Path:
         for number, file in files.items():
             data = file.read_bytes()
             if number in matrices:
-                data = _retransform(file, data, matrices[number])
-                _check_copy(file, number, data, matrices[number])
+                data = _retransform(file, data, matrices[number], frame)
+                _check_copy(file, sections[number], data, matrices[number], frame)
             written[file.name] = data
     out_dir.mkdir(parents=True, exist_ok=True)
     for name, data in written.items():

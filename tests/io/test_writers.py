@@ -355,6 +355,95 @@ def test_reconstruct_round_trips_any_affine_alignment(tmp_path, before, after, q
     _check_reconstruct_copy(original, read_reconstruct_series(ser), {1: after})
 
 
+@st.composite
+def corrections(draw):
+    """What refine changes of a stored alignment: any turn, a scale and shear near 1, a shift within
+    the image (1 wide here). Far outside it a quadratic is not one-to-one, and RECONSTRUCT's inverse
+    (Newton's, ours too) cannot tell its branches apart: the writer refuses that copy (tested above)."""
+    a, s, sh = draw(_angles), draw(st.floats(0.8, 1.25)), draw(st.floats(-0.05, 0.05))
+    m = np.eye(3)
+    m[:2, :2] = s * np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]) @ [[1.0, sh], [0.0, 1.0]]
+    m[:2, 2] = draw(st.floats(-0.5, 0.5)), draw(st.floats(-0.5, 0.5))
+    return m
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(before=affines(), after=corrections(), quadratic=st.booleans(), contour_quadratic=st.booleans())
+def test_a_correction_after_the_stored_transform_keeps_a_polynomial_exactly(
+        tmp_path, before, after, quadratic, contour_quadratic):
+    """``frame="stored"`` (what ``--alignment refine`` writes): the correction is applied after the
+    stored transform, a quadratic one included, exactly: the traces keep their image-frame points and
+    land at the correction of where the stored alignment put them, to 1e-9; the polynomial stays one.
+    The stored transform keeps the section near its image (shift within it), where a keystone's
+    quadratic is one-to-one, as RECONSTRUCT's are."""
+    before = before.copy()
+    before[:2, 2] /= 1e3
+    inv = np.linalg.inv(before).tolist()
+    quad = " 0.01 -0.02 0.015" if quadratic else " 0 0 0"
+    image = (
+        f'dim="6" xcoef="{inv[0][2]!r} {inv[0][0]!r} {inv[0][1]!r}{quad}" '
+        f'ycoef="{inv[1][2]!r} {inv[1][0]!r} {inv[1][1]!r}{quad}"'
+    )
+    contour = ('dim="6" xcoef="0.1 1.1 0.05 0.1 0.02 -0.03" ycoef="-0.2 0.03 0.9 -0.05 0.01 0.04"'
+               if contour_quadratic else 'dim="0" xcoef="0 1 0 0 0 0" ycoef="0 0 1 0 0 0"')
+    folder = tmp_path / "stored_in"
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir()
+    src = _write(folder, {1: _section(1, image=image, contour=contour, points="0.2 0.3, 0.8 0.25, 0.5 0.9,")})
+    try:
+        original = read_reconstruct_series(src)
+    except ValueError:  # a quadratic that folds over the trace: not a series anyone stores
+        assume(False)
+    ser = write_reconstruct_series(src, tmp_path / "stored_out", {1: after}, frame="stored")
+    o, c = original.sections[0], read_reconstruct_series(ser).sections[0]
+    assert (c.polynomial is not None) == quadratic
+    scale = max(1.0, float(np.abs(after @ o.transform).max()))
+    np.testing.assert_allclose(c.transform, after @ o.transform, rtol=0, atol=1e-9 * scale)
+    for u, v, w in zip(o.traces, c.traces, c.transformed_traces(), strict=True):
+        np.testing.assert_allclose(v.points, u.points, rtol=0, atol=1e-9)
+        placed = o.to_section(u.points) @ after[:2, :2].T + after[:2, 2]
+        np.testing.assert_allclose(w.points, placed, rtol=0, atol=1e-9 * scale)
+
+
+def test_refine_writes_back_a_keystone_section_exactly(tmp_path, sectiontps_cli):
+    """``sectiontps reconstruct SERIES --alignment refine -o OUT`` on a series with a quadratic
+    (dim 6) section: the copy keeps the polynomial, and its traces read back where aligned.vtm has
+    them (the affine alone would be 1e-2 off on this keystone)."""
+    import pyvista as pv
+
+    folder = tmp_path / "keystone"
+    folder.mkdir()
+    t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    sections = {}
+    for k in range(1, 6):
+        r = 0.5 + 0.1 * np.cos(3 * t + 0.2 * k)
+        blob = np.column_stack([0.8 * np.cos(t + 0.05 * k), 0.4 * np.sin(t)]) * 0.3 + (0.6, 0.1)
+        traces = {"shaft": np.column_stack([r * np.cos(t), r * np.sin(t)]), "blob": blob}
+        quad = " 0.004 0.006 -0.003" if k == 3 else " 0 0 0"
+        a = np.radians(2.0 * k)
+        c, s = float(np.cos(a)), float(np.sin(a))
+        image = (f'dim="{6 if k == 3 else 3}" xcoef="{0.01 * k!r} {c!r} {-s!r}{quad}" '
+                 f'ycoef="{-0.02 * k!r} {s!r} {c!r}{quad}"')
+        body = "".join(
+            '<Transform dim="0" xcoef="0 1 0 0 0 0" ycoef="0 0 1 0 0 0">'
+            f'<Contour name="{name}" closed="true" points="'
+            + "".join(f"{x!r} {y!r}, " for x, y in pts.tolist()) + '"/></Transform>'
+            for name, pts in traces.items())
+        sections[k] = _section(k, image=image).split("<Transform dim=\"0\"")[0] + body + "</Section>"
+    src = _write(folder, sections)
+    out = tmp_path / "out"
+    done = sectiontps_cli("reconstruct", src, "--alignment", "refine", "-o", out, "--jobs", "1", "--no-png")
+    assert done.returncode == 0, done.stderr[-2000:]
+    copy = _read_quiet(read_reconstruct_series, out / "series" / src.name)
+    assert copy.section(3).polynomial is not None
+    aligned = pv.read(out / "aligned.vtm")
+    for k in range(aligned.n_blocks):
+        block = aligned[k]
+        section = copy.section(int(np.asarray(block.field_data["SectionIndex"])[0]))
+        placed = np.vstack([t.points for t in section.transformed_traces()])
+        np.testing.assert_allclose(placed, np.asarray(block.points)[:, :2], rtol=0, atol=1e-9)
+
+
 def test_writers_are_exported():
     import sectiontps.io as io
 
