@@ -34,8 +34,10 @@ from .landmarks import _GAP_MARGIN, COLLINEAR_TOLERANCE, DUPLICATE_TOLERANCE
 #: Schur complement's condition are left to the plain path: the compiled
 #: arithmetic may round differently from numpy's.
 _MARGIN = 1e-3
-#: The plain path's bound on the Schur complement's 2-norm condition (tps._SCHUR_COND_MAX).
-_SCHUR_COND_MAX = 1e12
+#: The checks' thresholds, passed to :func:`_py_prepare` at every call: numba
+#: would freeze globals of another module into its disk cache, which does not
+#: notice when they change (it watches this file only).
+LIMITS = np.array([DUPLICATE_TOLERANCE, _GAP_MARGIN, COLLINEAR_TOLERANCE])
 
 #: An estimate of :func:`_py_lu_rcond` lets the compiled fit go on only when
 #: it is this factor above ``tps._RCOND_MIN``; below, the plain path's
@@ -94,7 +96,7 @@ def _power_of_two(largest):
     return math.ldexp(1.0, math.frexp(largest)[1] - 1)
 
 
-def _spread_clear(u0, u1, aa, bb, ab):
+def _spread_clear(u0, u1, aa, bb, ab, collinear):
     """landmarks._spread_ok with a margin: 1 clearly spread, 0 too close to call (or collinear)."""
     if aa >= bb:
         uu, u, v = aa, u0, u1
@@ -113,11 +115,11 @@ def _spread_clear(u0, u1, aa, bb, ab):
     if s0 == 0:
         return 0
     s1 = area / s0
-    return 1 if s1 > (1 + _MARGIN) * COLLINEAR_TOLERANCE * s0 else 0
+    return 1 if s1 > (1 + _MARGIN) * collinear * s0 else 0
 
 
-def _clearly_regular(s):
-    """Whether the 2-norm condition of the small square ``s`` is clearly below ``_SCHUR_COND_MAX``.
+def _clearly_regular(s, cond_max):
+    """Whether the 2-norm condition of the small square ``s`` is clearly below ``cond_max``.
 
     Its singular values by one-sided (Hestenes) Jacobi: the columns of a
     copy are rotated until they are orthogonal, and their norms are the
@@ -159,7 +161,7 @@ def _clearly_regular(s):
                 norm = math.sqrt(norm)
                 largest = max(largest, norm)
                 smallest = min(smallest, norm)
-            return smallest > 0 and largest <= _MARGIN * _SCHUR_COND_MAX * smallest
+            return smallest > 0 and largest <= _MARGIN * cond_max * smallest
     return False
 
 
@@ -260,7 +262,7 @@ def _pairwise_sum(a):
             value = left[top] + value
 
 
-def _py_prepare(f, m, origin, moving_origin, columns, xy):
+def _py_prepare(f, m, origin, moving_origin, columns, xy, limits):
     """The checks of ``landmarks._checked_arrays`` and ``tps.normalise`` of ``f / scale_f, m / scale_m``.
 
     ``f``, ``m``: C-contiguous float64 ``(n, 2)``, ``n >= 2``. Returns ``(ok,
@@ -269,7 +271,7 @@ def _py_prepare(f, m, origin, moving_origin, columns, xy):
     ``kernel_bound`` is at least the largest ``|U(|p_i - p_j|)|`` of the
     normalised landmarks. Written: ``origin``, ``moving_origin`` (2,), the
     centroids; ``columns`` (n, 5), ``R = [1, x, y, u, v]``; ``xy`` (2, n),
-    contiguous copies of its normalised ``x``, ``y``.
+    contiguous copies of its normalised ``x``, ``y``. ``limits``: :data:`LIMITS`.
     """
     n = f.shape[0]
     fail = (0, 1.0, 1.0, 1.0, 1.0)
@@ -300,9 +302,8 @@ def _py_prepare(f, m, origin, moving_origin, columns, xy):
     for i in range(n - 1):
         gap_f = min(gap_f, xs_f[i + 1] - xs_f[i])
         gap_m = min(gap_m, xs_m[i + 1] - xs_m[i])
-    if gap_f <= _GAP_MARGIN * (DUPLICATE_TOLERANCE * extent_f) or gap_m <= _GAP_MARGIN * (
-        DUPLICATE_TOLERANCE * extent_m
-    ):
+    duplicate, gap_margin, collinear = limits[0], limits[1], limits[2]
+    if gap_f <= gap_margin * (duplicate * extent_f) or gap_m <= gap_margin * (duplicate * extent_m):
         return fail
     scale_f = _nb_power_of_two(max(max(hi[0], hi[1]), max(-lo[0], -lo[1])))
     scale_m = _nb_power_of_two(max(max(hi[2], hi[3]), max(-lo[2], -lo[3])))
@@ -335,9 +336,9 @@ def _py_prepare(f, m, origin, moving_origin, columns, xy):
         for a in range(4):
             for b in range(a, 4):
                 gram[a, b] += both[i, a] * both[i, b]
-    if not _nb_spread_clear(both[:, 0], both[:, 1], gram[0, 0], gram[1, 1], gram[0, 1]):
+    if not _nb_spread_clear(both[:, 0], both[:, 1], gram[0, 0], gram[1, 1], gram[0, 1], collinear):
         return fail
-    if not _nb_spread_clear(both[:, 2], both[:, 3], gram[2, 2], gram[3, 3], gram[2, 3]):
+    if not _nb_spread_clear(both[:, 2], both[:, 3], gram[2, 2], gram[3, 3], gram[2, 3], collinear):
         return fail
     # _check_mirror's test, det(cross) < 0 refused: here only a clearly positive one passes.
     p = gram[0, 2] * gram[1, 3]
@@ -381,7 +382,7 @@ def _py_prepare(f, m, origin, moving_origin, columns, xy):
 
 def _py_finish(
     columns, solved, similarity, smoothing, origin, moving_origin, radius, unit_f, unit_m,
-    weights, linear, offset,
+    weights, linear, offset, cond_max,
 ):
     """``tps._fit`` after the factorisation, and ``tps.spline_in_units``.
 
@@ -390,7 +391,8 @@ def _py_finish(
     ``linear`` (2, 2) and ``offset`` (2,) in the caller's units, and
     ``origin`` too (in place), and returns ``(ok, energy)``; ``ok`` is 0
     when the Schur complement is not finite or not clearly regular (then
-    the plain path decides, and ``origin`` is as it was).
+    the plain path decides, and ``origin`` is as it was). ``cond_max``:
+    ``tps._SCHUR_COND_MAX``.
     """
     n = columns.shape[0]
     gram = np.zeros((5, 5))
@@ -433,7 +435,7 @@ def _py_finish(
     else:
         s = gram[:3, :3].copy()
         rhs = gram[:3, 3:5].copy()
-    if not np.isfinite(s).all() or not _nb_clearly_regular(s):
+    if not np.isfinite(s).all() or not _nb_clearly_regular(s, cond_max):
         return fail
     coef = _nb_solve_small(s, rhs)
     if similarity:

@@ -633,7 +633,8 @@ def _fit_compiled(fixed, moving, linear, smoothing, centres) -> ThinPlateSpline 
     kernels, prepare, finish, lu_rcond = steps
     f, m = np.ascontiguousarray(fixed), np.ascontiguousarray(moving)
     origin, moving_origin, columns, xy = np.empty(2), np.empty(2), np.empty((5, n)).T, np.empty((2, n))
-    ok, unit_f, unit_m, radius, kernel_bound = prepare(f, m, origin, moving_origin, columns, xy)
+    limits = _compiled_fit.LIMITS
+    ok, unit_f, unit_m, radius, kernel_bound = prepare(f, m, origin, moving_origin, columns, xy, limits)
     if not ok:
         return None
     kind = check_linear(linear)
@@ -656,7 +657,7 @@ def _fit_compiled(fixed, moving, linear, smoothing, centres) -> ThinPlateSpline 
     weights, lin, offset = np.empty((n, 2)), np.empty((2, 2)), np.empty(2)
     ok, energy = finish(
         columns, solution, kind == "similarity", lam, origin, moving_origin, radius, unit_f, unit_m,
-        weights, lin, offset,
+        weights, lin, offset, _SCHUR_COND_MAX,
     )
     if not ok:
         return None
