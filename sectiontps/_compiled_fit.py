@@ -16,8 +16,9 @@ regular; everything else (a bad input, its message, a borderline verdict,
 a singular system) goes through the plain path of ``tps.fit_tps``, which
 decides as before. The compiled functions are cached on disk
 (``cache=True``), like those of :mod:`sectiontps.kernel`: the first fit in
-a fresh environment compiles them (5 to 10 s, once), later processes load
-them in a fraction of a second.
+a fresh environment compiles them (once: 9 s on this project's 2-core
+machine at load 1.5, 19 s at load 3), later processes load them in a
+fraction of a second.
 """
 
 from __future__ import annotations
