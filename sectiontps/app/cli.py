@@ -151,11 +151,17 @@ def _add_reconstruct(sub) -> None:
                      "output; with --references, theirs), degrees from the x axis")
     rec.add_argument("--alignment", metavar=_choices("alignment") + "|NAME",
                      help="where the alignment comes from: 'stored' (the default for a series: "
-                     "as its authors aligned it, nothing registered; a NAME picks one of a "
-                     "PyReconstruct series' named alignments), 'auto' (registered from the "
+                     "as its authors aligned it, nothing registered; a NAME is short for "
+                     "'stored --stored-alignment NAME'), 'auto' (registered from the "
                      "traces; the default for .vtm and .vtp stacks) or 'refine' (the stored "
                      "alignment corrected where the traces determine it); with auto and "
-                     "refine a series is also written back with the result as a new alignment")
+                     "refine a series is also written back: a copy in OUT with the result "
+                     "as a new alignment, 'sectiontps' (or 'sectiontps-2', ... when the series "
+                     "has that name already)")
+    rec.add_argument("--stored-alignment", metavar="NAME",
+                     help="which named alignment of a PyReconstruct .jser is the stored one that "
+                     "--alignment stored places the sections by and refine corrects (default: "
+                     "the series' current alignment)")
     rec.add_argument("--references", type=Path, metavar="STACK",
                      help="the sections' outlines in a frame that did not move (block-face "
                      "photographs), in any form STACK takes: a section with one at its z is "
@@ -188,7 +194,8 @@ def _add_resample(sub) -> None:
                      help="memory the volume may take, e.g. 500M, 8G: a larger volume is refused "
                      "before any work (default: half of this machine's memory)")
     res.add_argument("--no-png", action="store_true", help="skip the picture")
-    res.add_argument("--quiet", action="store_true", help="no summary")
+    res.add_argument("--quiet", action="store_true",
+                     help="no summary (warnings are still printed, on stderr)")
     res.set_defaults(run=_run_resample)
 
 
@@ -252,7 +259,8 @@ def _registration_options(p: argparse.ArgumentParser, methods) -> None:
                    "processes that would need more is refused before any work (default: half "
                    "of this machine's memory)")
     p.add_argument("--no-png", action="store_true", help="skip the pictures")
-    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bar or summary (warnings are still printed, on stderr)")
 
 
 def _flag_value(args, name: str, **kwargs):
@@ -674,6 +682,7 @@ def _register(args, options, pair, out: _Output) -> int:
     if not args.no_png:
         render_registration(pv.wrap(fixed), pv.wrap(moving), aligned, glyphs, params,
                             out.path("registration.png"), landmarks=landmarks)
+    _print_warnings(note for note in str(params.get("Warnings", "")).split("\n") if note)
     if not args.quiet:
         _print_registration(params, out.folder)
     return 0
@@ -750,9 +759,6 @@ def _print_registration(params: dict, folder: Path) -> None:
     pairing = params.get("Pairing", "")
     print(f"landmarks: {params['NumberOfLandmarks']} pairs, "
           + pairs.get(pairing, f"paired by equal ids in {pairing}"))
-    for note in str(params.get("Warnings", "")).split("\n"):
-        if note:
-            print(f"warning: {note}")
     print(f"written to {folder}")
 
 
@@ -831,15 +837,30 @@ def _alignment(args, stack: Path) -> tuple[str, str | None]:
             )
             raise UsageError(msg)
     chosen = args.alignment if args.alignment is not None else ("stored" if series else "auto")
-    name = None
+    name = args.stored_alignment
+    jser = series and stack.suffix.lower() == ".jser"
     if chosen not in ALIGNMENTS:
-        if not (series and stack.suffix.lower() == ".jser"):
+        if not jser:
             msg = (
                 f"--alignment must be one of {', '.join(ALIGNMENTS)} (a named alignment only for a "
-                f"PyReconstruct .jser series), got {chosen!r}"
+                f"PyReconstruct .jser series), got {chosen!r}; {_no_names(args, stack)}"
             )
             raise UsageError(msg)
+        if name is not None and name != chosen:
+            msg = (f"--alignment {chosen} names the stored alignment, and so does --stored-alignment "
+                   f"{name}: give one (--alignment refine --stored-alignment NAME corrects a named one)")
+            raise UsageError(msg)
         chosen, name = "stored", chosen
+    elif name is not None:
+        if not jser:
+            msg = (f"--stored-alignment {name} names an alignment of a PyReconstruct .jser; "
+                   f"{_no_names(args, stack)}")
+            raise UsageError(msg)
+        if chosen == "auto":
+            msg = (f"--alignment auto registers from the traces alone: it takes no --stored-alignment "
+                   f"(which names the alignment that stored and refine start from), got {name!r}")
+            raise UsageError(msg)
+    if name is not None:
         from ..filters.stack_files import read_series
 
         try:
@@ -864,6 +885,18 @@ def _alignment(args, stack: Path) -> tuple[str, str | None]:
             msg = f"--alignment {chosen} keeps the series' own alignment: it takes no {', '.join(given)}"
             raise UsageError(msg)
     return chosen, name
+
+
+def _no_names(args, stack: Path) -> str:
+    """What ``stack`` is, in words, for a named alignment it cannot have."""
+    from ..filters.stack_files import is_series
+
+    if args.stack is None:
+        return "the bundled demo (a .vtm stack) stores no alignment"
+    if is_series(stack):
+        return f"{stack} is a RECONSTRUCT series, which stores one alignment and no names"
+    kind = "a folder of .vtp sections" if stack.is_dir() else f"a {stack.suffix} stack"
+    return f"{stack} is {kind}, which stores no alignment"
 
 
 def _check_stack_path(path: Path, missing: str) -> None:
@@ -958,9 +991,8 @@ def _reconstruct(args, stack: Path, reference, options, demo: bool, out: _Output
             summary += "\n" + _aligned_volume(args, images, out.staging)
     messages = [str(w.message) for w in caught]
     (out.staging / "log.txt").write_text("".join(f"warning: {m}\n" for m in messages) + summary + "\n")
+    _print_warnings(grouped_warnings(messages))
     if not args.quiet:
-        for line in grouped_warnings(messages):
-            print(f"warning: {line}")
         print(summary)
         print(f"written to {out.folder} (every warning in full: {out.folder / 'log.txt'})")
     return 0
@@ -1147,12 +1179,17 @@ def _resample(args, found, transforms, z, contours, out: _Output) -> int:
     messages = [str(w.message) for w in caught]
     made["transforms"] = str(args.transforms)
     out.path("summary.json").write_text(json.dumps({"volume": made}, indent=2, default=float) + "\n")
+    _print_warnings(grouped_warnings(messages))
     if not args.quiet:
-        for line in grouped_warnings(messages):
-            print(f"warning: {line}")
         print(_volume_line(made))
         print(f"written to {out.folder}")
     return 0
+
+
+def _print_warnings(lines) -> None:
+    """Print warnings on stderr, with or without ``--quiet`` (which leaves out the rest)."""
+    for line in lines:
+        print(f"warning: {line}", file=sys.stderr)
 
 
 #: A message about one section starts with its label: ``section 5 (name): ...``.

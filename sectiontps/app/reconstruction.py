@@ -31,6 +31,7 @@ __all__ = [
     "demo_reference_section",
     "demo_volume_ratios",
     "format_summary",
+    "free_alignment_name",
     "run_reconstruction",
     "truth_errors",
     "write_back",
@@ -130,11 +131,16 @@ def run_reconstruction(
         summary = _summary(surface, rows)
         summary["compression"] = list(compression) if compression is not None else None
         summary["references"] = str(references) if references is not None else None
-        summary["alignment"] = alignment if alignment_name is None else f"stored ({alignment_name})"
+        summary["alignment"] = alignment if alignment_name is None else f"{alignment} ({alignment_name})"
         summary["written_back"] = None
+        summary["written_back_alignment"] = None
         if alignment != "stored" and is_series(stack_path):
+            jser = Path(stack_path).suffix.lower() == ".jser"
             try:
-                summary["written_back"] = str(write_back(stack_path, aligned, out).relative_to(out))
+                name = free_alignment_name(stack_path) if jser else None
+                summary["written_back"] = str(write_back(stack_path, aligned, out, alignment, name=name)
+                                             .relative_to(out))
+                summary["written_back_alignment"] = name
             except ValueError as exc:  # the writer checks everything before it writes anything
                 summary["write_back_error"] = str(exc)
                 warnings.warn(f"the series was not written back: {exc}", UserWarning, stacklevel=2)
@@ -239,35 +245,74 @@ def _write_surface(surface, path: Path) -> None:
         raise ValueError(msg)
 
 
-#: The name of the alignment that ``sectiontps reconstruct`` adds to a copy of a PyReconstruct series.
+#: The name of the alignment that ``sectiontps reconstruct`` adds to a copy of a PyReconstruct series;
+#: when the series has one of that name already, the next free one of ``sectiontps-2``, ``sectiontps-3``, ...
 WRITE_BACK_ALIGNMENT = "sectiontps"
 
 
-def write_back(series_path, aligned, out_dir) -> Path:
+def free_alignment_name(series_path, base: str = WRITE_BACK_ALIGNMENT) -> str:
+    """The name a new alignment of a PyReconstruct series gets: ``base``, else ``base-2``, ``base-3``, ...
+
+    The first that no section of the series has (the series' own alignments
+    are never replaced).
+
+    Parameters
+    ----------
+    series_path : str or Path
+        The ``.jser``.
+    base : str, optional
+        The name wanted.
+
+    Returns
+    -------
+    str
+        ``base`` or the first free ``base-N``, N >= 2.
+    """
+    from ..filters.stack_files import read_series
+
+    taken = set(read_series(series_path).alignment_names()) | {"no-alignment"}
+    name, n = base, 1
+    while name in taken:
+        n += 1
+        name = f"{base}-{n}"
+    return name
+
+
+def write_back(series_path, aligned, out_dir, alignment: str = "auto", *, name: str | None = None) -> Path:
     """Write a copy of the series with the alignment found, in ``out_dir``; return its path.
 
     PyReconstruct: ``out_dir / NAME.jser``, the series with a new named
-    alignment ``sectiontps`` in every section (its stored alignments
-    untouched). RECONSTRUCT: ``out_dir / series / NAME.ser`` and its
-    section files, with the new transforms. Each section's transform is its
-    ``AlignedMatrix`` (image frame -> aligned frame). The user's files are
-    never written (:func:`sectiontps.io.write_pyreconstruct`,
+    alignment ``name`` (default: :data:`WRITE_BACK_ALIGNMENT`, or the next
+    free name, :func:`free_alignment_name`) in every section (its stored
+    alignments untouched), each section's ``AlignedMatrix`` (image frame -> aligned
+    frame). RECONSTRUCT: ``out_dir / series / NAME.ser`` and its section
+    files, with the new transforms: ``auto`` writes each ``AlignedMatrix``;
+    ``refine`` writes its correction of the stored alignment
+    (``AlignedMatrix`` after the inverse of ``StoredTransform``) after the
+    stored transform, so that a RECONSTRUCT polynomial is kept exactly, as
+    the aligned traces have it. The user's files are never written
+    (:func:`sectiontps.io.write_pyreconstruct`,
     :func:`sectiontps.io.write_reconstruct_series`).
     """
     from sectiontps.io import write_pyreconstruct, write_reconstruct_series
 
+    source = Path(series_path)
+    jser = source.suffix.lower() == ".jser"
+    after_stored = alignment == "refine" and not jser
     transforms = {}
     for k in range(aligned.n_blocks):
-        block = aligned[k]
-        fd = block.field_data
+        fd = aligned[k].field_data
         m = np.asarray(fd["AlignedMatrix"], dtype=float).reshape(4, 4)
-        index = int(np.asarray(fd["SectionIndex"])[0])
-        transforms[index] = np.array([[m[0, 0], m[0, 1], m[0, 3]], [m[1, 0], m[1, 1], m[1, 3]], [0, 0, 1.0]])
-    source = Path(series_path)
+        matrix = np.array([[m[0, 0], m[0, 1], m[0, 3]], [m[1, 0], m[1, 1], m[1, 3]], [0, 0, 1.0]])
+        if after_stored:
+            matrix = matrix @ np.linalg.inv(np.asarray(fd["StoredTransform"], dtype=float).reshape(3, 3))
+        transforms[int(np.asarray(fd["SectionIndex"])[0])] = matrix
     out = Path(out_dir)
-    if source.suffix.lower() == ".jser":
-        return write_pyreconstruct(source, out / source.name, transforms, name=WRITE_BACK_ALIGNMENT)
-    return write_reconstruct_series(source, out / "series", transforms)
+    if jser:
+        return write_pyreconstruct(source, out / source.name, transforms,
+                                   name=name if name is not None else free_alignment_name(source))
+    return write_reconstruct_series(source, out / "series", transforms,
+                                    frame="stored" if after_stored else "image")
 
 
 def _table_rows(table) -> list[dict]:
@@ -286,6 +331,15 @@ _TRANSFORM_COLUMNS = (
 )
 
 
+#: Why the table's ``Neighbour`` is often 2-3 sections away (``sectiontps.chain``), in the sidecar.
+NEIGHBOUR_NOTE = (
+    "Neighbour is the next section with contours towards the reference, unless that one's own step is "
+    "not passed on (flags failed, rotation-undetermined, translation-undetermined: e.g. a round outline "
+    "that fits itself turned): then the section is registered past it, onto that one's neighbour, over "
+    "at most 2 sections with contours (sectiontps.chain.MAX_SKIP), so it may read 2-3 sections away"
+)
+
+
 def _columns(rows: list[dict]) -> dict:
     """The sidecar of ``sections.csv``: every column's unit and meaning (docs/outputs.md)."""
     from sectiontps.stack import TABLE_COLUMNS
@@ -297,6 +351,7 @@ def _columns(rows: list[dict]) -> dict:
         "convention": "rotations and translations map the fixed (aligned, reference) frame to the "
         "section as acquired, as register() reports them; the alignment applied is their inverse",
         "empty": "a section without contours (flag no-contour) leaves its transform columns empty",
+        "neighbour": NEIGHBOUR_NOTE,
         "columns": {k: {"unit": TABLE_COLUMNS[k][0], "meaning": TABLE_COLUMNS[k][1]} for k in keys},
     }
 
@@ -500,6 +555,11 @@ def format_summary(summary: dict) -> str:
         few = " (on fewer than 3 sections)" if "few-sections" in s.get("flags", []) else ""
         ratio = f", {s['volume_ratio']:.3f} of its Cavalieri volume" if s.get("volume_ratio") else ""
         lines.append(f"  {name}: volume {s['volume']:.6g}{ratio}, area {s['surface_area']:.6g}{few}")
+    if summary.get("written_back"):
+        named = summary.get("written_back_alignment")
+        lines.append(f"written back: {summary['written_back']}, a copy of the series with "
+                     + (f"the new alignment {named!r} (its own alignments kept)" if named
+                        else "the new transforms"))
     truth = summary.get("ground_truth")
     if truth:
         lines.append(

@@ -258,7 +258,7 @@ def test_a_missing_block_face_is_bridged_and_references_elsewhere_fail_with_exit
     out = tmp_path / "out"
     done = sectiontps_cli("reconstruct", "--references", tmp_path / "some.vtm", "-o", out, "--no-png")
     assert done.returncode == 0, done.stderr[-3000:]
-    assert "1 of 49 sections with contours have no reference outline at their z" in done.stdout
+    assert "1 of 49 sections with contours have no reference outline at their z" in done.stderr
     truth = json.loads((out / "summary.json").read_text())["ground_truth"]
     assert truth["median_rotation_error_deg"] < 0.5
     for face in faces:

@@ -151,3 +151,101 @@ def test_registration_flags_with_the_stored_alignment_are_said_to_have_no_effect
     plain = reconstruct(series, "-o", tmp_path / "plain")
     assert plain.returncode == 0, plain.stderr
     assert "nothing is registered" not in (tmp_path / "plain" / "log.txt").read_text()
+
+
+def test_warnings_reach_stderr_with_quiet(tmp_path, sectiontps_cli):
+    """``--quiet`` leaves out the progress bar and the summary, never the warnings (on stderr)."""
+    series = _small_series(tmp_path / "series")
+    done = sectiontps_cli("reconstruct", series, "-o", tmp_path / "out", "--no-png", "--quiet",
+                          "--method", "paper")
+    assert done.returncode == 0, done.stderr
+    assert "warning: with the stored alignment nothing is registered: --method paper" in done.stderr
+    assert done.stdout == ""
+    loud = sectiontps_cli("reconstruct", series, "-o", tmp_path / "loud", "--no-png", "--method", "paper")
+    assert "warning: with the stored alignment nothing is registered" in loud.stderr
+    assert "sections placed by the series' stored alignment" in loud.stdout
+
+
+def _shifted_copy(folder: Path, shift=(100.0, 0.0)) -> Path:
+    """SHAPES with a second alignment 'shifted': its stored one moved by ``shift``."""
+    from sectiontps.io import write_pyreconstruct
+
+    move = np.array([[1.0, 0.0, shift[0]], [0.0, 1.0, shift[1]], [0.0, 0.0, 1.0]])
+    series = read_pyreconstruct(SHAPES)
+    folder.mkdir()
+    return write_pyreconstruct(SHAPES, folder / SHAPES.name,
+                               {s.index: move @ s.transform for s in series.sections}, name="shifted")
+
+
+@needs_data
+def test_a_second_write_back_takes_the_next_free_name_and_keeps_the_first(tmp_path, reconstruct):
+    """Refining a copy that has an alignment 'sectiontps' writes 'sectiontps-2', never replaces it."""
+    first = reconstruct(SHAPES, "-o", tmp_path / "one", "--alignment", "refine")
+    assert first.returncode == 0, first.stderr
+    copy = tmp_path / "one" / SHAPES.name
+    again = reconstruct(copy, "-o", tmp_path / "two", "--alignment", "refine")
+    assert again.returncode == 0, again.stderr
+    assert "not written back" not in again.stderr
+    summary = json.loads((tmp_path / "two" / "summary.json").read_text())
+    assert summary["written_back"] == SHAPES.name
+    assert summary["written_back_alignment"] == "sectiontps-2"
+    assert "the new alignment 'sectiontps-2'" in (tmp_path / "two" / "log.txt").read_text()
+    twice = tmp_path / "two" / SHAPES.name
+    assert read_pyreconstruct(twice).alignment_names() == ["default", "sectiontps", "sectiontps-2"]
+    kept = read_pyreconstruct(twice, alignment="sectiontps").sections
+    for a, b in zip(kept, read_pyreconstruct(copy, alignment="sectiontps").sections, strict=True):
+        np.testing.assert_allclose(a.transform, b.transform, atol=0)
+    new = read_pyreconstruct(twice, alignment="sectiontps-2")
+    for index, matrix in _matrices(tmp_path / "two" / "aligned.vtm").items():
+        np.testing.assert_allclose(new.section(index).transform, matrix, atol=1e-9)
+
+
+@needs_data
+def test_refine_starts_from_the_named_stored_alignment(tmp_path, reconstruct):
+    """``--alignment refine --stored-alignment NAME`` corrects that alignment, not the current one."""
+    series = _shifted_copy(tmp_path / "series")
+    plain = reconstruct(series, "-o", tmp_path / "plain", "--alignment", "refine")
+    named = reconstruct(series, "-o", tmp_path / "named", "--alignment", "refine", "--stored-alignment",
+                        "shifted")
+    assert plain.returncode == 0, plain.stderr
+    assert named.returncode == 0, named.stderr
+    summary = json.loads((tmp_path / "named" / "summary.json").read_text())
+    assert summary["alignment"] == "refine (shifted)"
+    assert summary["written_back_alignment"] == "sectiontps"
+    a, b = _matrices(tmp_path / "plain" / "aligned.vtm"), _matrices(tmp_path / "named" / "aligned.vtm")
+    for index in a:  # the named alignment's frame: 100 units to the right, corrected alike
+        np.testing.assert_allclose(b[index][:2, 2] - a[index][:2, 2], [100.0, 0.0], atol=1e-3)
+    stored = reconstruct(series, "-o", tmp_path / "stored", "--stored-alignment", "shifted")
+    assert stored.returncode == 0, stored.stderr
+    shifted = read_pyreconstruct(series, alignment="shifted")
+    for index, matrix in _matrices(tmp_path / "stored" / "aligned.vtm").items():
+        np.testing.assert_allclose(matrix, shifted.section(index).transform, atol=1e-12)
+
+
+@needs_data
+@pytest.mark.parametrize(
+    ("stack", "extra", "message"),
+    [
+        ("small", ["--alignment", "refine", "--stored-alignment", "default"],
+         "--stored-alignment default names an alignment of a PyReconstruct .jser; {stack} is a "
+         "RECONSTRUCT series, which stores one alignment and no names"),
+        ("small", ["--alignment", "default"], "{stack} is a RECONSTRUCT series, which stores one "
+         "alignment and no names"),
+        ("demo", ["--stored-alignment", "default"], "the bundled demo (a .vtm stack) stores no alignment"),
+        ("shapes", ["--alignment", "auto", "--stored-alignment", "default"],
+         "--alignment auto registers from the traces alone: it takes no --stored-alignment"),
+        ("shapes", ["--alignment", "refine", "--stored-alignment", "stord"],
+         "has no alignment 'stord'; it has 'default'"),
+        ("shapes", ["--alignment", "default", "--stored-alignment", "other"],
+         "give one (--alignment refine --stored-alignment NAME corrects a named one)"),
+    ],
+)
+def test_a_named_stored_alignment_where_there_is_none_is_a_usage_error(tmp_path, stack, extra, message,
+                                                                      sectiontps_cli):
+    path = {"small": lambda: _small_series(tmp_path / "series"), "demo": lambda: None,
+            "shapes": lambda: SHAPES}[stack]()
+    args = ([] if path is None else [path]) + ["-o", tmp_path / "out", "--quiet", "--no-png", *extra]
+    done = sectiontps_cli("reconstruct", *args)
+    assert done.returncode == 2, done.stderr
+    assert message.format(stack=path) in done.stderr
+    assert not (tmp_path / "out").exists()
