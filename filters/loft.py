@@ -40,6 +40,7 @@ from vtkmodules.vtkFiltersCore import (
 )
 
 from sectiontps import loft
+from sectiontps.contours import numbered
 
 from .base import (
     FilterError,
@@ -55,7 +56,6 @@ from .convert import (
     array_from_numpy,
     composite_leaves,
     contour_cells,
-    format_ids,
     points_from_numpy,
     points_to_numpy,
     string_array,
@@ -383,8 +383,10 @@ class LoftSections(SectionAlgorithm):
             names = self._cell_names(data) if self._per_structure else None
             sections.append(_Section(index, label, z, loops, _names(names, cells)))
         if empty:
+            one = len(empty) == 1
             notes.append(
-                f"sections {format_ids(empty)} have no contour; they are kept in the stack and lofted across"
+                f"{numbered('section', empty, verb=('has', 'have'))} no contour; "
+                f"{'it is' if one else 'they are'} kept in the stack and lofted across"
             )
         if not sections:
             msg = f"none of the {len(leaves)} sections has a contour; there is nothing to loft"

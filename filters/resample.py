@@ -17,6 +17,7 @@ from vtkmodules.util.numpy_support import vtk_to_numpy
 from vtkmodules.vtkCommonDataModel import vtkDataObject, vtkImageData
 from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline
 
+from sectiontps.contours import numbered
 from sectiontps.resample import (
     INTERPOLATIONS,
     MEMORY_BUDGET,
@@ -41,7 +42,7 @@ from .base import (
     check_choice,
     check_number,
 )
-from .convert import array_from_numpy, composite_leaves, format_ids
+from .convert import array_from_numpy, composite_leaves
 
 __all__ = [
     "TRANSFORM_CHOICES",
@@ -317,14 +318,16 @@ class ResampleSections(SectionAlgorithm):
             raise FilterError(msg)
         lacking = [k for k, pair in enumerate(pairs) if pair is None]
         if lacking:
-            msg = (f"aligned sections {format_ids(lacking)} have no {', '.join(PAIR_FIELDS)} in their "
+            msg = (f"aligned {numbered('section', lacking, verb=('has', 'have'))} no "
+                   f"{', '.join(PAIR_FIELDS)} in {'its' if len(lacking) == 1 else 'their'} "
                    "field data: connect the aligned stack of StackRegistration (output 0) for Transform "
                    "'deformation'")
             raise FilterError(msg)
         count = len(pairs)
         bad = [k for k, pair in enumerate(pairs) if not -1 <= pair["neighbour"] < count]
         if bad:
-            msg = f"aligned sections {format_ids(bad)} name a PairNeighbour outside the {count} sections"
+            msg = (f"aligned {numbered('section', bad, verb=('names', 'name'))} a PairNeighbour outside "
+                   f"the {count} sections")
             raise FilterError(msg)
         try:
             deformation = StackDeformation([p["neighbour"] for p in pairs], [p["step"] for p in pairs],
@@ -530,7 +533,7 @@ def _table_transforms(table, count: int):
     sections = _column(table, "Section")
     sections = np.arange(rows) if sections is None else sections.astype(int)
     if sorted(sections.tolist()) != list(range(count)):
-        msg = (f"the transforms table has sections {format_ids(sorted(sections.tolist()))} for {count} "
+        msg = (f"the transforms table has {numbered('section', sorted(sections.tolist()))} for {count} "
                f"section images; it needs one row for each image leaf 0..{count - 1}")
         raise FilterError(msg)
     matrices = [None] * count
@@ -549,7 +552,8 @@ def _table_transforms(table, count: int):
         if cx is None or cy is None:
             turned = [int(s) for s, a in zip(sections, angle, strict=True) if a != 0]
             if turned:
-                msg = (f"sections {format_ids(turned)} are turned, and the table's RotationDeg, "
+                msg = (f"{numbered('section', turned, verb=('is', 'are'))} turned, and the table's "
+                       "RotationDeg, "
                        "TranslationX, TranslationY are about each section's aligned centroid, which it "
                        "does not give (columns CentroidX, CentroidY): connect the aligned stack "
                        "(StackRegistration output 0) instead")

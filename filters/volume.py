@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sectiontps.contours import listed
+from sectiontps.contours import numbered
 from sectiontps.io.images import IMAGE_SUFFIXES, read_folder_sidecar, read_image_folder, read_series_images
 from sectiontps.resample import (
     ResampleWarning,
@@ -178,8 +178,9 @@ def check_images(found: SectionImages) -> tuple[int, np.dtype]:
     grey = [k for k, im in present if im.channels == 1]
     colour = [k for k, im in present if im.channels > 1]
     if grey and colour:
-        msg = (f"{found.source}: grey and colour (RGB) images are mixed: sections {listed(grey, limit=8)} "
-               f"are grey, sections {listed(colour, limit=8)} colour ({found.images[colour[0]].path.name}); "
+        msg = (f"{found.source}: grey and colour (RGB) images are mixed: "
+               f"{numbered('section', grey, limit=8, verb=('is', 'are'))} grey, "
+               f"{numbered('section', colour, limit=8)} colour ({found.images[colour[0]].path.name}); "
                "convert them to one kind")
         raise ValueError(msg)
     kinds = {(im.channels, np.dtype(im.dtype)) for _, im in present}
@@ -356,7 +357,8 @@ def deformation_transforms(aligned) -> list[SectionWarp]:
         decompression = _field_matrix(fields, "DecompressionMatrix", (3, 3), what)
         frames.append((np.linalg.inv(rigid), np.linalg.inv(decompression @ stored)))
     if lacking:
-        msg = (f"aligned sections {listed(lacking, limit=8)} have no {', '.join(PAIR_FIELDS)}: the "
+        msg = (f"aligned {numbered('section', lacking, limit=8, verb=('has', 'have'))} no "
+               f"{', '.join(PAIR_FIELDS)}: the "
                "deformation needs the aligned.vtm of sectiontps reconstruct (run it again to write them)")
         raise ValueError(msg)
     deformation = StackDeformation(neighbours, steps, splines)

@@ -58,6 +58,38 @@ def listed(items, limit: int = 10) -> str:
     return shown + (f" (and {len(items) - limit} more)" if len(items) > limit else "")
 
 
+def numbered(noun: str, items, limit: int = 10, *, verb: tuple[str, str] | None = None) -> str:
+    """``noun`` and its items for a message (:func:`listed`), singular for one item.
+
+    Parameters
+    ----------
+    noun : str
+        The singular noun; its plural adds an "s".
+    items : iterable
+        What it numbers.
+    limit : int, optional
+        Items shown before "(and N more)".
+    verb : (str, str), optional
+        A verb's singular and plural form, put after the items in the form that agrees.
+
+    Returns
+    -------
+    str
+        ``"section 12"``, ``"sections 3, 7"``; with ``verb``: ``"section 12 has"``.
+
+    Examples
+    --------
+    >>> numbered("section", [12], verb=("has", "have"))
+    'section 12 has'
+    >>> numbered("section", [3, 7], verb=("has", "have"))
+    'sections 3, 7 have'
+    """
+    items = list(items)
+    one = len(items) == 1
+    text = f"{noun if one else noun + 's'} {listed(items, limit)}"
+    return text if verb is None else f"{text} {verb[0] if one else verb[1]}"
+
+
 def signed_area(points) -> float:
     """Signed area of a closed contour (shoelace formula).
 

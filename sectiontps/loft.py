@@ -46,7 +46,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
 
-from .contours import area_centroid, as_contour, listed, resample, signed_area
+from .contours import area_centroid, as_contour, numbered, resample, signed_area
 from .cyclic import cyclic_correlations
 
 __all__ = [
@@ -111,7 +111,7 @@ def check_stack(sections, z) -> tuple[list[list[np.ndarray]], np.ndarray]:
         raise ValueError(msg)
     if not np.all(np.isfinite(z)):
         bad = np.flatnonzero(~np.isfinite(z))
-        msg = f"section positions z are NaN or infinite at sections {listed(bad)}"
+        msg = f"section positions z are NaN or infinite at {numbered('section', bad)}"
         raise ValueError(msg)
     steps = np.diff(z)
     if np.any(steps <= 0):

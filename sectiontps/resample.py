@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .contours import listed
+from .contours import numbered
 
 __all__ = [
     "INTERPOLATIONS",
@@ -518,7 +518,8 @@ def _pixel_size(images, pixel_size) -> tuple[float, float]:
         msg = "no section has an image: nothing to resample"
         raise ValueError(msg)
     if len(sizes) > 1:
-        shown = "; ".join(f"{size[0]:g} x {size[1]:g} (sections {listed(ks)})" for size, ks in sizes.items())
+        shown = "; ".join(f"{size[0]:g} x {size[1]:g} ({numbered('section', ks)})"
+                          for size, ks in sizes.items())
         msg = f"the images have different pixel sizes: {shown}; state the output pixel_size"
         raise ValueError(msg)
     return next(iter(sizes))
@@ -804,13 +805,18 @@ def resample_sections(images, transforms, z=None, *, grid: VolumeGrid | None = N
         if progress is not None:
             progress((k + 1) / grid.shape[0])
     if missing:
-        notes.append(f"sections {listed(missing)} have no image: their slices hold the background")
+        one = len(missing) == 1
+        notes.append(f"{numbered('section', missing, verb=('has', 'have'))} no image: "
+                     f"{'its slice holds' if one else 'their slices hold'} the background")
     if uncovered:
-        notes.append(f"the images of sections {listed(uncovered)} do not cover their contours "
+        one = len(uncovered) == 1
+        notes.append(f"the {'image' if one else 'images'} of {numbered('section', uncovered)} "
+                     f"{'does not cover its' if one else 'do not cover their'} contours "
                      "(wrong image, pixel size or origin?)")
     outside = [s for s, k in enumerate(slices) if k < 0]
     if outside:
-        notes.append(f"sections {listed(outside)} lie outside the output box in z: skipped")
+        notes.append(f"{numbered('section', outside, verb=('lies', 'lie'))} outside the output box in z: "
+                     "skipped")
     for note in notes:
         warnings.warn(note, ResampleWarning, stacklevel=2)
     return ResampledStack(volume, grid, tuple(slices), tuple(missing), tuple(uncovered), tuple(notes))
@@ -832,8 +838,9 @@ def _image_kind(images) -> tuple[int, np.dtype]:
     grey = [k for k, im in present if im.channels == 1]
     colour = [k for k, im in present if im.channels > 1]
     if grey and colour:
-        msg = (f"grey and colour images are mixed: sections {listed(grey)} are grey, sections "
-               f"{listed(colour)} have {sorted({images[k].channels for k in colour})} channels; "
+        msg = (f"grey and colour images are mixed: {numbered('section', grey, verb=('is', 'are'))} grey, "
+               f"{numbered('section', colour, verb=('has', 'have'))} "
+               f"{sorted({images[k].channels for k in colour})} channels; "
                "convert them to one kind")
         raise ValueError(msg)
     counts = {im.channels for _, im in present}
@@ -842,7 +849,8 @@ def _image_kind(images) -> tuple[int, np.dtype]:
         raise ValueError(msg)
     dtypes = {np.dtype(im.dtype) for _, im in present}
     if len(dtypes) > 1:
-        shown = ", ".join(f"{d} (sections {listed(k for k, im in present if im.dtype == d)})" for d in dtypes)
+        shown = ", ".join(f"{d} ({numbered('section', (k for k, im in present if im.dtype == d))})"
+                          for d in dtypes)
         msg = f"the images have different dtypes: {shown}; convert them to one"
         raise ValueError(msg)
     return counts.pop(), dtypes.pop()
@@ -1234,7 +1242,7 @@ class StackDeformation:
         while self.neighbours[chain[-1]] >= 0:
             nb = self.neighbours[chain[-1]]
             if nb in seen:
-                msg = f"the neighbours of sections {listed(sorted(seen))} form a loop"
+                msg = f"the neighbours of {numbered('section', sorted(seen))} form a loop"
                 raise ValueError(msg)
             chain.append(nb)
             seen.add(nb)

@@ -492,7 +492,8 @@ def read_series_images(path, *, pixel_size=None) -> list[ImageFile | None]:
             images.append(None)
             continue
         if not src.is_file():
-            msg = f"{path}: section {number} references the image {src}, which does not exist"
+            named = f" ({path.stem}.{number})" if path.suffix.lower() == ".ser" else ""
+            msg = f"{path}: section {number}{named} references the image {src}, which does not exist"
             raise ValueError(msg)
         step = float(pixel_size) if pixel_size is not None else mag
         shape, channels, dtype, _ = _header(src)

@@ -182,7 +182,7 @@ def _files_layout(path: Path, data) -> _Layout:
     if not found or not others or (len(others) > 1 and len(named) != 1):
         msg = (
             f"{path}: top level: neither PyReconstruct layout: expected {{'series': ..., "
-            "'sections': [...]}} or a mapping of file names ('NAME.ser' for the series, "
+            "'sections': [...]} or a mapping of file names ('NAME.ser' for the series, "
             f"'NAME.0', 'NAME.1', ... for the sections); found keys {_shown(data) or 'none'}"
         )
         raise ValueError(msg)

@@ -160,7 +160,7 @@ def test_grey_and_rgb_images_mixed_are_refused(tmp_path, sectiontps_cli):
         picture.convert("RGB").save(images / "section_2.png")
     done = sectiontps_cli("resample", table, "--images", images, "-o", tmp_path / "out")
     assert done.returncode == 2
-    assert "grey and colour (RGB) images are mixed: sections 0, 1 are grey, sections 2 colour" in done.stderr
+    assert "grey and colour (RGB) images are mixed: sections 0, 1 are grey, section 2 colour" in done.stderr
 
 
 def test_a_volume_over_the_memory_budget_is_refused_with_its_size(tmp_path, sectiontps_cli):
@@ -322,7 +322,7 @@ def test_reconstruct_a_series_resamples_its_own_images_and_says_why_when_they_ar
     (series.parent / "section_1.png").unlink()
     done = sectiontps_cli("reconstruct", series, "-o", tmp_path / "out2", "--jobs", "1")
     assert done.returncode == 0, done.stderr[-3000:]
-    assert "no volume.nrrd:" in done.stdout
+    assert "no volume.nrrd:" in done.stderr
     log = (tmp_path / "out2" / "log.txt").read_text()  # the warning in full
     assert "section_1.png, which does not exist; give the images with --images DIR" in log
     assert not (tmp_path / "out2" / "volume.nrrd").exists()
@@ -339,6 +339,6 @@ def test_an_image_that_does_not_cover_its_contours_is_reported_with_the_section(
     done = sectiontps_cli("reconstruct", stack, "--images", images, "-o", out, "--jobs", "1", "--no-png")
     assert done.returncode == 0, done.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())["volume"]
-    assert any("do not cover their contours" in w and "1" in w for w in summary["warnings"]), summary
+    assert any("image of section 1 does not cover its contours" in w for w in summary["warnings"]), summary
     assert not any("section 0" in w or "section 2" in w for w in summary["warnings"]), summary
-    assert "do not cover their contours" in done.stdout + done.stderr
+    assert "does not cover its contours" in done.stderr

@@ -116,7 +116,7 @@ def test_a_reconstruct_series_images_resampled_with_its_alignment_line_up(tmp_pa
 def test_a_reconstruct_image_that_is_missing_is_an_error_naming_section_and_file(tmp_path):
     save_png(tmp_path / "a.png", np.zeros((30, 40), np.uint8))
     ser = write_reconstruct(tmp_path, {1: (0, "a.png"), 2: (0, "gone.png")})
-    with pytest.raises(ValueError, match=r"section 2 references the image .*gone.png, which does not exist"):
+    with pytest.raises(ValueError, match=r"section 2 \(s\.2\) references the image .*gone.png, which does"):
         read_series_images(ser)
 
 

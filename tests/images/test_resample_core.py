@@ -140,7 +140,7 @@ def test_the_covering_grid_holds_every_aligned_image_and_uses_the_section_spacin
 def test_images_of_different_pixel_sizes_need_a_stated_size():
     fine = SectionImage(np.zeros((10, 10), np.uint8), spacing=(0.5, 0.5))
     coarse = SectionImage(np.zeros((5, 5), np.uint8), spacing=(1.0, 1.0))
-    sizes = r"different pixel sizes: 0.5 x 0.5 \(sections 0\); 1 x 1 \(sections 1\)"
+    sizes = r"different pixel sizes: 0.5 x 0.5 \(section 0\); 1 x 1 \(section 1\)"
     with pytest.raises(ValueError, match=sizes):
         resample_sections([fine, coarse], [np.eye(3)] * 2)
     stack = resample_sections([fine, coarse], [np.eye(3)] * 2, pixel_size=0.5)
@@ -149,7 +149,7 @@ def test_images_of_different_pixel_sizes_need_a_stated_size():
 
 def test_a_section_without_an_image_is_kept_filled_with_the_background_and_reported():
     image = SectionImage(np.full((10, 10), 50, np.uint8))
-    with pytest.warns(ResampleWarning, match="sections 1 have no image"):
+    with pytest.warns(ResampleWarning, match="section 1 has no image"):
         stack = resample_sections([image, None, image], [np.eye(3)] * 3, background=9)
     assert stack.missing == (1,)
     assert stack.volume.shape == (3, 10, 10)
@@ -160,7 +160,7 @@ def test_a_section_without_an_image_is_kept_filled_with_the_background_and_repor
 def test_an_image_that_does_not_cover_its_contours_is_reported_by_section():
     image = SectionImage(np.zeros((10, 10), np.uint8))
     inside, outside = np.array([[1.0, 1.0], [8.0, 8.0]]), np.array([[1.0, 1.0], [30.0, 8.0]])
-    with pytest.warns(ResampleWarning, match="the images of sections 1 do not cover their contours"):
+    with pytest.warns(ResampleWarning, match="the image of section 1 does not cover its contours"):
         stack = resample_sections([image, image], [np.eye(3)] * 2, contours=[inside, outside])
     assert stack.uncovered == (1,)
 
@@ -168,7 +168,7 @@ def test_an_image_that_does_not_cover_its_contours_is_reported_by_section():
 def test_grey_and_colour_images_mixed_are_an_error_naming_the_sections():
     grey = SectionImage(np.zeros((10, 10), np.uint8))
     colour = SectionImage(np.zeros((10, 10, 3), np.uint8))
-    with pytest.raises(ValueError, match=r"sections 0, 2 are grey, sections 1 have \[3\] channels"):
+    with pytest.raises(ValueError, match=r"sections 0, 2 are grey, section 1 has \[3\] channels"):
         resample_sections([grey, colour, grey], [np.eye(3)] * 3)
 
 
@@ -216,7 +216,7 @@ def test_the_volume_can_go_to_a_zarr_array():
 
 def test_a_box_crops_the_output_and_sections_outside_it_in_z_are_skipped():
     image = SectionImage(texture(30, 40))
-    with pytest.warns(ResampleWarning, match="sections 2 lie outside the output box"):
+    with pytest.warns(ResampleWarning, match="section 2 lies outside the output box"):
         stack = resample_sections([image] * 3, [np.eye(3)] * 3, box=(10, 19, 5, 14, 0, 1))
     assert stack.volume.shape == (2, 10, 10)
     assert stack.slices == (0, 1, -1)

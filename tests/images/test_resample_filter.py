@@ -118,7 +118,7 @@ def test_a_section_without_an_image_is_kept_as_background_and_reported(aligned, 
     algorithm.SetBackground(5)
     algorithm.SetInputDataObject(0, holes)
     algorithm.SetInputDataObject(1, stack)
-    with expect_vtk_warning("sections 2 have no image: their slices hold the background"):
+    with expect_vtk_warning("section 2 has no image: its slice holds the background"):
         assert algorithm.Update()
     volume = pv.wrap(algorithm.GetOutputDataObject(0))
     nx, ny, nz = volume.dimensions
@@ -132,7 +132,7 @@ def test_an_image_that_does_not_cover_its_contours_is_reported_by_section(aligne
     algorithm = ResampleSections()
     algorithm.SetInputDataObject(0, pv.MultiBlock([images[0], small, images[2], images[3], images[4]]))
     algorithm.SetInputDataObject(1, stack)
-    with expect_vtk_warning("the images of sections 1 do not cover their contours"):
+    with expect_vtk_warning("the image of section 1 does not cover its contours"):
         assert algorithm.Update()
 
 
@@ -204,7 +204,7 @@ def test_grey_and_colour_images_mixed_fail_the_vtk_way(aligned, expect_vtk_error
     algorithm = ResampleSections()
     algorithm.SetInputDataObject(0, pv.MultiBlock([images[0], colour, images[2], images[3], images[4]]))
     algorithm.SetInputDataObject(1, stack)
-    with expect_vtk_error("grey and colour images are mixed: sections 0, 2, 3, 4 are grey, sections 1"):
+    with expect_vtk_error("grey and colour images are mixed: sections 0, 2, 3, 4 are grey, section 1 has"):
         assert not algorithm.Update()
 
 
@@ -234,7 +234,7 @@ def test_resample_images_raises_the_filter_error_and_rejects_bad_properties(alig
         resample_images([images[0], images[1]], stack)
     with pytest.raises(ValueError, match="Interpolation must be one of"):
         ResampleSections().SetInterpolation("spline")
-    with pytest.warns(ResampleSectionsWarning, match="sections 1 have no image"):
+    with pytest.warns(ResampleSectionsWarning, match="section 1 has no image"):
         resample_images([images[0], None, images[2], images[3], images[4]], stack)
 
 

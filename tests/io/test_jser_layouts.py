@@ -170,8 +170,10 @@ def _jser(tmp_path, data, name="bad"):
     ],
 )
 def test_neither_layout(tmp_path, data):
-    with pytest.raises(ValueError, match=r"bad\.jser: top level: neither PyReconstruct layout"):
+    with pytest.raises(ValueError, match=r"bad\.jser: top level: neither PyReconstruct layout") as raised:
         read_pyreconstruct(_jser(tmp_path, data))
+    # the two layouts spelt as they are written, braces balanced
+    assert "expected {'series': ..., 'sections': [...]} or a mapping of file names" in str(raised.value)
 
 
 def test_section_file_named_in_the_series_but_missing(tmp_path):

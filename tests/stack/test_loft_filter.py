@@ -341,7 +341,7 @@ def test_section_without_contours_is_kept_and_reported(expect_vtk_warning):
     sections = [ring(circle(5.0), 2.0 * k) for k in range(4)]
     sections.insert(2, pv.PolyData())
     algorithm = run(stack_of(sections), GridSpacing=0.25)
-    with expect_vtk_warning("sections 2 have no contour; they are kept"):
+    with expect_vtk_warning("section 2 has no contour; it is kept"):
         assert algorithm.Update()
     volume = field_value(algorithm.GetOutput(), "Volume")
     assert volume == pytest.approx(np.pi * 25 * 8, rel=0.03), "lofted across the gap"
@@ -418,7 +418,7 @@ def test_helper_raises_the_filter_message_and_warns():
         loft_sections(ring(circle(5.0), 0.0))
     sections = [ring(circle(5.0), 2.0 * k) for k in range(3)]
     sections.insert(1, pv.PolyData())
-    with pytest.warns(LoftSectionsWarning, match="sections 1 have no contour"):
+    with pytest.warns(LoftSectionsWarning, match="section 1 has no contour"):
         loft_sections(sections)
 
 
