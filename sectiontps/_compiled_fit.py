@@ -354,8 +354,9 @@ def _py_prepare(f, m, origin, moving_origin, columns, xy, limits):
         origin[1] += units[i, 1]
         moving_origin[0] += units[i, 2]
         moving_origin[1] += units[i, 3]
-    origin /= n
-    moving_origin /= n
+    for k in range(2):  # (scalar loops: numba compiles array arithmetic slowly)
+        origin[k] /= n
+        moving_origin[k] /= n
     # The sums in numpy's order, so that the normalisation has normalise's bits: the
     # centroids row by row (a reduction over the outer axis), the squared radii pairwise.
     square = np.empty(n)
@@ -436,7 +437,11 @@ def _py_finish(
     else:
         s = gram[:3, :3].copy()
         rhs = gram[:3, 3:5].copy()
-    if not np.isfinite(s).all() or not _nb_clearly_regular(s, cond_max):
+    for a in range(s.shape[0]):
+        for b in range(s.shape[1]):
+            if not math.isfinite(s[a, b]):
+                return fail
+    if not _nb_clearly_regular(s, cond_max):
         return fail
     coef = _nb_solve_small(s, rhs)
     if similarity:
@@ -477,7 +482,7 @@ def _py_finish(
         linear[k, 0] *= ratio
         linear[k, 1] *= ratio
         origin[k] *= unit_f
-    return (1, 8 * np.pi * quad * ratio * ratio)
+    return (1, 8 * math.pi * quad * ratio * ratio)
 
 
 def _py_lu_rcond(lu, anorm):
