@@ -534,6 +534,11 @@ _FRAMES = {
 }
 
 
+#: What the summary's "of its Cavalieri volume" compares with (:func:`sectiontps.loft.cavalieri_volume`).
+CAVALIERI_WORDS = ("each section's trace area times half the gap to each neighbouring section with "
+                   "traces, the whole gap at the stack's ends (docs/outputs.md)")
+
+
 def format_summary(summary: dict) -> str:
     """A few lines a new user reads: what was done, how good it is, what it made."""
     alignment = str(summary.get("alignment") or "auto")
@@ -555,6 +560,8 @@ def format_summary(summary: dict) -> str:
         few = " (on fewer than 3 sections)" if "few-sections" in s.get("flags", []) else ""
         ratio = f", {s['volume_ratio']:.3f} of its Cavalieri volume" if s.get("volume_ratio") else ""
         lines.append(f"  {name}: volume {s['volume']:.6g}{ratio}, area {s['surface_area']:.6g}{few}")
+    if any(s.get("volume_ratio") for s in summary["structures"].values()):
+        lines.append(f"  the Cavalieri volume: {CAVALIERI_WORDS}")
     if summary.get("written_back"):
         named = summary.get("written_back_alignment")
         lines.append(f"written back: {summary['written_back']}, a copy of the series with "

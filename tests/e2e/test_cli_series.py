@@ -189,7 +189,12 @@ def test_a_second_write_back_takes_the_next_free_name_and_keeps_the_first(tmp_pa
     summary = json.loads((tmp_path / "two" / "summary.json").read_text())
     assert summary["written_back"] == SHAPES.name
     assert summary["written_back_alignment"] == "sectiontps-2"
-    assert "the new alignment 'sectiontps-2'" in (tmp_path / "two" / "log.txt").read_text()
+    log = (tmp_path / "two" / "log.txt").read_text()
+    assert "the new alignment 'sectiontps-2'" in log
+    assert "the Cavalieri volume: each section's trace area times half the gap" in log
+    columns = json.loads((tmp_path / "two" / "sections.columns.json").read_text())
+    assert "registered past it" in columns["neighbour"]
+    assert "MAX_SKIP" in columns["neighbour"]
     twice = tmp_path / "two" / SHAPES.name
     assert read_pyreconstruct(twice).alignment_names() == ["default", "sectiontps", "sectiontps-2"]
     kept = read_pyreconstruct(twice, alignment="sectiontps").sections
