@@ -234,6 +234,18 @@ CASES = [
          "--reference must be 'middle' or a section index >= 0, got -1"),
     Case("reconstruct: --reference first", ("reconstruct", "--reference", "first"), 2,
          "--reference must be 'middle' or a section index"),
+    # reconstruct: a series' named alignment
+    Case("reconstruct: --stored-alignment on a .ser",
+         ("reconstruct", "{cube}", "--alignment", "refine", "--stored-alignment", "default"), 2,
+         "{cube} is a RECONSTRUCT series, which stores one alignment and no names"),
+    Case("reconstruct: --stored-alignment on a .vtm", ("reconstruct", "{demo}", "--stored-alignment", "x"),
+         2, "{demo} is a .vtm stack, which stores no alignment"),
+    Case("reconstruct: --alignment auto --stored-alignment",
+         ("reconstruct", "{shapes}", "--alignment", "auto", "--stored-alignment", "default"), 2,
+         "--alignment auto registers from the traces alone: it takes no --stored-alignment"),
+    Case("reconstruct: --stored-alignment unknown on a .jser",
+         ("reconstruct", "{shapes}", "--alignment", "refine", "--stored-alignment", "manual"), 2,
+         "{shapes} has no alignment 'manual'; it has 'default'"),
     # reconstruct: options
     Case("reconstruct: --jobs 0", ("reconstruct", "--jobs", "0"), 2, "--jobs must be >= 1"),
     Case("reconstruct: --jobs 1000", ("reconstruct", "--jobs", "1000"), 2,
