@@ -453,7 +453,8 @@ def _read_section(path: Path, index: int, data: bytes | None = None) -> tuple[Se
     for name, section_pts, closed, node in raw:
         if len(section_pts) < 3:
             skipped.append(
-                f"section {index}: trace {name!r} (line {node.line}) has {len(section_pts)} point(s)"
+                f"section {index} ({path.name}): trace {name!r} (line {node.line}) has "
+                f"{len(section_pts)} point(s)"
             )
             continue
         image_pts = _mapped(path, node, image_poly, section_pts, "the image transform")

@@ -116,7 +116,7 @@ def test_mystery_object_reads_and_flags_its_two_point_trace(datasets):
     path = _file(datasets, "mystery-object/mystery2.ser")
     with pytest.warns(
         SeriesWarning,
-        match=r"section 19: trace 'Mystery_Object_2' \(line \d+\) "
+        match=r"section 19 \(mystery2\.19\): trace 'Mystery_Object_2' \(line \d+\) "
         r"has 2 point\(s\)",
     ):
         series = read_reconstruct_series(path)
@@ -229,7 +229,7 @@ def test_gap_in_numbering_is_named(tmp_path):
 
 def test_short_trace_dropped_with_its_name(tmp_path):
     ser = _write(tmp_path, {1: _section(1), 2: _section(2, points="0 0, 1 1,", name="stub")})
-    with pytest.warns(SeriesWarning, match=r"section 2: trace 'stub' \(line 8\) has 2 point"):
+    with pytest.warns(SeriesWarning, match=r"section 2 \(\w+\.2\): trace 'stub' \(line 8\) has 2 point"):
         series = read_reconstruct_series(ser)
     assert series.section(2).traces == ()
     assert len(series.section(1).traces) == 1
