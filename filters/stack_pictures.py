@@ -28,6 +28,9 @@ DPI = 100
 SECTION_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b")
 
 
+#: From the scene's centre towards the camera of the oblique 3D views (:func:`_oblique_camera`).
+VIEW_DIRECTION = (1.0, -1.0, 0.45)
+
 # Key of the reference section's traces among the structure names (no name is empty).
 REFERENCE = ""
 
@@ -242,7 +245,7 @@ def _oblique_camera(p, bounds, margin: int = 100) -> float:
     size = float(np.max(bounds[1::2] - bounds[::2]))
     p.enable_parallel_projection()
     p.camera.focal_point = centre
-    p.camera.position = centre + size * np.array([1.0, -1.0, 0.45])
+    p.camera.position = centre + size * np.asarray(VIEW_DIRECTION)
     p.camera.up = (0.0, 0.0, 1.0)
     p.reset_camera(bounds=bounds)
     width, height = p.window_size
@@ -553,9 +556,13 @@ def render_surface(surface, filename, *, units=None, window_size=(1500, 850)) ->
     Notes
     -----
     Each structure has its :func:`~sectiontps.filters.export.structure_colours`
-    colour (an enclosing ``body`` translucent), seen obliquely in parallel
-    projection with axes in the stack's unit; a table beside it names every
-    structure by colour with its volume and surface area.
+    colour, seen obliquely in parallel projection with axes in the stack's
+    unit; a table beside it names every structure by colour with its volume
+    and surface area. A structure that encloses or hides most of a smaller
+    one (a dendrite around its mitochondria, a body around its organs, a
+    shaft in front of a synapse) is drawn translucent (opacity 0.35, its
+    near side only, depth peeled), so that nothing is lost; the others are
+    opaque.
 
     Examples
     --------
@@ -575,17 +582,20 @@ def render_surface(surface, filename, *, units=None, window_size=(1500, 850)) ->
     unit = length_unit(units)
     width, height = window_size
     p = _plotter((int(width * 0.58), height - 50))
-    drawn = []
-    for (sid, name), part in zip(enumerate(names), _structure_parts(surface, ids, len(names)), strict=True):
-        if part.n_cells == 0:
-            continue
-        drawn.append(sid)
-        p.add_mesh(
+    parts = {sid: part for sid, part in enumerate(_structure_parts(surface, ids, len(names))) if part.n_cells}
+    drawn = list(parts)
+    veiled = _enclosing_structures(parts)
+    if veiled:
+        _peel_depth(p)
+    for sid, part in parts.items():
+        actor = p.add_mesh(
             part,
             smooth_shading=True,
-            color=colours[name],
-            opacity=0.18 if _enclosing(name, names) else 1.0,
+            color=colours[names[sid]],
+            opacity=ENCLOSING_OPACITY if sid in veiled else 1.0,
         )
+        # one layer of the veil: its far side would dim what it encloses a second time
+        actor.prop.backface_culling = sid in veiled
     bounds = np.asarray(surface.bounds, dtype=float)
     # a flat scene gets a lower picture, not bands of white above and below it
     render_width = int(width * 0.58)
@@ -603,10 +613,113 @@ def render_surface(surface, filename, *, units=None, window_size=(1500, 850)) ->
     ax.set_axis_off()
     _box_axes(ax, project, bounds, unit)
     fig.suptitle("Lofted surface", fontsize=15, x=0.02, ha="left")
-    _measurement_table(fig.add_subplot(grid[0, 1]), surface, names, drawn, colours, unit)
+    _measurement_table(fig.add_subplot(grid[0, 1]), surface, names, drawn, colours, unit, veiled)
     fig.savefig(filename, dpi=DPI)
     plt.close(fig)
     return Path(filename)
+
+
+#: Opacity of a structure drawn around others (:func:`_enclosing_structures`) in the surface's picture.
+ENCLOSING_OPACITY = 0.35
+
+#: Points of a structure a bigger one is asked to hide: at most this many of its vertices.
+SIGHT_SAMPLES = 48
+
+#: The share of those points a structure hides (or encloses) when it is drawn translucent: most of
+#: them, not a neighbour's edge (two thirds: the demo's liver hides 76 % of the kidney, the spheres
+#: of tests/filters/test_pictures.py overlap by 58 % and stay opaque).
+HIDDEN_SHARE = 2 / 3
+
+
+def _enclosing_structures(parts: dict, towards=VIEW_DIRECTION) -> set:
+    """The structures drawn translucent: each that encloses or hides most of a smaller one.
+
+    Parameters
+    ----------
+    parts : dict
+        ``id -> pyvista.PolyData`` of every drawn structure.
+    towards : sequence of float, default: VIEW_DIRECTION
+        From the scene towards the (parallel projection's) camera.
+
+    Returns
+    -------
+    set
+        The ids of the structures that stand in the line of sight of at
+        least :data:`HIDDEN_SHARE` of a smaller structure's sampled vertices
+        (:data:`SIGHT_SAMPLES` of them, evenly in its point order; smaller: a
+        smaller bounding box): those around it (a dendrite around its
+        mitochondria) and those in front of it (a dendrite before a synapse's
+        density on its far side). Empty for a single structure.
+
+    Notes
+    -----
+    Only pairs whose boxes, projected along `towards`, overlap are traced;
+    one cell locator per structure traced against.
+
+    Examples
+    --------
+    >>> import pyvista as pv
+    >>> shaft = pv.Sphere(radius=2.0)
+    >>> inside, beside = pv.Sphere(radius=0.5), pv.Sphere(radius=0.5, center=(5.0, 0.0, 0.0))
+    >>> sorted(_enclosing_structures({0: shaft, 1: inside, 2: beside}))
+    [0]
+    """
+    from vtkmodules.vtkCommonCore import reference
+    from vtkmodules.vtkCommonDataModel import vtkStaticCellLocator
+
+    if len(parts) < 2:
+        return set()
+    d = np.asarray(towards, dtype=float)
+    d /= np.linalg.norm(d)
+    # the view plane's axes, for the boxes as the camera sees them
+    u = np.cross(d, (0.0, 0.0, 1.0) if abs(d[2]) < 0.9 else (1.0, 0.0, 0.0))
+    u /= np.linalg.norm(u)
+    plane = np.array([u, np.cross(d, u)])
+    boxes, screen = {}, {}
+    for k, part in parts.items():
+        box = np.asarray(part.bounds, dtype=float).reshape(3, 2)
+        corners = np.array([[x, y, z] for x in box[0] for y in box[1] for z in box[2]]) @ plane.T
+        boxes[k], screen[k] = box, (corners.min(axis=0), corners.max(axis=0))
+    volume = {k: float(np.prod(box[:, 1] - box[:, 0])) for k, box in boxes.items()}
+    reach = 2.0 * max(float(np.linalg.norm(box[:, 1] - box[:, 0])) for box in boxes.values())
+    out = set()
+    for k, part in parts.items():
+        behind = [
+            j
+            for j in parts
+            if j != k
+            and volume[j] < volume[k]
+            and np.all(screen[j][0] <= screen[k][1])
+            and np.all(screen[k][0] <= screen[j][1])
+        ]
+        if not behind:
+            continue
+        locator = vtkStaticCellLocator()
+        locator.SetDataSet(part)
+        locator.BuildLocator()
+        t, x, pcoords, sub = reference(0.0), [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], reference(0)
+        for j in behind:
+            points = np.asarray(parts[j].points, dtype=float)
+            points = points[np.linspace(0, len(points) - 1, min(len(points), SIGHT_SAMPLES)).astype(int)]
+            hidden = sum(
+                bool(locator.IntersectWithLine(q, q + reach * d, 0.0, t, x, pcoords, sub)) for q in points
+            )
+            if hidden >= HIDDEN_SHARE * len(points):
+                out.add(k)
+                break
+    return out
+
+
+def _peel_depth(p) -> None:
+    """Depth peeling for the translucent structures: each seen through the others in depth order.
+
+    VTK's EGL window (Mesa) drops the translucent geometry from a peeled
+    render with multisampling, pyvista's default: it is turned off. Neither
+    antialiasing pass takes its place: FXAA falls back to SSAA there, and
+    SSAA turns the peeling off.
+    """
+    p.render_window.SetMultiSamples(0)
+    p.enable_depth_peeling(number_of_peels=4, occlusion_ratio=0.0)
 
 
 def _structure_parts(surface, ids, count: int):
@@ -646,8 +759,10 @@ def _structure_parts(surface, ids, count: int):
         yield part
 
 
-def _measurement_table(ax, surface, names, drawn, colours, unit) -> None:
+def _measurement_table(ax, surface, names, drawn, colours, unit, veiled=frozenset()) -> None:
     """Colour swatch, name, volumes (unit^3) and surface area (unit^2) of every drawn structure.
+
+    The swatches of the `veiled` structures (ids drawn translucent) are pale.
 
     The Cavalieri estimate (traced areas times section spacing) stands beside
     the lofted volume where LoftSections wrote it. The columns are laid out
@@ -716,9 +831,8 @@ def _measurement_table(ax, surface, names, drawn, colours, unit) -> None:
             text.set_horizontalalignment("right" if right else "left")
             text.set_verticalalignment("center")
             if c == 0 and r:
-                name = names[drawn[r - 1]]
-                text.set_color(colours[name])
-                text.set_alpha(0.5 if _enclosing(name, names) else 1.0)
+                text.set_color(colours[names[drawn[r - 1]]])
+                text.set_alpha(0.5 if drawn[r - 1] in veiled else 1.0)
         left += width + pad
     note = "volume: enclosed by the lofted surface"
     if len(columns) == 5:

@@ -167,6 +167,71 @@ def test_every_structure_has_its_export_colour_and_its_volume_in_cubed_units(tmp
     assert {"volume (µm³)", "surface area (µm²)"} <= headers
 
 
+def shaft_scene(inside=True):
+    """A round shaft (radius 3) around a small ball, a smaller one just outside it on its far side.
+
+    PyReconstruct's dendrite d01 with a mitochondrion inside (without
+    `inside`, none) and a synapse's density behind it, seen from
+    surface.png's camera (issue 11).
+    """
+    from sectiontps.filters.stack_pictures import VIEW_DIRECTION
+
+    towards = np.asarray(VIEW_DIRECTION) / np.linalg.norm(VIEW_DIRECTION)
+    named = {
+        "d01": pv.Sphere(radius=3.0),
+        "mito1": pv.Sphere(radius=0.8, center=(0.5, 0.5, 0.5)),
+        "psd1": pv.Sphere(radius=0.5, center=tuple(-3.6 * towards)),
+    }
+    if not inside:
+        del named["mito1"]
+    balls = list(named.values())
+    for k, ball in enumerate(balls):
+        ball.cell_data["StructureId"] = np.full(ball.n_cells, k, dtype=np.int32)
+    surface = pv.merge(balls)
+    surface.field_data["StructureName"] = np.array(list(named))
+    surface.field_data["Volume"] = np.array([ball.volume for ball in balls])
+    surface.field_data["SurfaceArea"] = np.array([ball.area for ball in balls])
+    return surface
+
+
+def test_a_structure_enclosed_or_hidden_by_another_shows_in_its_colour(tmp_path, figures):
+    """Issue 11: the opaque shaft hid the ball inside it and the one behind it (none of their pixels).
+
+    Seen through the translucent shaft a ball's colour is mixed with the
+    shaft's and shaded: its hue is the legend's, saturated, unlike the
+    shaft's pale blue-grey and the white around.
+    """
+    from matplotlib.colors import rgb_to_hsv
+
+    path = render_surface(shaft_scene(), tmp_path / "surface.png", units="microns")
+    (fig,) = figures
+    view = fig.axes[0].get_window_extent()
+    rgb = pixels(path)[:, : int(view.x1)] / 255.0
+    hsv = rgb_to_hsv(rgb)
+    colours = structure_colours(["d01", "mito1", "psd1"])
+    for name in ("mito1", "psd1"):
+        hue = rgb_to_hsv(np.array(colours[name]))[0]
+        off = np.abs((hsv[..., 0] - hue + 0.5) % 1.0 - 0.5) * 360
+        shown = np.count_nonzero((off <= 10) & (hsv[..., 1] >= 0.25))
+        assert shown > 300, f"{name} hardly shows in its legend's hue ({shown} pixels)"
+    swatches = {t.get_text(): t for t in fig.axes[-1].texts if t.get_text() in colours}
+    assert set(swatches) == set(colours)
+
+
+def test_only_a_structure_that_encloses_or_hides_another_is_translucent():
+    from sectiontps.filters.stack_pictures import _enclosing_structures, _structure_parts
+
+    def translucent(surface):
+        names = list(surface.field_data["StructureName"])
+        parts = _structure_parts(surface, np.asarray(surface.cell_data["StructureId"]), len(names))
+        return {names[k] for k in _enclosing_structures(dict(enumerate(parts)))}
+
+    assert translucent(shaft_scene()) == {"d01"}
+    assert translucent(shaft_scene(inside=False)) == {"d01"}  # it only hides psd1
+    assert translucent(surface_of(["heart", "liver", "stomach"])) == set()  # overlapping neighbours
+    assert translucent(surface_of(["lung"])) == set()
+
+
 def test_the_stack_picture_marks_the_reference_and_keeps_its_legends_inside(tmp_path, figures):
     aligned = stack()
     render_stack(
