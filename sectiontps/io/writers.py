@@ -15,8 +15,9 @@ of :attr:`sectiontps.io.Section.transform`: reading the copy back gives
 better). :func:`write_reconstruct_series` also takes, with
 ``frame="stored"``, corrections applied after each section's stored
 transform, which keeps a RECONSTRUCT polynomial exactly (the copy's traces
-then read back where the correction puts the stored ones, to 1e-9). Neither ever writes into the series it reads: an output equal to
-the input, or inside the input series' folder, is a ``ValueError``.
+then read back where the correction puts the stored ones, to 1e-9).
+Neither ever writes into the series it reads: an output equal to the input,
+or inside the input series' folder, is a ``ValueError``.
 """
 
 from __future__ import annotations
