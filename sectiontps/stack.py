@@ -99,6 +99,26 @@ REFINE_MAX_ROTATION = 10.0
 #: the aligned mystery-object series, refine turned sections by a median 0.55
 #: and at most 5.0 degrees with 1, 1.1 and 11.2 with 0.25.
 REFINE_PRIOR_WEIGHT = 1.0
+#: ``alignment="refine"``: how closely the traces on both sides of a section
+#: must agree on where it is (a turn in degrees, a shift as a share of the
+#: sections' RMS radius) for its prior to be released (``REFINE_SLIP``), so
+#: that a section stored far from where they put it (a mounting slip) moves
+#: there instead of being held two thirds of the way and dragging its
+#: neighbours (a section stored 40 degrees off: left 18.8 off, its
+#: neighbours turned by up to 9.6, with the prior kept).
+REFINE_PRIOR_SCALE_DEG = 2.0
+REFINE_PRIOR_SCALE = 0.02
+#: ``alignment="refine"``: how far (in those scales: 10 degrees, 10 % of the
+#: radius) the traces on both sides must agree to put a section before its
+#: prior is released. Shape changes make neighbouring pairs agree on turns of
+#: a few degrees that are not there (the aligned mystery-object series: 4-5
+#: degrees at sections 35-36, which a release at 2 degrees followed).
+REFINE_SLIP = 5.0
+#: What is left of the prior of a section the traces agree to be elsewhere
+#: (a slip of 40 degrees is then followed to 0.02).
+_RELEASED = 1e-3
+#: Reweighting steps at most (the release settles in 2-3).
+_RELEASE_ITERATIONS = 20
 #: ``alignment="auto"``: sections whose median confident pair turns by less
 #: than this (degrees), and whose pairs' shifts change from one pair to the
 #: next by less than ``ALIGNED_SHIFT`` of the sections' RMS radius (median),
@@ -400,7 +420,9 @@ TABLE_COLUMNS = {
     "Section": ("", "the section's position in the input (before sorting by z)"),
     "Name": ("", "the section's label"),
     "Z": ("length", "position along the cutting axis"),
-    "Neighbour": ("", "input position of the section it was registered onto (-1: none)"),
+    "Neighbour": ("", "input position of the section it was registered onto (-1: none); up to "
+                      "MAX_SKIP sections away where the ones between were not passed on (their "
+                      "turn undetermined, their registration failed)"),
     "RotationDeg": ("degrees", "misalignment: turn of the map aligned frame -> section as acquired, "
                     "counter-clockwise (the inverse of what aligns it)"),
     "TranslationX": ("length", "misalignment: shift of the section's aligned centroid by that map, x"),
@@ -904,57 +926,103 @@ def _stored_result(ordered, ref, notes, earned, kwargs) -> StackResult:
 
 
 def _anchored(ordered, neighbours, steps, ref) -> list[RigidTransform]:
-    """Corrections that fit the pairwise steps and a prior of no change, by least squares.
+    """Corrections that fit the pairwise steps and a prior of no change, by robust least squares.
 
-    With ``p_k = (phi_k, d_k)`` the turn and shift of section ``k``'s
-    correction about the stack's centre ``c``, a step ``T_k`` onto neighbour
-    ``n(k)`` says ``p_k - p_{n(k)} = (phi, e)`` of ``T_k^{-1}`` about ``c``
-    (to first order in the small turns); each equation of a trusted step
-    has weight 1 (its turn 0 where the traces do not determine it), and
-    ``REFINE_PRIOR_WEIGHT * |p_k|^2`` pulls every section towards its stored
-    place. Solved as one sparse system for all sections.
+    With ``A_k = (phi_k, d_k)`` section ``k``'s correction about the stack's
+    centre ``c`` (``x -> R(phi_k)(x - c) + c + d_k``), a step ``T_k`` onto
+    neighbour ``n(k)`` says ``A_n(k)^-1 o A_k = T_k^-1``: ``phi_k - phi_n(k)
+    = phi`` and ``d_k - d_n(k) = R(phi_n(k)) e`` for ``(phi, e)`` of
+    ``T_k^-1`` about ``c``, exactly. The turns are solved first, then the
+    shifts with those turns (both linear then). Each equation of a trusted
+    step has weight 1 (a turn where the traces do not determine it, none),
+    and a prior ``REFINE_PRIOR_WEIGHT * |p_k|^2`` pulls every section towards
+    its stored place: a small disagreement of the traces is shared with the
+    stored alignment; a section the traces on both sides agree to be
+    ``REFINE_SLIP`` scales or more elsewhere (a mounting slip) is moved there,
+    and its neighbours are not dragged with it (:func:`_released_chain`).
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.linalg import spsolve
-
     filled = [s for s in ordered if s.structures]
     centre = np.mean([s.centre for s in filled], axis=0) if filled else np.zeros(2)
+    size = _size(filled, centre)
     n = len(ordered)
-    rows, cols, vals, rhs, weights = [], [], [], [], []
+    turns, shifts = [], []  # (k, neighbour, measured)
     for k, step in enumerate(steps):
         nb = neighbours[k]
         if step is None or nb < 0 or not step.ok:
             continue
         relative = RigidTransform.from_matrix(step.transform.inverse().matrix, center=centre)
-        measured = [np.radians(relative.angle_deg), *relative.translation]
-        turn_known = Flag.ROTATION_UNDETERMINED not in step.flags
-        shift_known = Flag.TRANSLATION_UNDETERMINED not in step.flags
-        known_parts = (turn_known, shift_known, shift_known)
-        for column, (value, known) in enumerate(zip(measured, known_parts, strict=True)):
-            if not known:
-                continue
-            row = len(rhs)
-            rows += [row, row]
-            cols += [3 * k + column, 3 * nb + column]
-            vals += [1.0, -1.0]
-            rhs.append(value)
-            weights.append(1.0)
-    for k in range(n):
-        for column in range(3):
-            row = len(rhs)
-            rows.append(row)
-            cols.append(3 * k + column)
-            vals.append(1.0)
-            rhs.append(0.0)
-            weights.append(REFINE_PRIOR_WEIGHT)
-    design = coo_matrix((vals, (rows, cols)), shape=(len(rhs), 3 * n)).tocsr()
-    w = np.asarray(weights)
-    normal = (design.T @ design.multiply(w[:, None])).tocsc()
-    solution = np.atleast_1d(spsolve(normal, design.T @ (w * np.asarray(rhs)))).reshape(n, 3)
+        if Flag.ROTATION_UNDETERMINED not in step.flags:
+            turns.append((k, nb, np.radians(relative.angle_deg)))
+        if Flag.TRANSLATION_UNDETERMINED not in step.flags:
+            shifts.append((k, nb, np.asarray(relative.translation, dtype=float)))
+    phi = _released_chain(n, [(k, nb, np.array([m])) for k, nb, m in turns],
+                        np.radians(REFINE_PRIOR_SCALE_DEG), 1)[:, 0]
+    rotated = [(k, nb, _rotation(phi[nb]) @ e) for k, nb, e in shifts]
+    d = _released_chain(n, rotated, REFINE_PRIOR_SCALE * size, 2)
     return [
-        _about(RigidTransform(float(np.degrees(p[0])), p[1:], centre), s.centre)
-        for p, s in zip(solution, ordered, strict=True)
+        _about(RigidTransform(float(np.degrees(a)), shift, centre), s.centre)
+        for a, shift, s in zip(phi, d, ordered, strict=True)
     ]
+
+
+def _rotation(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s], [s, c]])
+
+
+def _size(filled, centre) -> float:
+    """The sections' RMS distance from ``centre`` (1 without contours)."""
+    if not filled:
+        return 1.0
+    points = np.vstack([p for s in filled for _, p in s.structures])
+    return float(np.sqrt(((points - centre) ** 2).sum(axis=1).mean())) or 1.0
+
+
+def _released_chain(n: int, equations, scale: float, dim: int) -> np.ndarray:
+    """``x`` (n, dim) minimising ``sum |x_k - x_nb - m|^2 + sum w_k |x_k|^2``, the prior ``w_k`` released
+    where the traces agree on a slip.
+
+    ``w_k`` is ``REFINE_PRIOR_WEIGHT``, except for a section that two or
+    more equations place (its own step and those onto it), all within
+    ``scale`` of one another given the other ends' current corrections, and
+    ``REFINE_SLIP * scale`` or more from its stored place: a section the
+    traces on both sides agree to be well elsewhere. There the prior
+    keeps ``_RELEASED`` of its weight (not nothing: a stack that all agrees
+    on one turn still has a solution), so the section moves where they put
+    it and its neighbours are not dragged. A run of
+    pairs biased alike (outlines that change shape) does not agree so (each
+    section's two sides disagree by the bias twice), nor does a section at
+    one end: they keep the whole prior. Iteratively reweighted least squares
+    on one sparse system (the same matrix for every column of ``x``).
+    """
+    from scipy.sparse import coo_matrix, diags
+    from scipy.sparse.linalg import spsolve
+
+    count = len(equations)
+    ends = np.array([[k, nb] for k, nb, _ in equations], dtype=int).reshape(count, 2)
+    signs = np.tile([1.0, -1.0], count)
+    design = coo_matrix((signs, (np.repeat(np.arange(count), 2), ends.reshape(-1))), shape=(count, n)).tocsr()
+    measured = np.array([m for _, _, m in equations], dtype=float).reshape(count, dim)
+    pairs = (design.T @ design).tocsc()
+    rhs = design.T @ measured
+    prior = np.full(n, REFINE_PRIOR_WEIGHT)
+    x = np.atleast_2d(spsolve((pairs + diags(prior)).tocsc(), rhs)).reshape(n, dim)
+    for _ in range(_RELEASE_ITERATIONS):
+        # where each equation puts each of its two ends, given the other end
+        placed = np.concatenate([x[ends[:, 1]] + measured, x[ends[:, 0]] - measured])
+        owner = np.concatenate([ends[:, 0], ends[:, 1]])
+        released = np.zeros(n, dtype=bool)
+        for k in np.unique(owner):
+            values = placed[owner == k]
+            centre = values.mean(axis=0)
+            agree = np.linalg.norm(values - centre, axis=1).max() <= scale
+            released[k] = len(values) >= 2 and agree and np.linalg.norm(centre) >= REFINE_SLIP * scale
+        prior = REFINE_PRIOR_WEIGHT * np.where(released, _RELEASED, 1.0)
+        x_new = np.atleast_2d(spsolve((pairs + diags(prior)).tocsc(), rhs)).reshape(n, dim)
+        if np.allclose(x_new, x, rtol=0.0, atol=1e-9 * max(scale, 1e-300)):
+            return x_new
+        x = x_new
+    return x
 
 
 def _came_aligned(ordered, neighbours, steps) -> bool:

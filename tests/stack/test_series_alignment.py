@@ -78,6 +78,26 @@ def test_refine_keeps_a_correctly_stored_series_and_corrects_one_section_that_is
     assert result.frame == "input"
 
 
+def test_refine_moves_a_section_stored_far_off_all_the_way_and_leaves_its_neighbours():
+    """A mounting slip (one section stored 40 degrees and 8 units off, found with max_rotation 50):
+    both its pairs agree where it is, so the prior lets go of it; the neighbours stay where the
+    author put them (with the plain quadratic prior it stayed 19 degrees off and dragged them 10)."""
+    mountings = [_turn(0.0) for _ in range(9)]
+    stored = [np.eye(3) for _ in range(9)]
+    stored[4] = _turn(40.0, (8.0, -3.0))
+    series = _series(mountings, stored)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = register_stack(series.sections, alignment="refine", method="procrustes", max_rotation=50)
+    turns = np.array([t.angle_deg for t in result.transforms])
+    assert abs(turns[4] + 40.0) < 1.0
+    assert np.abs(np.delete(turns, 4)).max() < 0.5
+    body = series.sections[4].traces[0].points
+    placed = result.transforms[4](series.sections[4].to_section(body))
+    assert np.abs(placed - body).max() < 0.02 * np.ptp(body)  # where it was traced: the truth
+    assert Flag.JUMP in result.flags[4]  # a slip that large is still said
+
+
 def test_auto_leaves_sections_that_came_in_aligned_where_they_were():
     """Round-ish outlines traced on aligned sections: chaining them would add up every pair's error."""
     series = _series([_turn(0.0) for _ in range(12)], [np.eye(3)] * 12)
