@@ -56,6 +56,8 @@ _nb_clearly_regular = None
 _nb_solve_small = None
 _nb_lu_solve = None
 _nb_first_largest = None
+_nb_checks = None
+_nb_normalised = None
 
 
 def steps():
@@ -86,6 +88,8 @@ def steps():
                 )
                 g["_nb_lu_solve"] = estimate(_lu_solve)
                 g["_nb_first_largest"] = jit(_first_largest)
+                g["_nb_checks"] = jit(_checks)
+                g["_nb_normalised"] = jit(_normalised)
                 _COMPILED.append((jit(_py_prepare), jit(_py_finish), estimate(_py_lu_rcond)))
     return kernels, *_COMPILED[0]
 
@@ -263,19 +267,12 @@ def _pairwise_sum(a):
             value = left[top] + value
 
 
-def _py_prepare(f, m, origin, moving_origin, columns, xy, limits):
-    """The checks of ``landmarks._checked_arrays`` and ``tps.normalise`` of ``f / scale_f, m / scale_m``.
-
-    ``f``, ``m``: C-contiguous float64 ``(n, 2)``, ``n >= 2``. Returns ``(ok,
-    scale_f, scale_m, radius, kernel_bound)``; ``ok`` is 0 when any check
-    fails or is too close to call (the rest is then meaningless), and
-    ``kernel_bound`` is at least the largest ``|U(|p_i - p_j|)|`` of the
-    normalised landmarks. Written: ``origin``, ``moving_origin`` (2,), the
-    centroids; ``columns`` (n, 5), ``R = [1, x, y, u, v]``; ``xy`` (2, n),
-    contiguous copies of its normalised ``x``, ``y``. ``limits``: :data:`LIMITS`.
-    """
+def _checks(f, m, limits):
+    """:func:`_py_prepare`'s checks: ``(ok, scale_f, scale_m, units)``, ``units`` the landmarks divided
+    by their powers of two (``(n, 4)``: fixed x, y, moving x, y); ``ok`` 0 when a check fails or is too
+    close to call."""
     n = f.shape[0]
-    fail = (0, 1.0, 1.0, 1.0, 1.0)
+    fail = (0, 1.0, 1.0, np.empty((0, 4)))
     hi = np.empty(4)
     lo = np.empty(4)
     for k in range(2):
@@ -346,6 +343,13 @@ def _py_prepare(f, m, origin, moving_origin, columns, xy, limits):
     q = gram[0, 3] * gram[1, 2]
     if not p - q > _MARGIN * (abs(p) + abs(q)):
         return fail
+    return (1, scale_f, scale_m, units)
+
+
+def _normalised(units, origin, moving_origin, columns, xy):
+    """:func:`_py_prepare`'s normalisation of ``units`` (:func:`_checks`): ``(radius, kernel_bound)``,
+    ``origin``, ``moving_origin``, ``columns``, ``xy`` written."""
+    n = units.shape[0]
     # tps.normalise of the landmarks in units (division by a power of two: exact).
     origin[:] = 0.0
     moving_origin[:] = 0.0
@@ -379,7 +383,27 @@ def _py_prepare(f, m, origin, moving_origin, columns, xy, limits):
     # for r^2 <= 1 and grows with r^2 beyond; the factor covers rounding.
     d = 4.0 * farthest
     bound = max(0.5 / math.e, 0.5 * d * math.log(d)) if d > 1.0 else 0.5 / math.e
-    return (1, scale_f, scale_m, radius, (1.0 + 1e-6) * bound)
+    return radius, (1.0 + 1e-6) * bound
+
+
+
+
+def _py_prepare(f, m, origin, moving_origin, columns, xy, limits):
+    """The checks of ``landmarks._checked_arrays`` and ``tps.normalise`` of ``f / scale_f, m / scale_m``.
+
+    ``f``, ``m``: C-contiguous float64 ``(n, 2)``, ``n >= 2``. Returns ``(ok,
+    scale_f, scale_m, radius, kernel_bound)``; ``ok`` is 0 when any check
+    fails or is too close to call (the rest is then meaningless), and
+    ``kernel_bound`` is at least the largest ``|U(|p_i - p_j|)|`` of the
+    normalised landmarks. Written: ``origin``, ``moving_origin`` (2,), the
+    centroids; ``columns`` (n, 5), ``R = [1, x, y, u, v]``; ``xy`` (2, n),
+    contiguous copies of its normalised ``x``, ``y``. ``limits``: :data:`LIMITS`.
+    """
+    ok, scale_f, scale_m, units = _nb_checks(f, m, limits)
+    if not ok:
+        return (0, 1.0, 1.0, 1.0, 1.0)
+    radius, bound = _nb_normalised(units, origin, moving_origin, columns, xy)
+    return (1, scale_f, scale_m, radius, bound)
 
 
 def _py_finish(
