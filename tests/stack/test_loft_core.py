@@ -63,7 +63,7 @@ def test_bad_stacks_are_refused_with_the_section_and_contour_named():
         check_stack([[ring], [ring], [ring]], [0, 2, 2])
     with pytest.raises(ValueError, match="one position per section"):
         check_stack([[ring], [ring]], [0.0])
-    with pytest.raises(ValueError, match="NaN or infinite at section 1$"):
+    with pytest.raises(ValueError, match=r"NaN or infinite at section 1$"):
         check_stack([[ring], [ring]], [0.0, np.inf])
     with pytest.raises(ValueError, match="contour 0 of section 0 encloses no area"):
         check_stack([[[[0, 0], [1, 1], [2, 2]]]], [0.0])
