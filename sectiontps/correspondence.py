@@ -688,7 +688,14 @@ def _search(pairs, contours, *, refine, max_iter, model, max_rotation, clean_bel
             best = _finished(pairs, best, mirrored, model, max_iter, curves)
             best.cost = float(trimmed_cost(samples, *_placement(best))[0])
     if refine and model == "similarity" and len(pairs) >= AFFINE_MIN_STRUCTURES:
+        similar = best
         best = _affine_if_sheared(pairs, best, _allowed(outcomes, limit), mirrored, max_iter, curves)
+        if best is not similar and samples is not None:
+            # a sheared section: the similarity's residual (a round outline sheared into
+            # an oval) hides what the other structures say about the turn; the affine
+            # answer's margin does not
+            best.cost = float(trimmed_cost(samples, *_placement(best))[0])
+            determinacy = _determinacy(samples, hypotheses, outcomes, best, limit)
     return _Search(best=best, ambiguity=ambiguity, outcomes=outcomes, mirrored=bool(mirrored), limit=limit,
                    proper=float(best_p[0]), reflected=float(best_r[0]), determinacy=determinacy)
 

@@ -5,7 +5,9 @@ length, which a changing outline (a limb that joins the body, an organ that
 appears) throws off. Iterative closest points (Besl & McKay 1992) does not
 need arc length; trimmed, it ignores the worst share of the closest-point
 distances (Chetverikov et al. 2002), so outline that only one section has
-does not pull the fit; started from many turns it does not depend on a
+does not pull the fit. The share is trimmed from each structure's own
+points, so a small off-centre structure (an organelle beside a round shaft)
+keeps its say on the turn; started from many turns it does not depend on a
 first guess. :func:`rigid_search` runs every start as one array operation
 per iteration: all starts' points are looked up at once in a table of the
 nearest outline point (a distance transform with indices).
@@ -37,6 +39,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from itertools import pairwise
 
 import numpy as np
 from scipy import ndimage
@@ -59,8 +62,8 @@ __all__ = [
 
 #: Starts of the search every this many degrees (a plain multi-start ICP's).
 START_STEP_DEG = 10.0
-#: Share of the closest-point distances kept in each direction: the worst 20 % are
-#: ignored (trimmed ICP, Chetverikov et al. 2002).
+#: Share of the closest-point distances kept in each direction, of each structure's own
+#: points: the worst 20 % are ignored (trimmed ICP, Chetverikov et al. 2002).
 KEEP = 0.8
 #: Points along all the structures of a section that are mapped and looked up ...
 SEARCH_SAMPLES = 192
@@ -156,6 +159,11 @@ class Outline:
     normals: np.ndarray
     neighbours: np.ndarray
     tables: tuple
+
+    @cached_property
+    def _runs(self) -> list[slice]:
+        """Each structure's run of :attr:`points` (they are consecutive)."""
+        return _blocks(self.owner)
 
     @cached_property
     def _lookup(self) -> tuple:
@@ -340,16 +348,37 @@ def _outline(contours: list[np.ndarray], count: int) -> Outline:
     return found
 
 
-def _kept(distance: np.ndarray) -> np.ndarray:
-    """``(h, n)`` bool: the closest ``KEEP`` share of each row."""
-    kept = max(1, int(np.ceil(KEEP * distance.shape[1])))
-    cut = np.partition(distance, kept - 1, axis=1)[:, kept - 1 : kept]
-    return distance <= cut
+def _blocks(owner: np.ndarray) -> list[slice]:
+    """The runs of equal ``owner`` (each structure's points are consecutive)."""
+    cuts = np.flatnonzero(np.diff(owner)) + 1
+    edges = [0, *cuts.tolist(), len(owner)]
+    return [slice(a, b) for a, b in pairwise(edges)]
 
 
-def _trimmed_mean_square(distance: np.ndarray) -> np.ndarray:
-    kept = max(1, int(np.ceil(KEEP * distance.shape[1])))
-    return np.mean(np.partition(distance**2, kept - 1, axis=1)[:, :kept], axis=1)
+def _kept(distance: np.ndarray, blocks: list[slice]) -> np.ndarray:
+    """``(h, n)`` bool: the closest ``KEEP`` share of each structure's points, in each row.
+
+    Trimmed per structure, not over all of them: a small structure holds a
+    small share of the points, and a placement turned so that only it no
+    longer fits would have exactly its points trimmed and cost no more.
+    """
+    kept = np.empty(distance.shape, dtype=bool)
+    for block in blocks:
+        d = distance[:, block]
+        k = max(1, int(np.ceil(KEEP * d.shape[1])))
+        kept[:, block] = d <= np.partition(d, k - 1, axis=1)[:, k - 1 : k]
+    return kept
+
+
+def _trimmed_mean_square(distance: np.ndarray, blocks: list[slice]) -> np.ndarray:
+    """``(h,)``: mean of the kept squared distances (:func:`_kept`), every kept point alike."""
+    total, count = np.zeros(distance.shape[0]), 0
+    for block in blocks:
+        d2 = distance[:, block] ** 2
+        k = max(1, int(np.ceil(KEEP * d2.shape[1])))
+        total += np.partition(d2, k - 1, axis=1)[:, :k].sum(axis=1)
+        count += k
+    return total / count
 
 
 def _forward(alpha, beta, shift, z):
@@ -385,8 +414,8 @@ def trimmed_cost(samples: SectionSamples, alpha, shift, beta=0.0) -> np.ndarray:
     -------
     numpy.ndarray
         ``(h,)``: ``sqrt(2 D_f D_m / (D_f + D_m)) / radius``, where ``D_f``
-        is the mean of the smallest 80 % of the squared distances from the
-        mapped fixed points to the moving outline (divided by the
+        is the mean of the smallest 80 % of each structure's squared
+        distances from the mapped fixed points to the moving outline (divided by the
         placement's ``|det|``, so both are in fixed units) and ``D_m`` the same from the moving
         points mapped back to the fixed outline; each structure's points
         are measured to their own counterpart only.
@@ -399,6 +428,13 @@ def trimmed_cost(samples: SectionSamples, alpha, shift, beta=0.0) -> np.ndarray:
     would hide what the other direction sees. The harmonic mean is the
     mean of the two when they agree and twice the smaller one when one is
     far larger, so that direction cannot decide.
+
+    Trimmed over all the points at once, a structure holding less than
+    20 % of them (an organelle beside a round shaft: about a tenth) would
+    be trimmed away exactly when a turn misplaces it, and the turned
+    placement would cost no more than the right one; trimmed per
+    structure, 80 % of its points count under every placement. A structure
+    on only one of the sections is not paired and not sampled.
 
     Examples
     --------
@@ -416,8 +452,8 @@ def trimmed_cost(samples: SectionSamples, alpha, shift, beta=0.0) -> np.ndarray:
     f, m = samples.fixed, samples.moving
     d_f = m.distance(_forward(alpha, beta, shift, f.points), f.owner)
     d_m = f.distance(_backward(alpha, beta, shift, m.points[None, :]), m.owner)
-    forward = _trimmed_mean_square(d_f / _scale(alpha, beta)[:, None])
-    return np.sqrt(_harmonic(forward, _trimmed_mean_square(d_m), samples)) / samples.radius
+    forward = _trimmed_mean_square(d_f / _scale(alpha, beta)[:, None], f._runs)
+    return np.sqrt(_harmonic(forward, _trimmed_mean_square(d_m, m._runs), samples)) / samples.radius
 
 
 def _harmonic(forward: np.ndarray, backward: np.ndarray, samples: SectionSamples) -> np.ndarray:
@@ -496,7 +532,7 @@ def _icp(samples: SectionSamples, alpha, shift, free: np.ndarray, iterations: in
         mapped = _forward(a, b, t, source)
         d_f = np.abs(moving.dense[near_m] - placed)
         d_m = np.abs(mapped - moving.points)
-        # pairs from both directions in the moving frame, the closest 80 % of each:
+        # pairs from both directions in the moving frame, the closest 80 % of each structure's:
         # a mapped point, the outline normal at its partner, the partner
         point = np.concatenate([placed, mapped], axis=1)
         normal = np.concatenate(
@@ -508,8 +544,8 @@ def _icp(samples: SectionSamples, alpha, shift, free: np.ndarray, iterations: in
         floor = (samples.resolution * radius) ** 2
         w = np.concatenate(
             [
-                _kept(d_f) / (_trimmed_mean_square(d_f) + floor)[:, None],
-                _kept(d_m) / (_trimmed_mean_square(d_m) + floor)[:, None],
+                _kept(d_f, fixed._runs) / (_trimmed_mean_square(d_f, fixed._runs) + floor)[:, None],
+                _kept(d_m, moving._runs) / (_trimmed_mean_square(d_m, moving._runs) + floor)[:, None],
             ],
             axis=1,
         )
@@ -563,7 +599,7 @@ def rigid_search(
     puts that centroid on the moving one. An iteration maps the fixed points
     and looks up their nearest moving outline points, maps the moving points
     back and looks up their nearest fixed ones, keeps the closest 80 % of
-    each set and fits the rigid motion to both sets of pairs in closed form
+    each structure's points in each set and fits the rigid motion to both sets of pairs in closed form
     (complex Kabsch: ``alpha = c / |c|``, ``c = sum conj(a - mean a) (b - mean b)``).
     The outline is matched to the outline, not points in order, so a piece
     of outline inserted between the sections only shifts the pairs near it.

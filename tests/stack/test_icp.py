@@ -77,6 +77,38 @@ def test_a_round_shaft_with_an_off_centre_spine_fixes_the_rotation_jointly():
     assert not alone.rotation_determined
 
 
+
+def ellipse(a, b, phi, centre, count=36):
+    t = np.linspace(0, 2 * np.pi, count, endpoint=False)
+    c, s = np.cos(phi), np.sin(phi)
+    x, y = a * np.cos(t), b * np.sin(t)
+    return np.column_stack([c * x - s * y, s * x + c * y]) + np.asarray(centre)
+
+
+@pytest.mark.parametrize("turn", [-4.0, 3.0])
+def test_a_small_organelle_inside_a_round_shaft_fixes_the_rotation(turn):
+    """Issue 11: a mitochondrion with a tenth of the samples is not trimmed away when turned.
+
+    Trimmed over all points at once, the worst 20 % would be exactly the
+    organelle's under a turned placement (a tester's dendrite: every such
+    section flagged rotation-undetermined); trimmed per structure it counts.
+    """
+    mito = ellipse(8, 3.5, 0.6, (11, 6))
+    fixed = {"shaft": traced(near_circle(), 7), "mito": traced(mito, 8, noise=0.1)}
+    moving = {
+        "shaft": traced(turned(1.01 * near_circle(), turn, (4, -3)), 9),
+        "mito": traced(turned(mito, turn, (4, -3)), 10, noise=0.1),
+    }
+    joint = match_sections(fixed, moving)
+    assert joint.rotation_determined, joint.reasons
+    assert angle_off(joint.rotation_deg, turn) < 1.0
+    s = sample_sections(list(fixed.values()), list(moving.values()))
+    assert s.fixed.owner.tolist().count(1) < 0.15 * len(s.fixed.owner)  # a small share of the points
+    rad = np.radians(turn)
+    best = trimmed_cost(s, [np.exp(1j * rad)], [4 - 3j])[0]
+    off = trimmed_cost(s, [np.exp(1j * (rad + np.radians(10)))], [4 - 3j])[0]
+    assert off > 1.3 * best
+
 def square(count: int = 200) -> np.ndarray:
     side = np.linspace(-40, 40, count // 4, endpoint=False)
     edges = [
