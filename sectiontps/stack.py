@@ -500,6 +500,8 @@ def register_stack(
         far it stands above what the jitter alone would make (see Notes).
     drift_sigma : float, optional
         Width of the drift filter in z units; default 5 section spacings.
+        Only ``drift="trend"`` uses it (given with another drift: a
+        ``StackWarning`` says so).
     method : {"default", "paper", "procrustes"}, default: "default"
         ``"default"`` and ``"paper"`` fit the similarity-constrained
         thin-plate spline (:func:`sectiontps.register` with that method);
@@ -784,6 +786,9 @@ def _checked_options(*, drift, method, alignment, reference, compression, drift_
         msg = f"executor must be a concurrent.futures.Executor, got {type(executor).__name__}"
         raise ArgumentTypeError(msg)
     drift_sigma = check_option("drift_sigma", drift_sigma)
+    if drift_sigma is not None and drift != "trend":
+        warnings.warn(f"drift_sigma={drift_sigma:g} has no effect with drift={drift!r} (it is the width "
+                      f"of the filter of drift='trend')", StackWarning, stacklevel=3)
     match_options = dict(check_match_options(match_options) or {})
     for name, key, value in (("samples", "count", samples), ("max_rotation", "max_rotation", max_rotation)):
         if value is None:

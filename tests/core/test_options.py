@@ -236,3 +236,20 @@ def test_linear_auto_reports_each_decision_under_its_own_name():
         np.testing.assert_allclose(reg.similarity.angle_deg, nearest_rotation_deg(robust.linear), atol=1e-9)
     assert kinds == rigid_kinds == {"similarity", "affine"}  # both answers of both decisions on this set
     assert kinds == {"similarity", "affine"}  # both decisions taken on this set
+
+
+def test_drift_sigma_without_the_trend_is_said_to_do_nothing():
+    """``drift_sigma`` is the width of ``drift="trend"``'s filter: given with another drift, a warning says
+    it has no effect (the tester's ``--drift-sigma 5`` without ``--drift trend`` was silently ignored)."""
+    t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    outline = np.column_stack([10 * np.cos(t) + np.cos(3 * t), 7 * np.sin(t)])
+    sections = [(float(z), outline + z) for z in range(3)]
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        register_stack(sections, drift_sigma=3.0, method="procrustes")
+        register_stack(sections, drift_sigma=3.0, drift="trend", method="procrustes")
+    said = [str(w.message) for w in caught if "drift_sigma" in str(w.message)]
+    assert said == ["drift_sigma=3 has no effect with drift='none' (it is the width of the filter of "
+                    "drift='trend')"]
