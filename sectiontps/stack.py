@@ -58,7 +58,7 @@ from .flags import Flag
 from .options import check_option
 from .pairwise import PairResult, register_pair
 from .registration import check_pair_options
-from .rigid import RigidTransform
+from .rigid import RigidTransform, _rotation
 from .sections import StackSection, StackWarning, _checked_stack, as_stack
 from .units import stack_in_unit, stack_result_in_units
 from .validation import ArgumentTypeError
@@ -957,30 +957,28 @@ def _anchored(ordered, neighbours, steps, ref) -> list[RigidTransform]:
             continue
         relative = RigidTransform.from_matrix(step.transform.inverse().matrix, center=centre)
         if Flag.ROTATION_UNDETERMINED not in step.flags:
-            turns.append((k, nb, np.radians(relative.angle_deg)))
+            turns.append((k, nb, np.array([relative.angle_deg])))
         if Flag.TRANSLATION_UNDETERMINED not in step.flags:
             shifts.append((k, nb, np.asarray(relative.translation, dtype=float)))
-    phi = _released_chain(n, [(k, nb, np.array([m])) for k, nb, m in turns],
-                        np.radians(REFINE_PRIOR_SCALE_DEG), 1)[:, 0]
-    rotated = [(k, nb, _rotation(phi[nb]) @ e) for k, nb, e in shifts]
+    turn = _released_chain(n, turns, REFINE_PRIOR_SCALE_DEG, 1)[:, 0]  # degrees
+    rotated = [(k, nb, _rotation(turn[nb]) @ e) for k, nb, e in shifts]
     d = _released_chain(n, rotated, REFINE_PRIOR_SCALE * size, 2)
     return [
-        _about(RigidTransform(float(np.degrees(a)), shift, centre), s.centre)
-        for a, shift, s in zip(phi, d, ordered, strict=True)
+        _about(RigidTransform(float(a), shift, centre), s.centre)
+        for a, shift, s in zip(turn, d, ordered, strict=True)
     ]
 
 
-def _rotation(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s], [s, c]])
+def _rms_radius(points: np.ndarray, centre) -> float:
+    """RMS distance of ``points`` from ``centre``."""
+    return float(np.sqrt(((points - centre) ** 2).sum(axis=1).mean()))
 
 
 def _size(filled, centre) -> float:
     """The sections' RMS distance from ``centre`` (1 without contours)."""
     if not filled:
         return 1.0
-    points = np.vstack([p for s in filled for _, p in s.structures])
-    return float(np.sqrt(((points - centre) ** 2).sum(axis=1).mean())) or 1.0
+    return _rms_radius(np.vstack([p for s in filled for _, p in s.structures]), centre) or 1.0
 
 
 def _released_chain(n: int, equations, scale: float, dim: int) -> np.ndarray:
@@ -1045,7 +1043,7 @@ def _came_aligned(ordered, neighbours, steps) -> bool:
         if step is None or not step.ok or Flag.ROTATION_UNDETERMINED in step.flags:
             continue
         points = np.vstack([p for _, p in ordered[neighbours[i]].structures])
-        radius = float(np.sqrt(((points - points.mean(axis=0)) ** 2).sum(axis=1).mean()))
+        radius = _rms_radius(points, points.mean(axis=0))
         turns.append(abs(step.transform.angle_deg))
         shifts.append(step.transform.translation / max(radius, 1e-300))
     if len(turns) < LEARN_PAIRS:
